@@ -1,0 +1,104 @@
+"""`lcb eval report`: results JSON -> markdown tables in the paper's layout + bar plots (PNG)."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+# The paper's Table I column order and headings, keyed by simulator family name.
+TABLE1_COLUMNS = (
+    ("block_to_block", "block to block"),
+    ("block_next_to_block", "block to block relative location"),
+    ("separate", "separate"),
+    ("block_to_relative_location", "block to relative location"),
+    ("block_to_absolute_location", "block to absolute location"),
+)
+OTHER_COLUMNS = (("point_to_block", "point to block"), ("reasoning", "reasoning"), ("sort", "sort"))
+METHOD_LABELS = {
+    "oracle-language": "language-conditioned policy alone (oracle instruction)",
+    "frozen-llm": "policy + frozen LLM (few-shot language)",
+    "finetuned-llm": "policy + LLM fine-tuned to emit the instruction",
+    "lcb": "LCB (z_ACT)",
+}
+
+
+def _methods(results: dict) -> list[str]:
+    return [k for k, v in results.items() if isinstance(v, dict) and any(
+        isinstance(x, dict) and "success_rate" in x for x in v.values())]
+
+
+def _cell(entry: dict | None) -> str:
+    if entry is None:
+        return "–"
+    lo, hi = entry["ci95"]
+    return f"{entry['success_rate']:.2f} [{lo:.2f}, {hi:.2f}]"
+
+
+def markdown(results: dict) -> str:
+    methods = _methods(results)
+    lines = ["| model | " + " | ".join(h for _, h in TABLE1_COLUMNS) + " | avg |",
+             "|---" * (len(TABLE1_COLUMNS) + 2) + "|"]
+    for m in methods:
+        row = [_cell(results[m].get(f)) for f, _ in TABLE1_COLUMNS]
+        avg = results[m].get("mean_lt5")
+        avg_cell = f"{avg:.2f}" if avg is not None else "–"
+        lines.append(f"| {METHOD_LABELS.get(m, m)} | " + " | ".join(row) + f" | {avg_cell} |")
+    others = [(f, h) for f, h in OTHER_COLUMNS if any(f in results[m] for m in methods)]
+    if others:
+        lines += ["", "| model | " + " | ".join(h for _, h in others) + " |",
+                  "|---" * (len(others) + 1) + "|"]
+        for m in methods:
+            lines.append(f"| {METHOD_LABELS.get(m, m)} | "
+                         + " | ".join(_cell(results[m].get(f)) for f, _ in others) + " |")
+    lines += ["", "Success rate with Wilson 95 % interval; episodes per cell: "
+              + ", ".join(sorted({str(e['episodes']) for m in methods for e in results[m].values()
+                                  if isinstance(e, dict) and 'episodes' in e}))]
+    config = results.get("config")
+    if config:
+        lines += ["", "Config: `" + json.dumps(config, sort_keys=True) + "`"]
+    for key in ("commit", "checkpoint", "command"):
+        if results.get(key):
+            lines.append(f"{key}: `{results[key]}`")
+    return "\n".join(lines) + "\n"
+
+
+def bar_plot(results: dict, path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    methods = _methods(results)
+    columns = [(f, h) for f, h in TABLE1_COLUMNS + OTHER_COLUMNS if any(f in results[m] for m in methods)]
+    width = 0.8 / max(1, len(methods))
+    fig, ax = plt.subplots(figsize=(2.0 + 1.4 * len(columns), 4.0))
+    x = np.arange(len(columns))
+    for i, m in enumerate(methods):
+        rates, err = [], [[], []]
+        for f, _ in columns:
+            e = results[m].get(f)
+            r = e["success_rate"] if e else 0.0
+            lo, hi = e["ci95"] if e else (0.0, 0.0)
+            rates.append(r)
+            err[0].append(max(0.0, r - lo))
+            err[1].append(max(0.0, hi - r))
+        ax.bar(x + (i - (len(methods) - 1) / 2) * width, rates, width, yerr=err, capsize=2, label=m)
+    ax.set_xticks(x, [h.replace(" ", "\n", 2) for _, h in columns], fontsize=8)
+    ax.set_ylim(0, 1.05)
+    ax.set_ylabel("success rate (Wilson 95 %)")
+    ax.legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def write_report(results_path: Path, out_dir: Path | None = None) -> list[Path]:
+    results = json.loads(Path(results_path).read_text())
+    if not _methods(results):
+        raise ValueError(f"{results_path} holds no per-method success results (keys: {sorted(results)})")
+    out_dir = Path(out_dir or Path(results_path).parent)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    stem = Path(results_path).stem
+    md_path, png_path = out_dir / f"{stem}.md", out_dir / f"{stem}.png"
+    md_path.write_text(f"# Evaluation: {stem}\n\n" + markdown(results) + f"\n![bars]({png_path.name})\n")
+    bar_plot(results, png_path)
+    return [md_path, png_path]

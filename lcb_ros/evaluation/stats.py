@@ -1,0 +1,60 @@
+"""Success-rate arithmetic: counts, rates and Wilson score intervals."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+Z95 = 1.959963984540054  # two-sided 95 % normal quantile
+
+
+def wilson_interval(successes: int, episodes: int, z: float = Z95) -> tuple[float, float]:
+    """Wilson score interval for a binomial rate; (0, 1) when there are no episodes.
+
+    Wilson rather than the normal approximation: with 50 episodes and rates near 0.9 the normal
+    interval runs past 1, Wilson stays inside [0, 1] and keeps its coverage.
+    """
+    if episodes < 0 or successes < 0 or successes > episodes:
+        raise ValueError(f"need 0 <= successes <= episodes, got successes={successes}, episodes={episodes}")
+    if episodes == 0:
+        return (0.0, 1.0)
+    p = successes / episodes
+    denom = 1.0 + z * z / episodes
+    centre = (p + z * z / (2 * episodes)) / denom
+    half = z * math.sqrt(p * (1 - p) / episodes + z * z / (4 * episodes * episodes)) / denom
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+@dataclass(frozen=True)
+class FamilyResult:
+    episodes: int
+    successes: int
+    mean_steps: float
+
+    @property
+    def success_rate(self) -> float:
+        return self.successes / self.episodes if self.episodes else 0.0
+
+    def to_json(self) -> dict:
+        lo, hi = wilson_interval(self.successes, self.episodes)
+        return {"episodes": self.episodes, "successes": self.successes,
+                "success_rate": round(self.success_rate, 4), "ci95": [round(lo, 4), round(hi, 4)],
+                "mean_steps": round(self.mean_steps, 2)}
+
+
+def summarise(outcomes: list[tuple[str, bool, int]]) -> dict[str, FamilyResult]:
+    """(family, success, steps) per episode -> FamilyResult per family, in first-seen order."""
+    grouped: dict[str, list[tuple[bool, int]]] = {}
+    for family, success, steps in outcomes:
+        grouped.setdefault(family, []).append((bool(success), int(steps)))
+    return {
+        family: FamilyResult(len(rows), sum(s for s, _ in rows), sum(n for _, n in rows) / len(rows))
+        for family, rows in grouped.items()
+    }
+
+
+def mean_rate(results: dict[str, FamilyResult], families) -> float | None:
+    """Unweighted mean of per-family rates (the paper's "avg"); None if a family is missing."""
+    rates = [results[f].success_rate for f in families if f in results]
+    if len(rates) != len(tuple(families)):
+        return None
+    return sum(rates) / len(rates)

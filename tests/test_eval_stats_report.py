@@ -1,0 +1,61 @@
+"""Success-rate arithmetic, Wilson intervals and the report a user reads."""
+import json
+
+import pytest
+
+from lcb_ros.evaluation.report import write_report
+from lcb_ros.evaluation.stats import FamilyResult, mean_rate, summarise, wilson_interval
+
+
+def test_wilson_interval_known_values():
+    # 45/50: textbook Wilson 95 % interval is [0.7864, 0.9565].
+    lo, hi = wilson_interval(45, 50)
+    assert lo == pytest.approx(0.7864, abs=1e-4) and hi == pytest.approx(0.9565, abs=1e-4)
+    # All successes stays inside [0, 1] and is not degenerate (normal approx would give [1, 1]).
+    lo, hi = wilson_interval(50, 50)
+    assert hi == 1.0 and lo == pytest.approx(0.9287, abs=1e-4)
+    assert wilson_interval(0, 0) == (0.0, 1.0)
+
+
+@pytest.mark.parametrize("k,n", [(-1, 5), (6, 5), (1, -1)])
+def test_wilson_interval_rejects_impossible_counts(k, n):
+    with pytest.raises(ValueError, match=f"successes={k}, episodes={n}"):
+        wilson_interval(k, n)
+
+
+def test_summarise_and_unweighted_mean():
+    outcomes = [("a", True, 10), ("a", False, 200), ("b", True, 30), ("a", True, 20)]
+    res = summarise(outcomes)
+    assert list(res) == ["a", "b"]
+    assert res["a"] == FamilyResult(episodes=3, successes=2, mean_steps=230 / 3)
+    assert res["a"].success_rate == pytest.approx(2 / 3)
+    # Unweighted over families (the paper's avg), not pooled over episodes (3/4).
+    assert mean_rate(res, ("a", "b")) == pytest.approx((2 / 3 + 1) / 2)
+    assert mean_rate(res, ("a", "missing")) is None
+    assert res["b"].to_json()["ci95"][1] == 1.0
+
+
+def test_report_renders_table_and_plot(tmp_path):
+    fam = lambda k, n: FamilyResult(n, k, 50.0).to_json()  # noqa: E731
+    results = {
+        "oracle-language": {"block_to_block": fam(44, 50), "separate": fam(47, 50), "mean_lt5": 0.91},
+        "lcb": {"block_to_block": fam(45, 50), "reasoning": fam(30, 50), "mean_lt5": None},
+        "config": {"episodes": 50, "replan_every": 40},
+        "commit": "abc123",
+    }
+    path = tmp_path / "results.json"
+    path.write_text(json.dumps(results))
+    md_path, png_path = write_report(path)
+    md = md_path.read_text()
+    assert "| language-conditioned policy alone (oracle instruction) | 0.88 [" in md
+    assert "| LCB (z_ACT) | 0.90 [" in md
+    assert "block to block relative location" in md and "reasoning" in md
+    assert "0.91" in md and "abc123" in md
+    assert png_path.stat().st_size > 5000 and png_path.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_report_rejects_file_without_results(tmp_path):
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps({"config": {}}))
+    with pytest.raises(ValueError, match="bad.json"):
+        write_report(path)
