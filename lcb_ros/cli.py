@@ -27,6 +27,7 @@ GROUPS = {
 # CLI keeps working while an area is being built.
 COMMAND_MODULES = (
     "sim_bridge.cli",
+    "sim_bridge.panda.cli",
     "lcb_ros.cli_models",
     "lcb_ros.cli_eval",
     "lcb_ros.cli_runtime",
