@@ -46,7 +46,8 @@ def build_parser() -> argparse.ArgumentParser:
         try:
             module = importlib.import_module(module_name)
         except ModuleNotFoundError as exc:
-            if exc.name != module_name:
+            # Skip only when the module itself (or its package) is absent, not a broken import inside it.
+            if exc.name is None or not module_name.startswith(exc.name):
                 raise
             continue
         module.register(top, groups)
