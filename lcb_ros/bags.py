@@ -1,0 +1,247 @@
+"""Episode bags: one rosbag2 bag (MCAP storage, format 9 = Jazzy) per episode, written with `rosbags`.
+
+ROS-free on purpose: the recorder node hands this module raw CDR bytes (a `raw=True`
+subscription), so nothing is deserialised on the hot path, and tests can drive it with messages
+built from the rosbags Jazzy typestore.
+
+Episode boundaries. A bag starts at the first task-status message of an episode and ends at the
+first status of the next episode, or at shutdown; so messages published after `done` (the policy
+keeps ticking) land in that episode's bag and nothing is lost between episodes. Messages before the
+first episode are counted (`dropped_outside_episode`) and dropped. Latched topics (transient-local:
+the latent, the instruction) are copied into the next bag when it opens, so every bag is
+self-contained; their names go to the `lcb.carried_over` metadata key so exact counting can
+subtract them. Splitting per episode bounds what a hard crash can lose to one episode:
+`metadata.yaml` is only written at close, which the recorder does on SIGINT/SIGTERM.
+
+Episode facts (family, instruction, seed, success, steps) live in the bag's `custom_data`
+(metadata.yaml) under `lcb.*` keys; `read_bag_info` returns them as an `EpisodeInfo`.
+"""
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Iterator
+
+from rosbags.interfaces import Qos
+from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+from rosbags.typesys import Stores, get_typestore
+
+BAG_VERSION = 9  # rosbag2 metadata version written by Jazzy
+CUSTOM_PREFIX = "lcb."
+_typestore = None
+
+
+def typestore():
+    """The Jazzy typestore (message definitions + RIHS01 hashes), built once."""
+    global _typestore
+    if _typestore is None:
+        _typestore = get_typestore(Stores.ROS2_JAZZY)
+    return _typestore
+
+
+@dataclass
+class EpisodeInfo:
+    """What a bag's metadata says about its episode."""
+
+    # episode id as published by the sim bridge (monotonic per bridge run)
+    episode_id: int
+    # task family, e.g. "block_to_block"
+    family: str
+    # the instruction given to the planner
+    instruction: str
+    # seed the episode was reset with
+    seed: int
+    # whether the task's success check passed by the end of the bag
+    success: bool = False
+    # environment steps taken (last status seen)
+    steps: int = 0
+    # whether the bridge reported the episode finished before the bag closed
+    done: bool = False
+
+    def __post_init__(self):
+        for name in ("episode_id", "seed", "steps"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise ValueError(f"EpisodeInfo.{name} must be an int, got {value!r}")
+        if self.episode_id < 0 or self.steps < 0:
+            raise ValueError(f"EpisodeInfo ids/steps must be >= 0, got episode_id={self.episode_id!r} "
+                             f"steps={self.steps!r}")
+        if not isinstance(self.family, str) or not self.family:
+            raise ValueError(f"EpisodeInfo.family must be a non-empty str, got {self.family!r}")
+        if not isinstance(self.instruction, str):
+            raise ValueError(f"EpisodeInfo.instruction must be a str, got {self.instruction!r}")
+
+    def to_custom_data(self) -> dict[str, str]:
+        # custom_data values must be strings; JSON keeps bools/ints round-trippable
+        return {CUSTOM_PREFIX + k: json.dumps(v) for k, v in asdict(self).items()}
+
+    @classmethod
+    def from_custom_data(cls, custom: dict[str, str] | None) -> "EpisodeInfo | None":
+        custom = custom or {}
+        values = {k[len(CUSTOM_PREFIX):]: json.loads(v) for k, v in custom.items()
+                  if k.startswith(CUSTOM_PREFIX) and k[len(CUSTOM_PREFIX):] in cls.__dataclass_fields__}
+        if "episode_id" not in values:
+            return None
+        return cls(**values)
+
+
+class EpisodeBagWriter:
+    """One open MCAP bag. Topics are added on first write (type and QoS as offered)."""
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        self._writer = Writer(self.path, version=BAG_VERSION, storage_plugin=StoragePlugin.MCAP)
+        self._writer.open()
+        self._connections: dict[str, object] = {}
+        self.counts: dict[str, int] = {}
+
+    def add_topic(self, topic: str, msgtype: str, qos: list[Qos] | tuple = ()) -> None:
+        if topic in self._connections:
+            return
+        if msgtype not in typestore().types:
+            raise ValueError(f"message type {msgtype!r} (topic {topic!r}) is not in the Jazzy typestore")
+        self._connections[topic] = self._writer.add_connection(
+            topic, msgtype, typestore=typestore(), offered_qos_profiles=list(qos))
+        self.counts[topic] = 0
+
+    def write(self, topic: str, msgtype: str, t_ns: int, cdr: bytes, qos: list[Qos] | tuple = ()) -> None:
+        self.add_topic(topic, msgtype, qos)
+        self._writer.write(self._connections[topic], int(t_ns), bytes(cdr))
+        self.counts[topic] += 1
+
+    def close(self, info: EpisodeInfo | None = None, extra: dict[str, str] | None = None) -> None:
+        for key, value in {**(info.to_custom_data() if info else {}), **(extra or {})}.items():
+            self._writer.set_custom_data(key, value)
+        self._writer.close()
+
+
+def bag_name(info: EpisodeInfo) -> str:
+    family = re.sub(r"[^A-Za-z0-9_]+", "_", info.family)
+    return f"ep_{info.episode_id:04d}_{family}_seed{info.seed}"
+
+
+@dataclass
+class RecorderStats:
+    """Counters the recorder node reports in /diagnostics."""
+
+    bags_closed: int = 0
+    messages_written: int = 0
+    dropped_outside_episode: int = 0
+    closed_paths: list[str] = field(default_factory=list)
+
+
+class EpisodeRecorder:
+    """Routes incoming raw messages into one bag per episode (see the module doc)."""
+
+    def __init__(self, out_dir: str | Path, latched_topics: tuple[str, ...] = ()):
+        self.out_dir = Path(out_dir)
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        self.latched_topics = set(latched_topics)
+        self.stats = RecorderStats()
+        self.info: EpisodeInfo | None = None
+        self._bag: EpisodeBagWriter | None = None
+        # topic -> (msgtype, t_ns, cdr, qos) of the newest message, for carry-over
+        self._latched: dict[str, tuple] = {}
+        self._carried: list[str] = []
+
+    @property
+    def bag_path(self) -> Path | None:
+        return self._bag.path if self._bag else None
+
+    def on_status(self, info: EpisodeInfo) -> None:
+        """Call with the decoded task status *before* writing that status message itself."""
+        if self.info is None or info.episode_id != self.info.episode_id:
+            self._open(info)
+        else:
+            self.info = info
+
+    def on_message(self, topic: str, msgtype: str, t_ns: int, cdr: bytes, qos=()) -> None:
+        if topic in self.latched_topics:
+            self._latched[topic] = (msgtype, t_ns, bytes(cdr), qos)
+        if self._bag is None:
+            self.stats.dropped_outside_episode += 1
+            return
+        self._bag.write(topic, msgtype, t_ns, cdr, qos)
+        self.stats.messages_written += 1
+
+    def close(self) -> Path | None:
+        """Close the open bag (if any) with the newest episode info; returns its path."""
+        if self._bag is None:
+            return None
+        bag, self._bag = self._bag, None
+        bag.close(self.info, {CUSTOM_PREFIX + "carried_over": json.dumps(self._carried)})
+        self.stats.bags_closed += 1
+        self.stats.closed_paths.append(str(bag.path))
+        return bag.path
+
+    def _open(self, info: EpisodeInfo) -> None:
+        self.close()
+        self.info = info
+        path = self.out_dir / bag_name(info)
+        suffix = 1
+        while path.exists():  # a restarted bridge reuses episode ids: never overwrite a bag
+            path = self.out_dir / f"{bag_name(info)}_{suffix}"
+            suffix += 1
+        self._bag = EpisodeBagWriter(path)
+        self._carried = sorted(self._latched)
+        for topic in self._carried:
+            msgtype, t_ns, cdr, qos = self._latched[topic]
+            self._bag.write(topic, msgtype, t_ns, cdr, qos)
+
+
+# -- reading --------------------------------------------------------------------------------------
+@dataclass
+class BagInfo:
+    """Summary of one bag directory."""
+
+    path: str
+    episode: EpisodeInfo | None
+    # topic -> {"type": msgtype, "count": n}
+    topics: dict[str, dict]
+    message_count: int
+    duration_s: float
+    start_ns: int
+    # topics whose first message was carried over from the previous episode
+    carried_over: list[str]
+    custom: dict[str, str]
+
+
+def is_bag_dir(path: str | Path) -> bool:
+    return (Path(path) / "metadata.yaml").is_file()
+
+
+def find_bags(root: str | Path) -> list[Path]:
+    """Bag directories at or below root, sorted by name (episode order)."""
+    root = Path(root)
+    if not root.exists():
+        raise ValueError(f"bag path {str(root)!r} does not exist")
+    if is_bag_dir(root):
+        return [root]
+    return sorted(p.parent for p in root.rglob("metadata.yaml"))
+
+
+def read_bag_info(path: str | Path) -> BagInfo:
+    path = Path(path)
+    if not is_bag_dir(path):
+        raise ValueError(f"{str(path)!r} is not a rosbag2 bag directory (no metadata.yaml; "
+                         f"was the recorder stopped with SIGKILL?)")
+    with Reader(path) as reader:
+        custom = dict(reader.storage.metadata.custom or {})
+        topics = {name: {"type": t.msgtype, "count": t.msgcount} for name, t in reader.topics.items()}
+        info = BagInfo(path=str(path), episode=EpisodeInfo.from_custom_data(custom), topics=topics,
+                       message_count=reader.message_count, duration_s=reader.duration / 1e9,
+                       start_ns=reader.start_time if reader.message_count else 0,
+                       carried_over=json.loads(custom.get(CUSTOM_PREFIX + "carried_over", "[]")),
+                       custom=custom)
+    return info
+
+
+def iter_messages(path: str | Path, topics: list[str] | None = None) -> Iterator[tuple[str, str, int, object]]:
+    """(topic, msgtype, t_ns, message) in log-time order, deserialised with the Jazzy typestore."""
+    store = typestore()
+    with Reader(Path(path)) as reader:
+        conns = [c for c in reader.connections if topics is None or c.topic in topics]
+        for conn, t_ns, raw in reader.messages(connections=conns):
+            yield conn.topic, conn.msgtype, t_ns, store.deserialize_cdr(raw, conn.msgtype)
