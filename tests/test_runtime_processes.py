@@ -1,0 +1,89 @@
+"""Process supervision used by `lcb launch`, `lcb demo` and the multi-process tests."""
+import io
+import signal
+import sys
+import time
+
+import pytest
+
+from lcb_ros.runtime.paths import config_file, share_dirs
+from lcb_ros.runtime.processes import NodeSpec, ProcessGroup, node_command
+
+# A child that exits 0 on SIGINT after printing, like a node with a clean-shutdown handler.
+POLITE = ("import signal, sys, time\n"
+          "signal.signal(signal.SIGINT, lambda *a: (print('bye', flush=True), sys.exit(0)))\n"
+          "print('up', flush=True)\n"
+          "while True: time.sleep(0.05)\n")
+# A child that ignores SIGINT and SIGTERM: only SIGKILL stops it.
+STUBBORN = ("import signal, time\n"
+            "signal.signal(signal.SIGINT, signal.SIG_IGN); signal.signal(signal.SIGTERM, signal.SIG_IGN)\n"
+            "print('up', flush=True)\n"
+            "while True: time.sleep(0.05)\n")
+
+
+def wait_for(predicate, timeout=10.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def test_sigint_reaches_every_child_and_codes_are_collected(tmp_path):
+    group = ProcessGroup([NodeSpec("a", [sys.executable, "-c", POLITE]),
+                          NodeSpec("b", [sys.executable, "-c", POLITE])], log_dir=tmp_path)
+    try:
+        group.start()
+        assert wait_for(lambda: all("up" in group.log_tail(n) for n in "ab"))
+        assert sorted(group.running()) == ["a", "b"]
+    finally:
+        codes = group.stop(grace_s=5.0)
+    assert codes == {"a": 0, "b": 0}
+    assert group.log_tail("a").splitlines()[-1] == "bye"
+
+
+def test_stop_escalates_to_sigkill_for_a_child_that_ignores_signals(tmp_path):
+    group = ProcessGroup([NodeSpec("stubborn", [sys.executable, "-c", STUBBORN])], log_dir=tmp_path)
+    group.start()
+    try:
+        assert wait_for(lambda: "up" in group.log_tail("stubborn"))
+    finally:
+        codes = group.stop(grace_s=0.5)
+    assert codes == {"stubborn": -signal.SIGKILL}
+
+
+def test_output_is_prefixed_and_a_killed_child_can_be_restarted():
+    out = io.StringIO()
+    spec = NodeSpec("node", [sys.executable, "-c", POLITE])
+    group = ProcessGroup([spec], echo=out)
+    try:
+        group.start()
+        assert wait_for(lambda: "[node] up" in out.getvalue())
+        assert group.kill_one("node") == -signal.SIGKILL
+        assert group.wait_any(timeout=1.0) == "node"
+        group.start_one(spec)
+        assert wait_for(lambda: out.getvalue().count("[node] up") == 2)
+        with pytest.raises(RuntimeError, match="still running"):
+            group.start_one(spec)
+    finally:
+        assert group.stop(grace_s=5.0) == {"node": 0}
+
+
+def test_bad_specs_and_node_names_are_rejected():
+    with pytest.raises(ValueError, match="'bad name'"):
+        NodeSpec("bad name", ["x"])
+    with pytest.raises(ValueError, match="empty argv"):
+        NodeSpec("ok", [])
+    with pytest.raises(ValueError, match="duplicate"):
+        ProcessGroup([NodeSpec("a", ["x"]), NodeSpec("a", ["y"])])
+    with pytest.raises(ValueError, match="'teleop_node'"):
+        node_command("teleop_node")
+    argv = node_command("policy_node", ["-p", "rate_hz:=5.0"])
+    assert argv[1:] == ["-m", "lcb_ros.cli", "run", "policy_node", "--ros-args", "-p", "rate_hz:=5.0"]
+
+
+def test_config_files_are_found_in_a_checkout():
+    assert share_dirs(), "no share dir with config/ found"
+    with pytest.raises(ValueError, match="no_such.yaml"):
+        config_file("no_such.yaml")
