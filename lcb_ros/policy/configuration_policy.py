@@ -1,0 +1,105 @@
+"""Configuration of the language-conditioned policy π_θ(o_t, z) (Language-Table / LAVA style)."""
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+
+CONFIG_NAME = "config.json"
+
+
+@dataclass
+class PolicyConfig:
+    """Sizes and input layout of `PolicyModel`. Saved as config.json next to the weights."""
+
+    # Width and height (pixels) of the camera image the network sees; frames are box-resized to
+    # this with lcb_ros.image_ops.resize_rgb (the dataset default 160x90 is half the 320x180 camera).
+    image_width: int = 160
+    image_height: int = 90
+    # Size of the conditioning vector z: 384 = the TextEncoder space (instruction embedding or z_ACT).
+    latent_dim: int = 384
+    # Size of one action: 2 (Δxy, pushing) now; 7 for the Panda arm (Δpos, Δeuler, gripper).
+    action_dim: int = 2
+    # Proprioception size: effector_xy + effector_target_xy for pushing (2 + 2).
+    state_dim: int = 4
+    # Past effector positions fed as displacements (a cheap stand-in for frame history); 0 = none.
+    history_length: int = 4
+    # Channels of the convolution stages; each stage halves the resolution (stride 2).
+    conv_channels: tuple[int, ...] = (32, 64, 64)
+    # Spatial-softmax keypoints read from the last feature map (x, y per keypoint).
+    num_keypoints: int = 32
+    # Width of the MLP head and of the latent projection.
+    hidden_dim: int = 256
+    # Layers of the MLP head.
+    head_layers: int = 3
+    # Random image shift (pixels, each side) during training; 0 disables the augmentation.
+    shift_augment_px: int = 4
+    # Valid action range after un-normalising: actions are clipped to [-action_clip, action_clip].
+    action_clip: float = 0.1
+    # Dropout on the latent before FiLM, so the policy tolerates z_ACT that is not an exact embedding.
+    latent_dropout: float = 0.0
+    # Gaussian noise (std, in unit-norm latent space) added to z during training, same reason.
+    latent_noise_std: float = 0.0
+    # Free-form notes on how the stats and weights were made (dataset path, seed).
+    notes: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        self.conv_channels = tuple(int(c) for c in self.conv_channels)
+        for name in ("image_width", "image_height", "latent_dim", "action_dim", "num_keypoints",
+                     "hidden_dim", "head_layers"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be a positive int, got {value!r}")
+        if self.image_width < 16 or self.image_height < 16:
+            raise ValueError(f"image must be at least 16x16, got {self.image_width}x{self.image_height}")
+        if self.state_dim < 0:
+            raise ValueError(f"state_dim must be >= 0, got {self.state_dim}")
+        if self.history_length < 0:
+            raise ValueError(f"history_length must be >= 0, got {self.history_length}")
+        if not self.conv_channels or min(self.conv_channels) < 1:
+            raise ValueError(f"conv_channels must be positive ints, got {self.conv_channels}")
+        stride = 2 ** len(self.conv_channels)
+        if self.image_width // stride < 2 or self.image_height // stride < 2:
+            raise ValueError(f"{len(self.conv_channels)} conv stages shrink {self.image_width}x"
+                             f"{self.image_height} below 2x2; use fewer stages or a larger image")
+        if self.shift_augment_px < 0:
+            raise ValueError(f"shift_augment_px must be >= 0, got {self.shift_augment_px}")
+        if not self.action_clip > 0:
+            raise ValueError(f"action_clip must be > 0, got {self.action_clip}")
+        if not 0.0 <= self.latent_dropout < 1.0:
+            raise ValueError(f"latent_dropout must be in [0, 1), got {self.latent_dropout}")
+        if self.latent_noise_std < 0:
+            raise ValueError(f"latent_noise_std must be >= 0, got {self.latent_noise_std}")
+
+    @classmethod
+    def tiny(cls, **overrides) -> "PolicyConfig":
+        """A few-thousand-parameter config for tests (still the real architecture)."""
+        base = dict(image_width=32, image_height=24, latent_dim=16, history_length=2,
+                    conv_channels=(4, 8), num_keypoints=4, hidden_dim=16, head_layers=2,
+                    shift_augment_px=1)
+        base.update(overrides)
+        return cls(**base)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["conv_channels"] = list(self.conv_channels)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "PolicyConfig":
+        known = {f.name for f in fields(cls)}
+        unknown = set(d) - known
+        if unknown:
+            raise ValueError(f"unknown PolicyConfig fields {sorted(unknown)}")
+        return cls(**d)
+
+    def save(self, directory: str | Path) -> None:
+        path = Path(directory) / CONFIG_NAME
+        path.write_text(json.dumps(self.to_dict(), indent=2) + "\n")
+
+    @classmethod
+    def load(cls, directory: str | Path) -> "PolicyConfig":
+        path = Path(directory) / CONFIG_NAME
+        if not path.exists():
+            raise FileNotFoundError(f"no {CONFIG_NAME} in {directory}")
+        return cls.from_dict(json.loads(path.read_text()))

@@ -1,0 +1,208 @@
+"""The language-conditioned policy π_θ(o_t, z): image + proprioception + conditioning latent -> action.
+
+Design (sized for 2 CPU cores, in the spirit of Language-Table's LAVA but much smaller):
+- image encoder trained from scratch: strided 3x3/5x5 convs with GroupNorm; after every stage the
+  latent modulates the features (FiLM), so *which* block matters is decided inside the encoder;
+- a spatial softmax turns the last feature maps into keypoint coordinates (pushing is about
+  where things are), plus a global average pool for appearance;
+- proprioception: effector xy and target xy (normalised with dataset stats), and the displacement
+  of the effector over the last `history_length` steps (cheap frame history: it carries velocity);
+- an MLP head regresses the action in dataset-normalised units; `predict` undoes the
+  normalisation and clips to the valid range.
+
+Batch layout (dict of tensors, B = batch):
+    rgb                (B, H, W, 3) uint8    camera, already at config.image_height x image_width
+    effector_xy        (B, 2) float32        measured effector position (m)
+    effector_target_xy (B, 2) float32        commanded target position (m)
+    effector_history   (B, history_length, 2) float32, effector_xy at t-1 .. t-k (clamped at 0)
+    latent             (B, latent_dim) float32  z: text embedding or z_ACT (gradients flow into it)
+    action             (B, action_dim) float32  expert action in metres (only for forward/loss)
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+from lcb_ros.policy.configuration_policy import PolicyConfig
+
+WEIGHTS_NAME = "model.safetensors"
+
+
+class SpatialSoftmax(nn.Module):
+    """(B, K, h, w) feature maps -> (B, 2K) expected (x, y) in [-1, 1] under a per-map softmax."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        b, k, h, w = x.shape
+        attn = x.flatten(2).softmax(-1).view(b, k, h, w)                 # (B, K, h, w)
+        xs = torch.linspace(-1.0, 1.0, w, device=x.device, dtype=x.dtype)
+        ys = torch.linspace(-1.0, 1.0, h, device=x.device, dtype=x.dtype)
+        ex = (attn.sum(2) * xs).sum(-1)                                    # (B, K)
+        ey = (attn.sum(3) * ys).sum(-1)                                    # (B, K)
+        return torch.cat([ex, ey], dim=1)                                  # (B, 2K)
+
+
+class FiLMEncoder(nn.Module):
+    """Strided conv stages, each followed by FiLM(z); returns keypoints and pooled features."""
+
+    def __init__(self, config: PolicyConfig):
+        super().__init__()
+        self.convs = nn.ModuleList()
+        self.norms = nn.ModuleList()
+        in_ch = 3
+        for i, ch in enumerate(config.conv_channels):
+            k = 5 if i == 0 else 3
+            self.convs.append(nn.Conv2d(in_ch, ch, k, stride=2, padding=k // 2))
+            self.norms.append(nn.GroupNorm(min(8, ch), ch))
+            in_ch = ch
+        self.channels = list(config.conv_channels)
+        # Zero-init so FiLM starts as identity (gamma = 1 + 0, beta = 0).
+        self.film = nn.Linear(config.latent_dim, 2 * sum(self.channels))
+        nn.init.zeros_(self.film.weight)
+        nn.init.zeros_(self.film.bias)
+        self.keypoint_conv = nn.Conv2d(in_ch, config.num_keypoints, 1)
+        self.spatial_softmax = SpatialSoftmax()
+        self.out_dim = 2 * config.num_keypoints + in_ch
+
+    def forward(self, image: torch.Tensor, latent: torch.Tensor) -> torch.Tensor:
+        film = self.film(latent).split([c for c in self.channels for _ in (0, 1)], dim=-1)
+        x = image                                                          # (B, 3, H, W)
+        for i, (conv, norm) in enumerate(zip(self.convs, self.norms)):
+            gamma, beta = film[2 * i], film[2 * i + 1]                     # (B, C_i) each
+            x = norm(conv(x))                                              # (B, C_i, H/2^i, W/2^i)
+            x = F.relu(x * (1 + gamma[:, :, None, None]) + beta[:, :, None, None])
+        keypoints = self.spatial_softmax(self.keypoint_conv(x))            # (B, 2K)
+        pooled = x.mean(dim=(2, 3))                                        # (B, C_last)
+        return torch.cat([keypoints, pooled], dim=1)                       # (B, out_dim)
+
+
+def random_shift(images: torch.Tensor, pad: int) -> torch.Tensor:
+    """Shift each image by up to `pad` pixels (replicate padding, then a random crop), per sample."""
+    b, c, h, w = images.shape
+    padded = F.pad(images, (pad, pad, pad, pad), mode="replicate")        # (B, C, H+2p, W+2p)
+    ox = torch.randint(0, 2 * pad + 1, (b,), device=images.device)
+    oy = torch.randint(0, 2 * pad + 1, (b,), device=images.device)
+    rows = (oy[:, None] + torch.arange(h, device=images.device)[None])    # (B, H)
+    cols = (ox[:, None] + torch.arange(w, device=images.device)[None])    # (B, W)
+    idx_b = torch.arange(b, device=images.device)[:, None, None]
+    out = padded.permute(0, 2, 3, 1)[idx_b, rows[:, :, None], cols[:, None, :]]  # (B, H, W, C)
+    return out.permute(0, 3, 1, 2)
+
+
+class PolicyModel(nn.Module):
+    """π_θ(o_t, z). `forward(batch) -> (loss, loss_dict)`; `predict(batch) -> (B, action_dim)` actions."""
+
+    def __init__(self, config: PolicyConfig):
+        super().__init__()
+        self.config = config
+        c = config
+        self.encoder = FiLMEncoder(c)
+        self.latent_proj = nn.Sequential(nn.Linear(c.latent_dim, c.hidden_dim), nn.ReLU())
+        in_dim = self.encoder.out_dim + c.state_dim + 2 * c.history_length + c.hidden_dim
+        layers: list[nn.Module] = []
+        for _ in range(c.head_layers - 1):
+            layers += [nn.Linear(in_dim, c.hidden_dim), nn.ReLU()]
+            in_dim = c.hidden_dim
+        layers.append(nn.Linear(in_dim, c.action_dim))
+        self.head = nn.Sequential(*layers)
+        # Dataset normalisation, saved with the weights; identity until set_normalization().
+        self.register_buffer("action_mean", torch.zeros(c.action_dim))
+        self.register_buffer("action_std", torch.ones(c.action_dim))
+        self.register_buffer("state_mean", torch.zeros(c.state_dim))
+        self.register_buffer("state_std", torch.ones(c.state_dim))
+        self.register_buffer("history_std", torch.ones(2))
+
+    # ----- normalisation -------------------------------------------------------------------
+    def set_normalization(self, stats: dict) -> None:
+        """stats: action_mean/action_std (action_dim,), state_mean/state_std (state_dim,), history_std (2,)."""
+        for name in ("action_mean", "action_std", "state_mean", "state_std", "history_std"):
+            value = torch.as_tensor(stats[name], dtype=torch.float32)
+            buf = getattr(self, name)
+            if value.shape != buf.shape:
+                raise ValueError(f"{name} has shape {tuple(value.shape)}, expected {tuple(buf.shape)}")
+            if name.endswith("std"):
+                value = value.clamp(min=1e-6)
+            buf.copy_(value)
+
+    def _features(self, batch: dict) -> torch.Tensor:
+        c = self.config
+        rgb = batch["rgb"]
+        if rgb.ndim != 4 or tuple(rgb.shape[1:]) != (c.image_height, c.image_width, 3):
+            raise ValueError(f"rgb batch has shape {tuple(rgb.shape)}, expected "
+                             f"(B, {c.image_height}, {c.image_width}, 3)")
+        latent = batch["latent"].float()
+        if latent.ndim != 2 or latent.shape[1] != c.latent_dim:
+            raise ValueError(f"latent batch has shape {tuple(latent.shape)}, expected (B, {c.latent_dim})")
+        image = rgb.permute(0, 3, 1, 2).float().div(255.0).sub(0.5)      # (B, 3, H, W)
+        if self.training and c.shift_augment_px > 0:
+            image = random_shift(image, c.shift_augment_px)
+        if self.training and c.latent_noise_std > 0:
+            latent = latent + c.latent_noise_std * torch.randn_like(latent)
+        if self.training and c.latent_dropout > 0:
+            latent = F.dropout(latent, c.latent_dropout)
+        parts = [self.encoder(image, latent)]                              # (B, enc_out)
+        if c.state_dim:
+            state = torch.cat([batch["effector_xy"], batch["effector_target_xy"]], -1).float()  # (B, 4)
+            parts.append((state - self.state_mean) / self.state_std)
+        if c.history_length:
+            hist = batch["effector_history"].float()                      # (B, k, 2)
+            disp = (batch["effector_xy"].float()[:, None, :] - hist) / self.history_std  # (B, k, 2)
+            parts.append(disp.flatten(1))                                  # (B, 2k)
+        parts.append(self.latent_proj(latent))                             # (B, hidden)
+        return torch.cat(parts, dim=1)
+
+    def forward(self, batch: dict) -> tuple[torch.Tensor, dict]:
+        """Behaviour-cloning loss: MSE between predicted and expert action, in normalised units.
+
+        Differentiable w.r.t. batch["latent"]: the LCB trainer calls this on a frozen policy
+        (policy.eval(); requires_grad_(False)) with latent = z_ACT to get λ1·L_policy.
+        """
+        pred = self.head(self._features(batch))                            # (B, action_dim) normalised
+        target = (batch["action"].float() - self.action_mean) / self.action_std  # (B, action_dim)
+        mse = F.mse_loss(pred, target)
+        with torch.no_grad():
+            l1_m = (pred * self.action_std - target * self.action_std).abs().mean()
+        return mse, {"mse": mse.detach().item(), "l1_m": l1_m.item()}
+
+    def predict(self, batch: dict) -> torch.Tensor:
+        """(B, action_dim) actions in metres: un-normalised, clipped to ±config.action_clip."""
+        pred = self.head(self._features(batch))                            # (B, action_dim)
+        action = pred * self.action_std + self.action_mean
+        return action.clamp(-self.config.action_clip, self.config.action_clip)
+
+    @torch.inference_mode()
+    def select_action(self, batch: dict) -> torch.Tensor:
+        """predict() in eval mode without gradients (what the runner calls)."""
+        was_training = self.training
+        self.eval()
+        try:
+            return self.predict(batch)
+        finally:
+            self.train(was_training)
+
+    # ----- checkpoints ---------------------------------------------------------------------
+    def save_pretrained(self, directory: str | Path) -> None:
+        from safetensors.torch import save_file
+
+        directory = Path(directory)
+        directory.mkdir(parents=True, exist_ok=True)
+        self.config.save(directory)
+        state = {k: v.detach().cpu().contiguous() for k, v in self.state_dict().items()}
+        save_file(state, str(directory / WEIGHTS_NAME), metadata={"format": "pt"})
+
+    @classmethod
+    def from_pretrained(cls, directory: str | Path, device: str = "cpu") -> "PolicyModel":
+        from safetensors.torch import load_file
+
+        directory = Path(directory)
+        weights = directory / WEIGHTS_NAME
+        if not weights.exists():
+            raise FileNotFoundError(f"no {WEIGHTS_NAME} in {directory}")
+        model = cls(PolicyConfig.load(directory))
+        model.load_state_dict(load_file(str(weights)), strict=True)
+        return model.to(device).eval()
+
+    def num_parameters(self) -> int:
+        return sum(p.numel() for p in self.parameters())

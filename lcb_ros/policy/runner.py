@@ -1,0 +1,145 @@
+"""PolicyRunner: one observation + the newest latent -> one safe action, at control rate.
+
+The runner is what the policy node (and in-process evaluation) calls every control step. It owns
+the pieces of state a single forward pass cannot: the effector history and the decision to *hold*
+(zero motion) when the latent is missing, stale, or not finite. Holding instead of acting on an old
+goal is the safety rule of the two-rate design: the planner may be slow, the policy never guesses.
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from lcb_ros.image_ops import resize_rgb
+from lcb_ros.policy.configuration_policy import PolicyConfig
+from lcb_ros.policy.modeling_policy import PolicyModel
+
+
+@dataclass
+class PolicyRunnerConfig:
+    """Run-time behaviour of PolicyRunner (not saved with the weights)."""
+
+    # Latents older than this (seconds, as measured by the caller's clock) are stale -> hold.
+    latent_timeout: float = 10.0
+    # torch device for inference.
+    device: str = "cpu"
+    # torch intra-op threads for inference; 0 = leave torch's setting alone. One thread is
+    # fastest at batch 1 for this small network and leaves the other core to the simulator.
+    # Note torch.set_num_threads is process-wide: pass 0 when the runner shares a training process.
+    num_threads: int = 1
+
+    def __post_init__(self):
+        if not (self.latent_timeout > 0 and math.isfinite(self.latent_timeout)):
+            raise ValueError(f"latent_timeout must be a positive finite number of seconds, "
+                             f"got {self.latent_timeout!r}")
+        if self.num_threads < 0:
+            raise ValueError(f"num_threads must be >= 0, got {self.num_threads}")
+
+
+@dataclass
+class ActResult:
+    """What act() decided: action (action_dim,) float32, held (zero action?), reason."""
+
+    action: np.ndarray
+    held: bool
+    reason: str  # "ok" | "no_latent" | "stale_latent" | "non_finite_latent"
+
+
+def _get(obs, key):
+    if isinstance(obs, dict):
+        if key not in obs:
+            raise ValueError(f"observation is missing {key!r}; has {sorted(obs)}")
+        return obs[key]
+    if not hasattr(obs, key):
+        raise ValueError(f"observation {type(obs).__name__} has no field {key!r}")
+    return getattr(obs, key)
+
+
+class PolicyRunner:
+    """Stateful wrapper: `reset()` at episode start, then `act(obs, latent, latent_age)` per step."""
+
+    def __init__(self, model: PolicyModel, config: PolicyRunnerConfig | None = None):
+        self.config = config or PolicyRunnerConfig()
+        if self.config.num_threads:
+            torch.set_num_threads(self.config.num_threads)
+        self.model = model.to(self.config.device).eval()
+        self.policy_config: PolicyConfig = model.config
+        self._history: deque = deque(maxlen=max(1, self.policy_config.history_length))
+
+    @classmethod
+    def from_pretrained(cls, directory: str | Path, **runner_kwargs) -> "PolicyRunner":
+        config = PolicyRunnerConfig(**runner_kwargs)
+        return cls(PolicyModel.from_pretrained(directory, device=config.device), config)
+
+    @property
+    def latent_dim(self) -> int:
+        return self.policy_config.latent_dim
+
+    @property
+    def action_dim(self) -> int:
+        return self.policy_config.action_dim
+
+    def reset(self) -> None:
+        """Forget the effector history (call at every episode start)."""
+        self._history.clear()
+
+    def _hold(self, reason: str) -> ActResult:
+        return ActResult(np.zeros(self.action_dim, np.float32), True, reason)
+
+    def _prepare(self, obs) -> dict:
+        c = self.policy_config
+        rgb = np.asarray(_get(obs, "rgb"))
+        if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
+            raise ValueError(f"obs rgb must be (H, W, 3) uint8, got shape {rgb.shape} dtype {rgb.dtype}")
+        rgb = resize_rgb(rgb, c.image_width, c.image_height)
+        ee = np.asarray(_get(obs, "effector_xy"), np.float32)
+        target = np.asarray(_get(obs, "effector_target_xy"), np.float32)
+        for name, v in (("effector_xy", ee), ("effector_target_xy", target)):
+            if v.shape != (2,) or not np.all(np.isfinite(v)):
+                raise ValueError(f"obs {name} must be 2 finite numbers, got {v!r}")
+        # History = effector_xy at t-1..t-k; before k steps have passed the first position repeats
+        # (the dataset pads the same way).
+        past = list(self._history)[::-1]                                   # newest first
+        if not past:
+            past = [ee]
+        hist = [past[min(i, len(past) - 1)] for i in range(c.history_length)]
+        self._history.append(ee.copy())
+        dev = self.config.device
+        batch = {
+            "rgb": torch.from_numpy(np.array(rgb, copy=True))[None].to(dev),       # (1, H, W, 3)
+            "effector_xy": torch.from_numpy(ee)[None].to(dev),                      # (1, 2)
+            "effector_target_xy": torch.from_numpy(target)[None].to(dev),           # (1, 2)
+        }
+        if c.history_length:
+            batch["effector_history"] = torch.from_numpy(np.stack(hist))[None].to(dev)  # (1, k, 2)
+        return batch
+
+    def act(self, obs, latent, latent_age: float | None = None) -> ActResult:
+        """One control step. obs: dict (or Observation) with rgb, effector_xy, effector_target_xy.
+
+        latent: (latent_dim,) array or None; latent_age: seconds since the latent was produced
+        (None = fresh). Missing/stale/non-finite latent -> held zero action. The history is
+        updated either way, so it reflects the real motion when acting resumes.
+        """
+        batch = self._prepare(obs)
+        if latent is None:
+            return self._hold("no_latent")
+        z = np.asarray(latent, np.float32).reshape(-1)
+        if z.shape != (self.latent_dim,):
+            raise ValueError(f"latent must have {self.latent_dim} values, got shape "
+                             f"{np.asarray(latent).shape}")
+        if latent_age is not None:
+            if not math.isfinite(latent_age) or latent_age < 0:
+                raise ValueError(f"latent_age must be a finite number of seconds >= 0, got {latent_age!r}")
+            if latent_age > self.config.latent_timeout:
+                return self._hold("stale_latent")
+        if not np.all(np.isfinite(z)):
+            return self._hold("non_finite_latent")
+        batch["latent"] = torch.from_numpy(z)[None].to(self.config.device)       # (1, latent_dim)
+        action = self.model.select_action(batch)[0].cpu().numpy().astype(np.float32)
+        return ActResult(action, False, "ok")
