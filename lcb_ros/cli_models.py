@@ -1,0 +1,118 @@
+"""`lcb train ...`: the policy (here) and the planner commands (lcb_ros/training/train_lcb.py).
+
+    lcb train policy --data /work/data/lt5 --out runs/policy --steps 20000 --eval-episodes 20
+    lcb train eval-policy --checkpoint lcb_ros/checkpoints/default/policy --episodes 50
+
+Import-light: torch, pybullet and transformers are imported inside the handlers.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+
+
+def _overrides(pairs: list[str]) -> dict:
+    """KEY=VALUE PolicyConfig overrides; VALUE is JSON, or a comma list of ints for conv_channels."""
+    out = {}
+    for pair in pairs or []:
+        if "=" not in pair:
+            raise ValueError(f"--set expects KEY=VALUE, got {pair!r}")
+        key, value = pair.split("=", 1)
+        try:
+            out[key] = json.loads(value)
+        except json.JSONDecodeError:
+            if "," in value:
+                out[key] = [int(v) for v in value.split(",")]
+            else:
+                raise ValueError(f"--set {key}: {value!r} is not JSON") from None
+        if isinstance(out[key], int) and key == "conv_channels":
+            out[key] = [out[key]]
+    return out
+
+
+def _families(text: str | None) -> tuple:
+    return tuple(f for f in (text or "").split(",") if f)
+
+
+def cmd_train_policy(args) -> int:
+    from lcb_ros.training.train_policy import TrainPolicyConfig, train_policy
+
+    cfg = TrainPolicyConfig(
+        data=tuple(args.data), out=args.out, steps=args.steps, batch_size=args.batch_size, lr=args.lr,
+        weight_decay=args.weight_decay, warmup_steps=args.warmup_steps, seed=args.seed, threads=args.threads,
+        log_every=args.log_every, save_every=args.save_every, eval_every=args.eval_every,
+        eval_episodes=args.eval_episodes, eval_families=_families(args.eval_families),
+        eval_seed=args.eval_seed, max_minutes=args.max_minutes, resume=args.resume,
+        policy=_overrides(args.set))
+    train_policy(cfg)
+    return 0
+
+
+def cmd_eval_policy(args) -> int:
+    import torch
+
+    from lcb_ros.policy import DEFAULT_CHECKPOINT, PolicyRunner
+    from lcb_ros.text_encoder import TextEncoder
+    from lcb_ros.training.policy_eval import PolicyEvalConfig, evaluate_policy
+
+    torch.set_num_threads(args.threads)
+    runner = PolicyRunner.from_pretrained(args.checkpoint or DEFAULT_CHECKPOINT, num_threads=0)
+    res = evaluate_policy(runner, TextEncoder.load(), PolicyEvalConfig(
+        families=_families(args.families), episodes=args.episodes, seed=args.seed,
+        num_blocks=args.num_blocks, max_steps=args.max_steps, verbose=args.verbose))
+    print(f"mean success {res['mean_success']:.3f} over {len(res['per_family'])} families x "
+          f"{res['episodes_per_family']} episodes ({res['seconds']} s)")
+    for fam, rate in res["per_family"].items():
+        print(f"  {fam:28s} {rate:.2f}")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(res, f, indent=2)
+    return 0
+
+
+def register(top, groups) -> None:
+    train = groups["train"]
+    p = train.add_parser("policy", help="behaviour-clone the language-conditioned policy on demonstrations",
+                         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--data", nargs="+", required=True, help="dataset directory (lcb data generate --out)")
+    p.add_argument("--out", required=True, help="output checkpoint directory")
+    p.add_argument("--steps", type=int, default=20_000)
+    p.add_argument("--batch-size", type=int, default=64)
+    p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument("--weight-decay", type=float, default=1e-4)
+    p.add_argument("--warmup-steps", type=int, default=500)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=2, help="torch threads")
+    p.add_argument("--log-every", type=int, default=200)
+    p.add_argument("--save-every", type=int, default=2000)
+    p.add_argument("--eval-every", type=int, default=0, help="steps between evaluations (0 = at the end)")
+    p.add_argument("--eval-episodes", type=int, default=0, help="episodes per family (0 = no evaluation)")
+    p.add_argument("--eval-families", default="", help="comma list (default: the five LT families)")
+    p.add_argument("--eval-seed", type=int, default=1_000_000)
+    p.add_argument("--max-minutes", type=float, default=0.0, help="wall-time limit (0 = none)")
+    p.add_argument("--resume", action="store_true", help="continue from OUT/train_state")
+    p.add_argument("--set", nargs="*", metavar="KEY=VALUE", help="PolicyConfig overrides, e.g. hidden_dim=128")
+    p.set_defaults(func=cmd_train_policy)
+
+    e = train.add_parser("eval-policy", help="oracle-language success of a policy checkpoint in the simulator",
+                         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    e.add_argument("--checkpoint", default=None, help="policy directory (default: the shipped one)")
+    e.add_argument("--episodes", type=int, default=50, help="per family")
+    e.add_argument("--families", default="", help="comma list (default: the five LT families)")
+    e.add_argument("--seed", type=int, default=1_000_000)
+    e.add_argument("--num-blocks", type=int, default=8)
+    e.add_argument("--max-steps", type=int, default=200)
+    e.add_argument("--threads", type=int, default=1)
+    e.add_argument("--verbose", action="store_true")
+    e.add_argument("--json", default=None, help="write the full result here")
+    e.set_defaults(func=cmd_eval_policy)
+
+    # The planner engineer's commands (`lcb train lcb`, `lcb train language-planner`).
+    try:
+        planner_cli = importlib.import_module("lcb_ros.training.train_lcb")
+    except ModuleNotFoundError as exc:
+        if exc.name != "lcb_ros.training.train_lcb":
+            raise
+        return
+    planner_cli.register_commands(train)

@@ -1,0 +1,145 @@
+"""StepDataset: random access to single steps of demonstration episodes, as policy batches.
+
+Wraps `sim_bridge.dataset.EpisodeDataset` (one directory per episode, memory-mapped arrays). Each
+item is one time step t of one episode in the layout `PolicyModel` expects (see
+lcb_ros/policy/modeling_policy.py), plus the text of the current low-level instruction, so both
+the policy trainer (latent = its text embedding) and the LCB trainer (latent = z_ACT from the
+planner, CLIP target = the same embedding) can use it.
+
+    steps = StepDataset(EpisodeDataset(dir), history_length=4, encoder=TextEncoder.load())
+    item = steps[i]   # rgb (H,W,3) uint8, effector_xy (2,), effector_target_xy (2,),
+                      # effector_history (k,2), action (2,), latent (384,) if an encoder was given,
+                      # instruction str, episode int, t int
+    loader = torch.utils.data.DataLoader(steps, batch_size=64, shuffle=True)  # default collate works
+
+`preload=True` copies every frame into one uint8 tensor (≈43 kB per 160x90 step) so that
+`get_batch(indices)` is a single gather: the fast path for CPU training.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+
+@dataclass
+class StepDatasetConfig:
+    """Which steps are used and what each item carries."""
+
+    # Past effector positions per item (t-1 .. t-k, the first position repeated before t = k).
+    history_length: int = 4
+    # Keep only episodes whose expert succeeded (failed demonstrations teach failure).
+    only_successful: bool = True
+    # Restrict to these families (None = all in the directory).
+    families: tuple[str, ...] | None = None
+    # Copy all frames into RAM (fast batches); False reads the memory maps per item.
+    preload: bool = False
+
+    def __post_init__(self):
+        if self.history_length < 0:
+            raise ValueError(f"history_length must be >= 0, got {self.history_length}")
+        if self.families is not None:
+            self.families = tuple(self.families)
+            if not self.families:
+                raise ValueError(f"families must be None or non-empty, got {self.families!r}")
+
+
+class StepDataset(torch.utils.data.Dataset):
+    """Steps of an EpisodeDataset as dicts of tensors (see module doc)."""
+
+    def __init__(self, episodes, config: StepDatasetConfig | None = None, encoder=None, **overrides):
+        self.config = config or StepDatasetConfig(**overrides)
+        if config is not None and overrides:
+            raise ValueError(f"pass either config or keyword overrides, not both: {sorted(overrides)}")
+        self.episodes = episodes
+        keep = []
+        for i in range(len(episodes)):
+            ep = episodes[i]
+            if self.config.only_successful and not ep.success:
+                continue
+            if self.config.families is not None and ep.family not in self.config.families:
+                continue
+            keep.append(i)
+        if not keep:
+            raise ValueError(f"no episodes left in {getattr(episodes, 'root', episodes)!r} after filtering "
+                             f"(only_successful={self.config.only_successful}, "
+                             f"families={self.config.families})")
+        self.episode_ids = keep
+        self._eps = [episodes[i] for i in keep]
+        # Flat step index: (local episode, t).
+        self.index = np.concatenate([np.stack([np.full(len(ep.actions), j), np.arange(len(ep.actions))], 1)
+                                     for j, ep in enumerate(self._eps)]).astype(np.int64)  # (N, 2)
+        self._start = np.cumsum([0] + [len(ep.actions) for ep in self._eps])[:-1]
+        self.effector_xy = torch.from_numpy(np.concatenate([np.asarray(ep.effector_xy, np.float32) for ep in self._eps]))
+        self.effector_target_xy = torch.from_numpy(
+            np.concatenate([np.asarray(ep.effector_target_xy, np.float32) for ep in self._eps]))
+        self.actions = torch.from_numpy(np.concatenate([np.asarray(ep.actions, np.float32) for ep in self._eps]))
+        self.instructions = [s for ep in self._eps for s in ep.low_level_instructions]  # (N,) str
+        self.unique_instructions = sorted(set(self.instructions))
+        lookup = {s: i for i, s in enumerate(self.unique_instructions)}
+        self.instruction_ids = torch.tensor([lookup[s] for s in self.instructions])  # (N,)
+        self.instruction_embeddings = None
+        if encoder is not None:
+            self.instruction_embeddings = torch.from_numpy(encoder.encode(self.unique_instructions))  # (U, D)
+        # History: global row of t-1-i clamped to the episode start, per step.
+        k = self.config.history_length
+        t = torch.from_numpy(self.index[:, 1])
+        start = torch.from_numpy(self._start[self.index[:, 0]])
+        offsets = torch.arange(1, k + 1)
+        self._history_rows = (start[:, None] + (t[:, None] - offsets[None]).clamp(min=0))  # (N, k)
+        self.frames = None
+        if self.config.preload:
+            self.frames = torch.from_numpy(np.concatenate([np.asarray(ep.rgb) for ep in self._eps]))  # (N, H, W, 3)
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    @property
+    def image_size(self) -> tuple[int, int]:
+        """(width, height) of the stored frames."""
+        h, w = self._eps[0].rgb.shape[1:3]
+        return int(w), int(h)
+
+    def _rgb(self, rows: np.ndarray) -> torch.Tensor:
+        if self.frames is not None:
+            return self.frames[torch.as_tensor(rows)]
+        return torch.from_numpy(np.stack([np.asarray(self._eps[self.index[r, 0]].rgb[self.index[r, 1]])
+                                          for r in rows]))
+
+    def get_batch(self, rows) -> dict:
+        """Batch of the given flat step indices, one gather per field (fast with preload=True)."""
+        rows = np.asarray(rows, np.int64)
+        if rows.ndim != 1 or len(rows) == 0 or rows.min() < 0 or rows.max() >= len(self):
+            raise ValueError(f"row indices must be a non-empty 1-D array within [0, {len(self)}), got {rows!r}")
+        r = torch.from_numpy(rows)
+        batch = {
+            "rgb": self._rgb(rows),                                              # (B, H, W, 3) uint8
+            "effector_xy": self.effector_xy[r],                                  # (B, 2)
+            "effector_target_xy": self.effector_target_xy[r],                    # (B, 2)
+            "effector_history": self.effector_xy[self._history_rows[r]],         # (B, k, 2)
+            "action": self.actions[r],                                           # (B, action_dim)
+            "instruction_id": self.instruction_ids[r],                           # (B,)
+            "episode": torch.from_numpy(self.index[rows, 0]),
+            "t": torch.from_numpy(self.index[rows, 1]),
+        }
+        if self.instruction_embeddings is not None:
+            batch["latent"] = self.instruction_embeddings[self.instruction_ids[r]]  # (B, D)
+        return batch
+
+    def __getitem__(self, i: int) -> dict:
+        if not 0 <= int(i) < len(self):
+            raise IndexError(f"step {i} out of range [0, {len(self)})")
+        item = {k: v[0] for k, v in self.get_batch([int(i)]).items()}
+        item["instruction"] = self.instructions[int(i)]
+        return item
+
+    def compute_stats(self) -> dict:
+        """Normalisation stats for PolicyModel.set_normalization (from all kept steps)."""
+        state = torch.cat([self.effector_xy, self.effector_target_xy], 1)        # (N, 4)
+        k = max(1, self.config.history_length)
+        disp = self.effector_xy[:, None, :] - self.effector_xy[self._history_rows[:, :k]] \
+            if self.config.history_length else self.actions[:, None, :2]        # (N, k, 2)
+        return {"action_mean": self.actions.mean(0), "action_std": self.actions.std(0),
+                "state_mean": state.mean(0), "state_std": state.std(0),
+                "history_std": disp.reshape(-1, 2).std(0)}

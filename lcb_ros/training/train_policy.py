@@ -1,0 +1,199 @@
+"""`lcb train policy`: behaviour cloning of π_θ(o_t, z = TextEncoder(instruction)) on demonstrations.
+
+Recipe (why): frames are preloaded into RAM and batches gathered in one indexing op (Python
+per-item loading would cost more than the tiny network); AdamW with warm-up + cosine decay; MSE
+in dataset-normalised action units; random-shift augmentation inside the model. The output
+directory is a loadable policy checkpoint at every save (config.json + model.safetensors, with the
+normalisation stats), and `train_state/` holds the optimiser (safetensors + JSON) for --resume.
+An optional in-process evaluation (oracle instructions, see policy_eval.py) reports per-family
+success and keeps the best checkpoint in `best/`.
+"""
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+
+@dataclass
+class TrainPolicyConfig:
+    """One behaviour-cloning run."""
+
+    data: tuple[str, ...] = ()  # dataset directories (lcb data generate --out ...)
+    out: str = ""  # output checkpoint directory
+    steps: int = 20_000  # optimiser steps
+    batch_size: int = 64  # samples per step
+    lr: float = 1e-3  # peak learning rate
+    weight_decay: float = 1e-4  # AdamW weight decay
+    warmup_steps: int = 500  # linear warm-up before cosine decay to 5 % of lr
+    grad_clip: float = 1.0  # max gradient norm
+    seed: int = 0  # torch / numpy seed
+    threads: int = 2  # torch intra-op threads
+    log_every: int = 200  # steps between log lines (train_log.jsonl)
+    save_every: int = 2_000  # steps between checkpoints
+    eval_every: int = 0  # steps between evaluations (0 = only at the end)
+    eval_episodes: int = 0  # episodes per family per evaluation (0 = no evaluation)
+    eval_families: tuple[str, ...] = ()  # default: the paper's five
+    eval_seed: int = 1_000_000  # first evaluation seed (held out from the data seeds)
+    max_minutes: float = 0.0  # stop after this wall time (0 = no limit); the schedule keeps `steps`
+    resume: bool = False  # continue from out/train_state
+    policy: dict = field(default_factory=dict)  # PolicyConfig overrides (image size comes from data)
+
+    def __post_init__(self):
+        self.data = tuple(self.data)
+        if not self.data:
+            raise ValueError("data must name at least one dataset directory, got none")
+        for d in self.data:
+            if not Path(d).is_dir():
+                raise ValueError(f"dataset directory {d!r} does not exist")
+        if not self.out:
+            raise ValueError(f"out must be a directory path, got {self.out!r}")
+        for name in ("steps", "batch_size", "threads", "log_every", "save_every"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)!r}")
+        for name in ("warmup_steps", "eval_every", "eval_episodes"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
+        if not self.lr > 0:
+            raise ValueError(f"lr must be > 0, got {self.lr!r}")
+        if self.max_minutes < 0:
+            raise ValueError(f"max_minutes must be >= 0, got {self.max_minutes!r}")
+
+
+def lr_at(step: int, cfg: TrainPolicyConfig) -> float:
+    if step < cfg.warmup_steps:
+        return cfg.lr * (step + 1) / cfg.warmup_steps
+    progress = (step - cfg.warmup_steps) / max(1, cfg.steps - cfg.warmup_steps)
+    return cfg.lr * (0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * min(1.0, progress))))
+
+
+def save_train_state(directory: Path, optimizer, step: int, rng_state: dict) -> None:
+    """Optimiser state without pickle: tensors to safetensors, the rest to JSON."""
+    from safetensors.torch import save_file
+
+    directory.mkdir(parents=True, exist_ok=True)
+    sd = optimizer.state_dict()
+    tensors, scalars = {}, {}
+    for pid, st in sd["state"].items():
+        for k, v in st.items():
+            if hasattr(v, "shape"):
+                tensors[f"{pid}.{k}"] = v.detach().cpu().contiguous()
+            else:
+                scalars[f"{pid}.{k}"] = v
+    save_file(tensors, str(directory / "optimizer.safetensors"))
+    (directory / "state.json").write_text(json.dumps(
+        {"step": step, "param_groups": sd["param_groups"], "scalars": scalars, "rng": rng_state}))
+
+
+def load_train_state(directory: Path, optimizer) -> tuple[int, dict]:
+    from safetensors.torch import load_file
+
+    meta = json.loads((directory / "state.json").read_text())
+    tensors = load_file(str(directory / "optimizer.safetensors"))
+    state: dict = {}
+    for key, v in list(tensors.items()) + list(meta["scalars"].items()):
+        pid, name = key.split(".", 1)
+        state.setdefault(int(pid), {})[name] = v
+    optimizer.load_state_dict({"state": state, "param_groups": meta["param_groups"]})
+    return int(meta["step"]), meta["rng"]
+
+
+def train_policy(cfg: TrainPolicyConfig) -> dict:
+    import torch
+    from tqdm import tqdm
+
+    from lcb_ros.policy import PolicyConfig, PolicyModel, PolicyRunner, PolicyRunnerConfig
+    from lcb_ros.text_encoder import TextEncoder
+    from lcb_ros.training.policy_eval import PolicyEvalConfig, evaluate_policy
+    from lcb_ros.training.step_dataset import StepDataset, StepDatasetConfig
+    from sim_bridge.dataset import EpisodeDataset
+
+    torch.set_num_threads(cfg.threads)
+    torch.manual_seed(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    encoder = TextEncoder.load()
+
+    overrides = dict(cfg.policy)
+    history = overrides.get("history_length", PolicyConfig.history_length)
+    parts = [StepDataset(EpisodeDataset(d), StepDatasetConfig(history_length=history, preload=True),
+                         encoder=encoder) for d in cfg.data]
+    steps_ds = parts[0] if len(parts) == 1 else None
+    if steps_ds is None:
+        raise ValueError(f"train on one dataset directory at a time for now, got {len(parts)}: {cfg.data}")
+    width, height = steps_ds.image_size
+    policy_cfg = PolicyConfig(image_width=width, image_height=height, latent_dim=encoder.dim,
+                              notes={"data": list(cfg.data), "seed": cfg.seed, "steps": cfg.steps},
+                              **overrides)
+    model = PolicyModel(policy_cfg)
+    stats = steps_ds.compute_stats()
+    model.set_normalization(stats)
+    optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    start = 0
+    if cfg.resume and (out / "train_state" / "state.json").exists():
+        model = PolicyModel.from_pretrained(out)
+        optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+        start, rng_state = load_train_state(out / "train_state", optimizer)
+        rng = np.random.default_rng(rng_state["seed"] + start)
+        torch.manual_seed(rng_state["seed"] + start)
+    (out / "train_config.json").write_text(json.dumps(asdict(cfg), indent=2) + "\n")
+    print(f"policy: {model.num_parameters():,} parameters; {len(steps_ds):,} steps from "
+          f"{len(steps_ds.episode_ids)} episodes, {len(steps_ds.unique_instructions)} instructions, "
+          f"image {width}x{height}", flush=True)
+
+    def evaluate(tag: str) -> dict:
+        runner = PolicyRunner(model, PolicyRunnerConfig(num_threads=0))
+        res = evaluate_policy(runner, encoder, PolicyEvalConfig(
+            families=cfg.eval_families, episodes=cfg.eval_episodes, seed=cfg.eval_seed))
+        model.train()
+        print(f"eval {tag}: mean {res['mean_success']:.3f} " +
+              " ".join(f"{k}={v:.2f}" for k, v in res["per_family"].items()) + f" ({res['seconds']}s)", flush=True)
+        return res
+
+    log = open(out / "train_log.jsonl", "a")
+    t0 = time.perf_counter()
+    best = -1.0
+    evals = []
+    model.train()
+    bar = tqdm(range(start, cfg.steps), initial=start, total=cfg.steps, desc="policy", mininterval=5)
+    step = start
+    for step in bar:
+        for g in optimizer.param_groups:
+            g["lr"] = lr_at(step, cfg)
+        batch = steps_ds.get_batch(rng.integers(0, len(steps_ds), cfg.batch_size))
+        loss, logs = model(batch)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
+        optimizer.step()
+        done = step + 1 == cfg.steps or (cfg.max_minutes and time.perf_counter() - t0 > 60 * cfg.max_minutes)
+        if (step + 1) % cfg.log_every == 0 or done:
+            rec = {"step": step + 1, "lr": lr_at(step, cfg), "seconds": round(time.perf_counter() - t0, 1), **logs}
+            log.write(json.dumps(rec) + "\n")
+            log.flush()
+            bar.set_postfix(mse=f"{logs['mse']:.4f}", l1_mm=f"{1000 * logs['l1_m']:.2f}")
+        if (step + 1) % cfg.save_every == 0 or done:
+            model.save_pretrained(out)
+            save_train_state(out / "train_state", optimizer, step + 1, {"seed": cfg.seed})
+        if cfg.eval_episodes and ((cfg.eval_every and (step + 1) % cfg.eval_every == 0) or done):
+            res = evaluate(f"step {step + 1}")
+            res["step"] = step + 1
+            evals.append({k: v for k, v in res.items() if k != "episodes"})
+            (out / "eval.json").write_text(json.dumps(evals, indent=2) + "\n")
+            if res["mean_success"] > best:
+                best = res["mean_success"]
+                model.save_pretrained(out / "best")
+                (out / "best" / "eval.json").write_text(json.dumps(res, indent=2) + "\n")
+        if done:
+            break
+    log.close()
+    minutes = (time.perf_counter() - t0) / 60
+    summary = {"steps": step + 1, "minutes": round(minutes, 2), "final_mse": logs["mse"], "evals": evals}
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    print(f"done: {step + 1} steps in {minutes:.1f} min -> {out}", flush=True)
+    return summary
