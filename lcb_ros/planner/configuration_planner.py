@@ -1,0 +1,103 @@
+"""PlannerConfig: everything that defines an LCB planner f_φ (saved as config.json)."""
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+
+# Style of the answer is chosen by the system prompt, so the same model serves both inference
+# modes: "short" answers confirm in a few tokens ("Sure, <ACT>."), "full" ones say the step first.
+SHORT_SYSTEM_PROMPT = ("You are a helpful assistant that also controls a robot pushing blocks on a "
+                       "table. Confirm robot commands briefly.")
+FULL_SYSTEM_PROMPT = ("You are a helpful assistant that also controls a robot pushing blocks on a "
+                      "table. Say what the robot will do before acting.")
+MODES = ("short", "full")
+
+
+@dataclass
+class PlannerConfig:
+    llm: str = "smollm2-135m-instruct"
+    """Base LLM: the packaged SmolLM2 GGUF (converted once to a cache) or a local HF directory."""
+    latent_dim: int = 384
+    """Size of z_ACT: the policy's conditioning space (the text encoder's 384-d)."""
+    image_width: int = 160
+    """Planner image input width in pixels; camera frames are area-resized to this."""
+    image_height: int = 90
+    """Planner image input height in pixels."""
+    vision_channels: tuple = (16, 32, 64)
+    """Channels of the stride-2 conv stages of the from-scratch vision encoder."""
+    image_grid: tuple = (2, 4)
+    """(rows, cols) of pooled image features; rows*cols image embeddings are spliced in."""
+    lora_r: int = 8
+    """LoRA rank."""
+    lora_alpha: int = 16
+    """LoRA scaling numerator (scale = alpha / r)."""
+    lora_dropout: float = 0.0
+    """LoRA dropout during training."""
+    lora_targets: tuple = ("q_proj", "v_proj")
+    """Names of the linear modules LoRA adapts."""
+    short_system_prompt: str = SHORT_SYSTEM_PROMPT
+    """System prompt of mode 'short' (cached prefix)."""
+    full_system_prompt: str = FULL_SYSTEM_PROMPT
+    """System prompt of mode 'full' (cached prefix)."""
+    short_draft: str = "Sure, <ACT>."
+    """Reply that mode 'short' verifies in the same forward as the prompt (speculative draft)."""
+    max_prompt_tokens: int = 384
+    """Longest accepted prompt (system + conversation + image tokens); longer raises."""
+    max_new_tokens: int = 64
+    """Decoding budget of a reply."""
+    inference_dtype: str = "float32"
+    """dtype of the merged LLM at inference: float32 or bfloat16."""
+
+    def __post_init__(self):
+        self.vision_channels = tuple(int(c) for c in self.vision_channels)
+        self.image_grid = tuple(int(g) for g in self.image_grid)
+        self.lora_targets = tuple(self.lora_targets)
+        if not isinstance(self.llm, str) or not self.llm:
+            raise ValueError(f"llm must be a non-empty name or path, got {self.llm!r}")
+        for name in ("latent_dim", "image_width", "image_height", "lora_r", "lora_alpha",
+                     "max_prompt_tokens", "max_new_tokens"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or value <= 0:
+                raise ValueError(f"{name} must be a positive int, got {value!r}")
+        if self.image_width < 16 or self.image_height < 16:
+            raise ValueError(f"image size must be at least 16x16, got {self.image_width}x{self.image_height}")
+        if not self.vision_channels or min(self.vision_channels) <= 0:
+            raise ValueError(f"vision_channels must be positive ints, got {self.vision_channels!r}")
+        if len(self.image_grid) != 2 or min(self.image_grid) <= 0:
+            raise ValueError(f"image_grid must be (rows, cols) > 0, got {self.image_grid!r}")
+        if not 0.0 <= self.lora_dropout < 1.0:
+            raise ValueError(f"lora_dropout must be in [0, 1), got {self.lora_dropout!r}")
+        if not self.lora_targets:
+            raise ValueError(f"lora_targets must name at least one module, got {self.lora_targets!r}")
+        if "<ACT>" not in self.short_draft:
+            raise ValueError(f"short_draft must contain <ACT>, got {self.short_draft!r}")
+        if self.inference_dtype not in ("float32", "bfloat16"):
+            raise ValueError(f"inference_dtype must be float32 or bfloat16, got {self.inference_dtype!r}")
+
+    @property
+    def num_image_tokens(self) -> int:
+        return self.image_grid[0] * self.image_grid[1]
+
+    def system_prompt(self, mode: str) -> str:
+        if mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+        return self.short_system_prompt if mode == "short" else self.full_system_prompt
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "PlannerConfig":
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(f"unknown PlannerConfig fields {unknown}")
+        return cls(**data)
+
+    def save(self, path: Path) -> None:
+        Path(path).write_text(json.dumps(self.to_dict(), indent=2))
+
+    @classmethod
+    def load(cls, path: Path) -> "PlannerConfig":
+        return cls.from_dict(json.loads(Path(path).read_text()))

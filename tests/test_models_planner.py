@@ -1,0 +1,182 @@
+"""LCB planner on a tiny Llama with the real SmolLM2 tokenizer: <ACT> handling, LoRA row
+isolation, teacher-forced vs inference latent, save/load, bad inputs."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from conftest_planner import make_tiny_llm_dir, tiny_planner_config
+
+ACTIONABLE = [{"role": "user", "content": "Can you push the red moon to the blue cube?"}]
+REPLY = "Sure, I will push the red moon to the blue cube <ACT>."
+
+
+@pytest.fixture(scope="module")
+def llm_dir(tmp_path_factory):
+    return make_tiny_llm_dir(tmp_path_factory.mktemp("tiny_llm"))
+
+
+def _batch(planner, conversations, mode="full"):
+    from lcb_ros.planner.prompting import pad_batch, training_example
+
+    cfg = planner.config
+    examples = [training_example(planner.tokenizer, cfg.system_prompt(mode), c, cfg.num_image_tokens,
+                                 cfg.max_prompt_tokens) for c in conversations]
+    return pad_batch(examples, planner.tokenizer.pad_token_id)
+
+
+@pytest.fixture(scope="module")
+def trained(llm_dir):
+    """A tiny planner after a few optimiser steps on one actionable reply, plus its pre-training
+    embedding matrix."""
+    from lcb_ros.planner.modeling_planner import LCBPlanner
+
+    torch.manual_seed(0)
+    planner = LCBPlanner.build(tiny_planner_config(llm_dir))
+    before = planner.llm.get_input_embeddings().weight.detach().clone()
+    batch = _batch(planner, [ACTIONABLE + [{"role": "assistant", "content": REPLY}]])
+    images = torch.rand(1, 3, 18, 32)
+    opt = torch.optim.AdamW(planner.trainable_parameters(), lr=1e-2)
+    for _ in range(40):
+        loss = planner(batch["input_ids"], batch["attention_mask"], images, batch["labels"])["lm_loss"]
+        loss.backward()
+        opt.step()
+        opt.zero_grad()
+    return planner, before, images
+
+
+def _uint8(images):
+    return np.ascontiguousarray((images[0].permute(1, 2, 0) * 255).round().numpy().astype(np.uint8))
+
+
+def test_act_token_is_one_token_without_stray_space(llm_dir):
+    from transformers import AutoTokenizer
+
+    from lcb_ros.planner.tokens import add_planner_tokens
+
+    tok = AutoTokenizer.from_pretrained(llm_dir)
+    act_id, image_id = add_planner_tokens(tok)
+    ids = tok("the blue cube <ACT>.", add_special_tokens=False)["input_ids"]
+    assert ids[-2] == act_id and tok.convert_ids_to_tokens(ids[-3]) == "Ġcube"
+    assert add_planner_tokens(tok) == (act_id, image_id)  # idempotent
+
+
+def test_only_the_act_row_changes_among_embedding_rows(trained):
+    planner, before, _ = trained
+    # the trainable-tokens wrapper keeps the base rows and a delta for <ACT>: compare effective rows
+    emb = planner.llm.get_input_embeddings()
+    ids = torch.arange(before.shape[0])
+    after = emb(ids).detach()
+    changed = (after != before).any(1).nonzero().flatten().tolist()
+    assert changed == [planner.act_id]
+
+
+def test_lora_and_vision_parameters_train(trained, llm_dir):
+    from lcb_ros.planner.modeling_planner import LCBPlanner
+
+    planner, _, _ = trained
+    torch.manual_seed(0)
+    fresh = LCBPlanner.build(tiny_planner_config(llm_dir))
+    names = [n for n, p in planner.named_parameters() if p.requires_grad]
+    assert any("lora_B" in n for n in names) and any(n.startswith("vision.") for n in names)
+    assert not any("embed_tokens.base_layer" in n or n.endswith("embed_tokens.weight") for n in names)
+    fresh_params = dict(fresh.named_parameters())
+    lora_b = [n for n in names if "lora_B" in n][0]
+    assert not torch.equal(dict(planner.named_parameters())[lora_b], fresh_params[lora_b])
+
+
+def test_teacher_forced_act_state_equals_inference_state(trained):
+    from lcb_ros.planner.inference import Planner
+    from lcb_ros.planner.prompting import encode, prompt_parts
+
+    planner, _, images = trained
+    # teacher-forced on the ids the planner itself will decode
+    runtime = Planner(_copy(planner))
+    result = runtime.plan(_uint8(images), ACTIONABLE, mode="full")
+    assert result.reply_ids and result.reply_ids[-1] == planner.act_id, result.text
+    assert result.z_act is not None and result.z_act.shape == (16,)
+    cfg = planner.config
+    parts = prompt_parts(planner.tokenizer, cfg.full_system_prompt, ACTIONABLE, cfg.num_image_tokens)
+    ids = encode(planner.tokenizer, parts.prefix_text) + encode(planner.tokenizer, parts.rest_text) + result.reply_ids
+    input_ids = torch.tensor([ids])
+    pixels = torch.from_numpy(_uint8(images)).permute(2, 0, 1).unsqueeze(0).float() / 255.0
+    with torch.no_grad():
+        z_tf = planner(input_ids, torch.ones_like(input_ids), pixels)["z_act"][0].numpy()
+    np.testing.assert_allclose(result.z_act, z_tf, rtol=1e-4, atol=1e-5)
+
+
+def test_short_mode_accepted_draft_gives_the_decoded_latent(trained):
+    """When the short draft is exactly what greedy decoding produces, the one-forward latent
+    equals the decoded one, and no token is decoded."""
+    from lcb_ros.planner.inference import Planner
+
+    planner, _, images = trained
+    decoded = Planner(_copy(planner)).plan(_uint8(images), ACTIONABLE, mode="short")
+    assert decoded.z_act is not None
+    draft_text = planner.tokenizer.decode(decoded.reply_ids)
+    fast = Planner(_copy(planner, short_draft=draft_text)).plan(_uint8(images), ACTIONABLE, mode="short")
+    assert fast.timings["draft_accepted"] == fast.timings["draft_len"] > 0
+    assert fast.timings["decoded_tokens"] == 0
+    np.testing.assert_allclose(fast.z_act, decoded.z_act, rtol=1e-4, atol=1e-5)
+
+
+def test_plan_repeats_identically_and_accepts_camera_size(trained):
+    from lcb_ros.planner.inference import Planner
+
+    planner, _, images = trained
+    runtime = Planner(_copy(planner))
+    small = _uint8(images)
+    camera = np.repeat(np.repeat(small, 10, axis=0), 10, axis=1)    # (180, 320, 3): box resize is exact
+    a = runtime.plan(small, ACTIONABLE, mode="full")
+    b = runtime.plan(camera, ACTIONABLE, mode="full")   # the prefix cache must have been cut back
+    assert a.text == b.text
+    np.testing.assert_allclose(a.z_act, b.z_act, rtol=1e-5, atol=1e-6)
+
+
+def test_save_load_is_bit_exact(trained, tmp_path):
+    from lcb_ros.planner.modeling_planner import LCBPlanner
+
+    planner, _, images = trained
+    planner.save_pretrained(tmp_path / "ckpt")
+    loaded = LCBPlanner.from_pretrained(tmp_path / "ckpt")
+    batch = _batch(planner, [ACTIONABLE + [{"role": "assistant", "content": REPLY}]])
+    with torch.no_grad():
+        a = planner(batch["input_ids"], batch["attention_mask"], images)
+        b = loaded(batch["input_ids"], batch["attention_mask"], images)
+    assert torch.equal(a["logits"], b["logits"]) and torch.equal(a["z_act"], b["z_act"])
+    adapter = sum(f.stat().st_size for f in (tmp_path / "ckpt" / "adapter").iterdir())
+    assert adapter < 200_000  # no embedding matrix in the adapter
+
+
+def test_bad_inputs_name_the_value(trained):
+    from lcb_ros.planner import PlannerConfig
+    from lcb_ros.planner.inference import Planner
+
+    planner, _, images = trained
+    runtime = Planner(_copy(planner, max_prompt_tokens=80))
+    good = _uint8(images)
+    with pytest.raises(ValueError, match=r"200x100"):
+        runtime.plan(np.zeros((100, 200, 3), np.uint8), ACTIONABLE)
+    with pytest.raises(ValueError, match=r"\(18, 32\)"):
+        runtime.plan(good[..., 0], ACTIONABLE)
+    with pytest.raises(ValueError, match=r"content must be non-empty.*''"):
+        runtime.plan(good, [{"role": "user", "content": ""}])
+    long = [{"role": "user", "content": "push the red moon " * 40}]
+    with pytest.raises(ValueError, match=r"too long: \d+ tokens > max_prompt_tokens=80"):
+        runtime.plan(good, long)
+    with pytest.raises(ValueError, match=r"'medium'"):
+        runtime.plan(good, ACTIONABLE, mode="medium")
+    with pytest.raises(ValueError, match=r"-3"):
+        PlannerConfig(latent_dim=-3)
+
+
+def _copy(planner, **overrides):
+    """An independent LCBPlanner with the same weights (Planner merges LoRA in place)."""
+    import copy
+
+    clone = copy.deepcopy(planner)
+    if overrides:
+        from lcb_ros.planner import PlannerConfig
+        clone.config = PlannerConfig.from_dict({**clone.config.to_dict(), **overrides})
+    return clone
