@@ -98,7 +98,8 @@ def test_save_load_is_bit_exact(cfg, tmp_path):
     model = PolicyModel(cfg)
     model.set_normalization({"action_mean": torch.tensor([0.01, 0.02]), "action_std": torch.tensor([0.03, 0.04]),
                              "state_mean": torch.rand(4), "state_std": torch.rand(4) + 0.1,
-                             "history_std": torch.tensor([0.01, 0.02])})
+                             "history_std": torch.tensor([0.01, 0.02]),
+                             "latent_mean": torch.rand(cfg.latent_dim), "latent_std": torch.rand(cfg.latent_dim) + 0.5})
     model.save_pretrained(tmp_path)
     loaded = PolicyModel.from_pretrained(tmp_path)
     assert loaded.config == model.config

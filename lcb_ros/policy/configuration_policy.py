@@ -25,7 +25,8 @@ class PolicyConfig:
     # Past effector positions fed as displacements (a cheap stand-in for frame history); 0 = none.
     history_length: int = 4
     # Channels of the convolution stages; each stage halves the resolution (stride 2).
-    conv_channels: tuple[int, ...] = (32, 64, 64)
+    # (16, 32, 64) measured 1.2 ms vs 2.1 ms for (32, 64, 64) per batch-1 forward (benchmarks/policy_latency.py).
+    conv_channels: tuple[int, ...] = (16, 32, 64)
     # Spatial-softmax keypoints read from the last feature map (x, y per keypoint).
     num_keypoints: int = 32
     # Width of the MLP head and of the latent projection.

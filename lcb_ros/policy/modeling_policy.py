@@ -113,11 +113,20 @@ class PolicyModel(nn.Module):
         self.register_buffer("state_mean", torch.zeros(c.state_dim))
         self.register_buffer("state_std", torch.ones(c.state_dim))
         self.register_buffer("history_std", torch.ones(2))
+        # Instruction embeddings differ by a few per cent ("to the left of" vs "to the right of":
+        # cosine 0.994); standardising each latent dimension over the training instructions
+        # turns those differences into O(1) inputs for FiLM.
+        self.register_buffer("latent_mean", torch.zeros(c.latent_dim))
+        self.register_buffer("latent_std", torch.ones(c.latent_dim))
 
     # ----- normalisation -------------------------------------------------------------------
     def set_normalization(self, stats: dict) -> None:
-        """stats: action_mean/action_std (action_dim,), state_mean/state_std (state_dim,), history_std (2,)."""
-        for name in ("action_mean", "action_std", "state_mean", "state_std", "history_std"):
+        """stats: action_mean/action_std (action_dim,), state_mean/state_std (state_dim,), history_std (2,),
+        optionally latent_mean/latent_std (latent_dim,)."""
+        for name in ("action_mean", "action_std", "state_mean", "state_std", "history_std",
+                     "latent_mean", "latent_std"):
+            if name.startswith("latent") and name not in stats:
+                continue
             value = torch.as_tensor(stats[name], dtype=torch.float32)
             buf = getattr(self, name)
             if value.shape != buf.shape:
@@ -135,11 +144,12 @@ class PolicyModel(nn.Module):
         latent = batch["latent"].float()
         if latent.ndim != 2 or latent.shape[1] != c.latent_dim:
             raise ValueError(f"latent batch has shape {tuple(latent.shape)}, expected (B, {c.latent_dim})")
+        latent = (latent - self.latent_mean) / self.latent_std              # (B, latent_dim)
         image = rgb.permute(0, 3, 1, 2).float().div(255.0).sub(0.5)      # (B, 3, H, W)
         if self.training and c.shift_augment_px > 0:
             image = random_shift(image, c.shift_augment_px)
         if self.training and c.latent_noise_std > 0:
-            latent = latent + c.latent_noise_std * torch.randn_like(latent)
+            latent = latent + c.latent_noise_std * torch.randn_like(latent)  # in standardised units
         if self.training and c.latent_dropout > 0:
             latent = F.dropout(latent, c.latent_dropout)
         parts = [self.encoder(image, latent)]                              # (B, enc_out)

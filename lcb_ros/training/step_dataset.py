@@ -140,6 +140,13 @@ class StepDataset(torch.utils.data.Dataset):
         k = max(1, self.config.history_length)
         disp = self.effector_xy[:, None, :] - self.effector_xy[self._history_rows[:, :k]] \
             if self.config.history_length else self.actions[:, None, :2]        # (N, k, 2)
-        return {"action_mean": self.actions.mean(0), "action_std": self.actions.std(0),
-                "state_mean": state.mean(0), "state_std": state.std(0),
-                "history_std": disp.reshape(-1, 2).std(0)}
+        stats = {"action_mean": self.actions.mean(0), "action_std": self.actions.std(0),
+                 "state_mean": state.mean(0), "state_std": state.std(0),
+                 "history_std": disp.reshape(-1, 2).std(0)}
+        if self.instruction_embeddings is not None:
+            # Over distinct instructions (each once), floored so near-constant dims are not blown up.
+            emb = self.instruction_embeddings                                 # (U, D)
+            std = emb.std(0) if len(emb) > 1 else torch.ones(emb.shape[1])
+            stats["latent_mean"] = emb.mean(0)
+            stats["latent_std"] = std.clamp(min=0.1 * float(std.median()) + 1e-6)
+        return stats

@@ -1,0 +1,130 @@
+"""Policy inference latency per control step, batch 1, CPU.
+
+    python benchmarks/policy_latency.py [--checkpoint DIR] [--iters 2000] [--threads 1] [--json PATH]
+
+Measures, in the same run:
+- `runner_ms`: PolicyRunner.act on a 320x180 camera frame (resize + tensors + forward + clip):
+  what the policy node pays per step. This is the headline (`p99_ms`).
+- `model_ms`: PolicyModel.select_action on a ready batch (the network alone).
+- baseline `model_no_inference_mode_ms`: the same forward under torch.no_grad in train() mode
+  flags off; shows what the inference-mode path buys.
+Target (issue 3): p99 <= 2 ms. Saves JSON + a markdown table under benchmarks/results/.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def percentiles(samples_s: list[float]) -> dict:
+    ms = np.asarray(samples_s) * 1e3
+    return {"p50": float(np.percentile(ms, 50)), "p95": float(np.percentile(ms, 95)),
+            "p99": float(np.percentile(ms, 99)), "mean": float(ms.mean())}
+
+
+def machine_info() -> dict:
+    import torch
+
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
+    except OSError:
+        commit = ""
+    cpu = platform.processor()
+    try:
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {"commit": commit, "python": platform.python_version(), "torch": torch.__version__,
+            "cpu": cpu, "cpu_count": os.cpu_count(), "torch_threads": torch.get_num_threads(),
+            "load_avg_1min": os.getloadavg()[0]}
+
+
+def main(argv=None) -> int:
+    import torch
+
+    from lcb_ros.policy import DEFAULT_CHECKPOINT, PolicyConfig, PolicyModel, PolicyRunner, PolicyRunnerConfig
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--checkpoint", default=None, help="policy dir (default: shipped; falls back to an untrained default config)")
+    ap.add_argument("--iters", type=int, default=2000)
+    ap.add_argument("--warmup", type=int, default=200)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--json", default=str(ROOT / "benchmarks" / "results" / "policy_latency.json"))
+    args = ap.parse_args(argv)
+
+    ckpt = Path(args.checkpoint) if args.checkpoint else DEFAULT_CHECKPOINT
+    if (ckpt / "model.safetensors").exists():
+        model, source = PolicyModel.from_pretrained(ckpt), str(ckpt.relative_to(ROOT) if ckpt.is_relative_to(ROOT) else ckpt)
+    elif args.checkpoint:
+        raise SystemExit(f"no policy checkpoint in {args.checkpoint!r}")
+    else:
+        model, source = PolicyModel(PolicyConfig()).eval(), "untrained default PolicyConfig()"
+    runner = PolicyRunner(model, PolicyRunnerConfig(num_threads=args.threads))
+    cfg = model.config
+    rng = np.random.default_rng(0)
+    obs = {"rgb": rng.integers(0, 256, (180, 320, 3), dtype=np.uint8),
+           "effector_xy": np.array([0.35, 0.0], np.float32), "effector_target_xy": np.array([0.35, 0.0], np.float32)}
+    latent = rng.standard_normal(cfg.latent_dim).astype(np.float32)
+    latent /= np.linalg.norm(latent)
+
+    def timed(fn) -> list[float]:
+        for _ in range(args.warmup):
+            fn()
+        out = []
+        for _ in range(args.iters):
+            t = time.perf_counter()
+            fn()
+            out.append(time.perf_counter() - t)
+        return out
+
+    runner.reset()
+    runner_t = timed(lambda: runner.act(obs, latent, 0.0))
+    batch = runner._prepare(obs)
+    batch["latent"] = torch.from_numpy(latent)[None]
+    model_t = timed(lambda: model.select_action(batch))
+
+    def no_grad_forward():
+        with torch.no_grad():
+            model.predict(batch)
+    baseline_t = timed(no_grad_forward)
+
+    res = {"benchmark": "policy_latency", "checkpoint": source, "parameters": model.num_parameters(),
+           "image": f"{cfg.image_width}x{cfg.image_height}", "camera": "320x180", "iters": args.iters,
+           "runner_ms": percentiles(runner_t), "model_ms": percentiles(model_t),
+           "model_no_inference_mode_ms": percentiles(baseline_t), "machine": machine_info()}
+    res["p99_ms"] = res["runner_ms"]["p99"]
+    res["target_p99_ms"] = 2.0
+    res["meets_target"] = res["p99_ms"] <= 2.0
+    rows = [("PolicyRunner.act (320x180 frame)", res["runner_ms"]), ("model.select_action", res["model_ms"]),
+            ("baseline: no_grad predict", res["model_no_inference_mode_ms"])]
+    table = ["| path | p50 ms | p95 ms | p99 ms |", "|---|---|---|---|"]
+    table += [f"| {name} | {r['p50']:.3f} | {r['p95']:.3f} | {r['p99']:.3f} |" for name, r in rows]
+    md = (f"# policy_latency\n\n`python benchmarks/policy_latency.py --threads {args.threads}` at commit "
+          f"`{res['machine']['commit'][:10]}`; {source}, {res['parameters']:,} params, input {res['image']}, "
+          f"batch 1, {args.iters} iters; {res['machine']['cpu']} ({res['machine']['cpu_count']} cores, "
+          f"load {res['machine']['load_avg_1min']:.2f}).\n\n" + "\n".join(table) +
+          f"\n\np99 (runner) = {res['p99_ms']:.3f} ms; target <= 2 ms: {'met' if res['meets_target'] else 'NOT met'}.\n")
+    print(md)
+    out = Path(args.json)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(res, indent=2) + "\n")
+    out.with_suffix(".md").write_text(md)
+    print(f"saved {out} and {out.with_suffix('.md')}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
