@@ -4,14 +4,7 @@ ROS-free on purpose: the recorder node hands this module raw CDR bytes (a `raw=T
 subscription), so nothing is deserialised on the hot path, and tests can drive it with messages
 built from the rosbags Jazzy typestore.
 
-Episode boundaries. A bag starts at the first task-status message of an episode and ends at the
-first status of the next episode, or at shutdown; so messages published after `done` (the policy
-keeps ticking) land in that episode's bag and nothing is lost between episodes. Messages before the
-first episode are counted (`dropped_outside_episode`) and dropped. Latched topics (transient-local:
-the latent, the instruction) are copied into the next bag when it opens, so every bag is
-self-contained; their names go to the `lcb.carried_over` metadata key so exact counting can
-subtract them. Splitting per episode bounds what a hard crash can lose to one episode:
-`metadata.yaml` is only written at close, which the recorder does on SIGINT/SIGTERM.
+Routing messages into per-episode bags lives in `lcb_ros.runtime.episode_recorder`.
 
 Episode facts (family, instruction, seed, success, steps) live in the bag's `custom_data`
 (metadata.yaml) under `lcb.*` keys; `read_bag_info` returns them as an `EpisodeInfo`.
@@ -117,78 +110,23 @@ class EpisodeBagWriter:
         self._writer.close()
 
 
+def header_stamp_ns(cdr: bytes) -> int | None:
+    """Stamp of a CDR message whose first field is a builtin_interfaces/Time (std_msgs/Header or
+    rosgraph_msgs/Clock), read straight from the bytes: int32 sec + uint32 nanosec after the
+    4-byte encapsulation header. None if too short or not plain CDR."""
+    if len(cdr) < 12 or cdr[0] != 0 or cdr[1] not in (0, 1):
+        return None
+    order = "little" if cdr[1] == 1 else "big"
+    sec = int.from_bytes(cdr[4:8], order, signed=True)
+    nsec = int.from_bytes(cdr[8:12], order)
+    if sec < 0 or nsec >= 10**9:
+        return None
+    return sec * 10**9 + nsec
+
+
 def bag_name(info: EpisodeInfo) -> str:
     family = re.sub(r"[^A-Za-z0-9_]+", "_", info.family)
     return f"ep_{info.episode_id:04d}_{family}_seed{info.seed}"
-
-
-@dataclass
-class RecorderStats:
-    """Counters the recorder node reports in /diagnostics."""
-
-    bags_closed: int = 0
-    messages_written: int = 0
-    dropped_outside_episode: int = 0
-    closed_paths: list[str] = field(default_factory=list)
-
-
-class EpisodeRecorder:
-    """Routes incoming raw messages into one bag per episode (see the module doc)."""
-
-    def __init__(self, out_dir: str | Path, latched_topics: tuple[str, ...] = ()):
-        self.out_dir = Path(out_dir)
-        self.out_dir.mkdir(parents=True, exist_ok=True)
-        self.latched_topics = set(latched_topics)
-        self.stats = RecorderStats()
-        self.info: EpisodeInfo | None = None
-        self._bag: EpisodeBagWriter | None = None
-        # topic -> (msgtype, t_ns, cdr, qos) of the newest message, for carry-over
-        self._latched: dict[str, tuple] = {}
-        self._carried: list[str] = []
-
-    @property
-    def bag_path(self) -> Path | None:
-        return self._bag.path if self._bag else None
-
-    def on_status(self, info: EpisodeInfo) -> None:
-        """Call with the decoded task status *before* writing that status message itself."""
-        if self.info is None or info.episode_id != self.info.episode_id:
-            self._open(info)
-        else:
-            self.info = info
-
-    def on_message(self, topic: str, msgtype: str, t_ns: int, cdr: bytes, qos=()) -> None:
-        if topic in self.latched_topics:
-            self._latched[topic] = (msgtype, t_ns, bytes(cdr), qos)
-        if self._bag is None:
-            self.stats.dropped_outside_episode += 1
-            return
-        self._bag.write(topic, msgtype, t_ns, cdr, qos)
-        self.stats.messages_written += 1
-
-    def close(self) -> Path | None:
-        """Close the open bag (if any) with the newest episode info; returns its path."""
-        if self._bag is None:
-            return None
-        bag, self._bag = self._bag, None
-        bag.close(self.info, {CUSTOM_PREFIX + "carried_over": json.dumps(self._carried)})
-        self.stats.bags_closed += 1
-        self.stats.closed_paths.append(str(bag.path))
-        return bag.path
-
-    def _open(self, info: EpisodeInfo) -> None:
-        self.close()
-        self.info = info
-        path = self.out_dir / bag_name(info)
-        suffix = 1
-        while path.exists():  # a restarted bridge reuses episode ids: never overwrite a bag
-            path = self.out_dir / f"{bag_name(info)}_{suffix}"
-            suffix += 1
-        self._bag = EpisodeBagWriter(path)
-        self._carried = sorted(self._latched)
-        for topic in self._carried:
-            msgtype, t_ns, cdr, qos = self._latched[topic]
-            self._bag.write(topic, msgtype, t_ns, cdr, qos)
 
 
 # -- reading --------------------------------------------------------------------------------------

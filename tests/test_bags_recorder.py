@@ -8,6 +8,7 @@ import pytest
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
 from lcb_ros import bags
+from lcb_ros.runtime.episode_recorder import EpisodeRecorder
 
 STORE = bags.typestore()
 T = STORE.types
@@ -36,17 +37,36 @@ def info(ep, steps=0, success=False, done=False):
 
 
 def record_two_episodes(out_dir):
-    rec = bags.EpisodeRecorder(out_dir, latched_topics=("instruction",))
+    """Two episodes; each episode's first action arrives *before* its status, and episode 0's last
+    action after episode 1's status (DDS orders per topic only): routing by stamp sorts it out."""
+    rec = EpisodeRecorder(out_dir, latched_topics=("instruction",), reorder_window_s=1.0)
+    wall = iter(range(1000))
+    act = "geometry_msgs/msg/Vector3Stamped"
     # before any episode: dropped, but the latched instruction is remembered
-    rec.on_message("action", "geometry_msgs/msg/Vector3Stamped", 1, action_cdr(1, 0.5))
-    rec.on_message("instruction", "std_msgs/msg/String", 2, string_cdr("push 0"), LATCHED_QOS)
+    rec.on_message("action", act, 1, 1, action_cdr(1, 0.5), wall_s=next(wall) * 0.1)
+    rec.on_message("instruction", "std_msgs/msg/String", 2, 2, string_cdr("push 0"), LATCHED_QOS, next(wall) * 0.1)
+    late = None
     for ep, n in ((0, 5), (1, 3)):
         for step in range(n):
             t = (ep * 100 + step + 10) * 10**6
-            rec.on_status(info(ep, steps=step, success=step == n - 1, done=step == n - 1))
-            rec.on_message("action", "geometry_msgs/msg/Vector3Stamped", t, action_cdr(t, 0.01 * step))
-    first, last = rec.stats.closed_paths, rec.close()
-    return rec, first + [str(last)]
+            cdr = action_cdr(t, 0.01 * step)
+            if ep == 0 and step == n - 1:
+                late = (t, cdr)  # delivered after episode 1 started
+            else:
+                rec.on_message("action", act, t, bags.header_stamp_ns(cdr), cdr, wall_s=next(wall) * 0.1)
+            rec.on_status(info(ep, steps=step, success=step == n - 1, done=step == n - 1), t, next(wall) * 0.1)
+            if ep == 1 and step == 0:
+                rec.on_message("action", act, late[0] + 5, bags.header_stamp_ns(late[1]), late[1],
+                               wall_s=next(wall) * 0.1)
+    rec.close()
+    return rec, rec.stats.closed_paths
+
+
+def test_header_stamp_is_read_from_cdr_bytes():
+    assert bags.header_stamp_ns(action_cdr(12 * 10**9 + 345, 0.0)) == 12 * 10**9 + 345
+    clock = STORE.serialize_cdr(T["rosgraph_msgs/msg/Clock"](clock=stamp(7)), "rosgraph_msgs/msg/Clock")
+    assert bags.header_stamp_ns(clock) == 7
+    assert bags.header_stamp_ns(b"\x00\x01") is None
 
 
 def test_one_bag_per_episode_with_metadata(tmp_path):
@@ -87,9 +107,9 @@ def test_messages_round_trip_with_rosbags_and_mcap(tmp_path):
 
 def test_restarted_bridge_never_overwrites_a_bag(tmp_path):
     for _ in range(2):
-        rec = bags.EpisodeRecorder(tmp_path)
-        rec.on_status(info(0))
-        rec.on_message("instruction", "std_msgs/msg/String", 5, string_cdr("x"))
+        rec = EpisodeRecorder(tmp_path)
+        rec.on_status(info(0), 5, 0.0)
+        rec.on_message("instruction", "std_msgs/msg/String", 5, None, string_cdr("x"))
         rec.close()
     names = sorted(p.name for p in bags.find_bags(tmp_path))
     assert names == ["ep_0000_block_to_block_seed100", "ep_0000_block_to_block_seed100_1"]

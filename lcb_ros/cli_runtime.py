@@ -1,0 +1,186 @@
+"""`lcb run | launch | demo`, `lcb topic list | echo | hz`, `lcb bag record | info`, `lcb data from-bags`.
+
+The ROS 2 runtime for people without ros2cli / ros2 launch / rosbag2 (none install from PyPI).
+Registration imports nothing heavy; each handler imports rclpy (and torch) lazily.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+NODE_MODULES = {
+    "planner_node": "lcb_ros.nodes.planner_node",
+    "policy_node": "lcb_ros.nodes.policy_node",
+    "sim_bridge_node": "sim_bridge.node",
+    "recorder_node": "lcb_ros.nodes.recorder_node",
+}
+
+
+def register(top, groups) -> None:
+    p = top.add_parser("run", help="run one node in this process (like `ros2 run lcb_ros NODE`)")
+    p.add_argument("node", choices=sorted(NODE_MODULES))
+    p.add_argument("ros_args", nargs=argparse.REMAINDER, help="--ros-args -p name:=value -r from:=to ...")
+    p.set_defaults(func=cmd_run)
+
+    p = top.add_parser("launch", help="start sim bridge, policy and planner (and a recorder) as separate "
+                                      "processes; Ctrl-C stops them all")
+    p.add_argument("--record", metavar="DIR", help="also run recorder_node writing one bag per episode to DIR")
+    p.add_argument("--sim-time", action=argparse.BooleanOptionalAction, default=True,
+                   help="use_sim_time for every node (the sim bridge publishes /clock); default on")
+    p.add_argument("--config-dir", metavar="DIR", help="directory of <node>.yaml parameter files "
+                                                       "(default: share/lcb_ros/config or the checkout's config/)")
+    p.add_argument("--log-dir", metavar="DIR", help="write each node's output to DIR/<node>.log "
+                                                    "instead of the terminal")
+    p.add_argument("-p", "--param", action="append", default=[], metavar="NODE:NAME:=VALUE",
+                   help="extra parameter for one node, e.g. policy_node:latent_timeout:=2.0")
+    p.set_defaults(func=cmd_launch)
+
+    p = top.add_parser("demo", help="the whole system on the shipped checkpoint: one episode per "
+                                    "Language-Table family through ROS in sim time, bags, GIF, summary")
+    p.add_argument("--checkpoint", metavar="DIR", help="checkpoint dir (default: lcb_ros/checkpoints/default)")
+    p.add_argument("--out", metavar="DIR", default="runs/demo", help="where bags, logs and the GIF go")
+    p.add_argument("--json", metavar="PATH", help="also write episodes and rates as JSON")
+    p.add_argument("--families", nargs="+", metavar="FAMILY", help="default: the five LT families")
+    p.add_argument("--seed", type=int, default=0, help="seed of the first episode (others: +1 each)")
+    p.add_argument("--max-steps", type=int, default=None, help="step limit per episode (default: the bridge's)")
+    p.add_argument("--real-time-factor", type=float, default=4.0,
+                   help="sim time per wall time; > 1 runs faster than real time")
+    p.add_argument("--timeout", type=float, default=900.0, help="wall-clock limit for the whole demo, s")
+    p.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: derived from the pid)")
+    p.set_defaults(func=cmd_demo)
+
+    t = groups["topic"]
+    p = t.add_parser("list", help="topic names and types on the ROS graph")
+    p.add_argument("--wait", type=float, default=1.5, help="seconds to let discovery run")
+    p.set_defaults(func=cmd_topic_list)
+    p = t.add_parser("echo", help="print messages of a topic as YAML")
+    p.add_argument("topic")
+    p.add_argument("--count", "-n", type=int, default=0, help="stop after N messages (0 = never)")
+    p.add_argument("--timeout", type=float, default=0.0, help="stop after S seconds (0 = never)")
+    p.add_argument("--full", action="store_true", help="print long arrays in full")
+    p.set_defaults(func=cmd_topic_echo)
+    p = t.add_parser("hz", help="print the receive rate of a topic")
+    p.add_argument("topic")
+    p.add_argument("--window", type=int, default=100, help="rate over the last N messages")
+    p.add_argument("--duration", type=float, default=0.0, help="stop after S seconds (0 = never)")
+    p.add_argument("--use-sim-time", action="store_true", help="measure in ROS (sim) time from /clock")
+    p.set_defaults(func=cmd_topic_hz)
+
+    b = groups["bag"]
+    p = b.add_parser("record", help="run recorder_node: one MCAP bag per episode of every runtime topic")
+    p.add_argument("out_dir")
+    p.add_argument("--topics", nargs="+", help="subset of the contract's topics (default: all recorded)")
+    p.add_argument("--sim-time", action=argparse.BooleanOptionalAction, default=True,
+                   help="stamp bag messages with sim time from /clock; default on")
+    p.set_defaults(func=cmd_bag_record)
+    p = b.add_parser("info", help="episode metadata and topic counts of bags")
+    p.add_argument("path", help="a bag directory, or a directory of bags")
+    p.set_defaults(func=cmd_bag_info)
+
+    p = groups["data"].add_parser("from-bags", help="convert recorded episode bags into the training "
+                                                    "dataset format (same as `lcb data generate`)")
+    p.add_argument("bags", help="a bag directory, or a directory of bags")
+    p.add_argument("--out", required=True, help="dataset root (DIR/<family>/ep_<seed>/)")
+    p.add_argument("--image-size", default="160x90", help="WxH of stored frames")
+    p.add_argument("--only-success", action="store_true", help="skip failed episodes")
+    p.set_defaults(func=cmd_from_bags)
+
+
+def cmd_run(args) -> int:
+    import importlib
+
+    ros_args = list(args.ros_args)
+    if ros_args and ros_args[0] == "--":
+        ros_args = ros_args[1:]
+    module = importlib.import_module(NODE_MODULES[args.node])
+    # rclpy.init() reads sys.argv; nodes see the argv `ros2 run` would give them
+    sys.argv = [args.node, *ros_args]
+    return int(module.main() or 0)
+
+
+def cmd_launch(args) -> int:
+    from lcb_ros.runtime.launch import launch
+
+    return launch(record_dir=args.record, sim_time=args.sim_time, config_dir=args.config_dir,
+                  log_dir=args.log_dir, params=args.param)
+
+
+def cmd_demo(args) -> int:
+    from lcb_ros.runtime.demo import DemoConfig, run_demo
+
+    config = DemoConfig(checkpoint=args.checkpoint, out_dir=args.out, json_path=args.json,
+                        families=args.families, seed=args.seed, max_steps=args.max_steps,
+                        real_time_factor=args.real_time_factor, timeout_s=args.timeout,
+                        domain_id=args.domain_id)
+    return run_demo(config)
+
+
+def cmd_topic_list(args) -> int:
+    from lcb_ros.runtime import topic_tools
+
+    return topic_tools.topic_list(wait_s=args.wait)
+
+
+def cmd_topic_echo(args) -> int:
+    from lcb_ros.runtime import topic_tools
+
+    return topic_tools.topic_echo(args.topic, count=args.count, timeout_s=args.timeout, full=args.full)
+
+
+def cmd_topic_hz(args) -> int:
+    from lcb_ros.runtime import topic_tools
+
+    return topic_tools.topic_hz(args.topic, window=args.window, duration_s=args.duration,
+                                use_sim_time=args.use_sim_time)
+
+
+def cmd_bag_record(args) -> int:
+    from lcb_ros.nodes import recorder_node
+
+    ros_args = ["--ros-args", "-p", f"out_dir:={args.out_dir}", "-p", f"use_sim_time:={str(args.sim_time).lower()}"]
+    if args.topics:
+        ros_args += ["-p", "topics:=[" + ",".join(args.topics) + "]"]
+    sys.argv = ["recorder_node", *ros_args]
+    return recorder_node.main()
+
+
+def cmd_bag_info(args) -> int:
+    from lcb_ros import bags
+
+    try:
+        paths = bags.find_bags(args.path)
+    except ValueError as exc:
+        print(f"lcb bag info: {exc}", file=sys.stderr)
+        return 2
+    if not paths:
+        print(f"lcb bag info: no bags (metadata.yaml) under {args.path!r}", file=sys.stderr)
+        return 2
+    for path in paths:
+        info = bags.read_bag_info(path)
+        print(f"bag: {info.path}")
+        ep = info.episode
+        if ep is not None:
+            print(f"  episode {ep.episode_id}: family={ep.family} seed={ep.seed} steps={ep.steps} "
+                  f"success={ep.success} done={ep.done}")
+            print(f"  instruction: {ep.instruction}")
+        print(f"  duration: {info.duration_s:.3f} s   messages: {info.message_count}")
+        width = max((len(n) for n in info.topics), default=0)
+        for name, t in sorted(info.topics.items()):
+            carried = "  (+1 carried over)" if name in info.carried_over else ""
+            print(f"  {name:<{width}}  {t['count']:>6}  {t['type']}{carried}")
+    return 0
+
+
+def cmd_from_bags(args) -> int:
+    from lcb_ros.runtime.bag_dataset import bags_to_dataset, parse_image_size
+
+    try:
+        size = parse_image_size(args.image_size)
+        written = bags_to_dataset(args.bags, args.out, image_size=size, only_success=args.only_success)
+    except ValueError as exc:
+        print(f"lcb data from-bags: {exc}", file=sys.stderr)
+        return 2
+    for line in written:
+        print(line)
+    print(f"{len(written)} episodes written to {args.out}")
+    return 0

@@ -1,0 +1,207 @@
+"""recorder_node: one rosbag2 MCAP bag per episode, of every runtime topic (lcb_msgs_py.topics.RECORDED).
+
+Thin shell over `lcb_ros.bags.EpisodeRecorder`: raw (CDR bytes) subscriptions are written without
+deserialising; only task/status is decoded, to find episode boundaries and the episode facts that
+go into the bag metadata. Bag timestamps are the node clock at receipt (sim time under
+`use_sim_time`), as `ros2 bag record --use-sim-time` does. SIGINT/SIGTERM close the open bag
+(metadata.yaml is written at close).
+
+    ros2 run lcb_ros recorder_node --ros-args -p out_dir:=/tmp/bags -p use_sim_time:=true
+"""
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from lcb_ros.bags import EpisodeInfo, header_stamp_ns
+from lcb_ros.runtime.episode_recorder import EpisodeRecorder
+
+# Types whose first field is a builtin_interfaces/Time (a std_msgs/Header, or /clock's `clock`):
+# their stamp routes them to an episode without deserialising.
+STAMPED_TYPES = {"sensor_msgs/msg/Image", "sensor_msgs/msg/CameraInfo", "geometry_msgs/msg/PoseStamped",
+                 "geometry_msgs/msg/Vector3Stamped", "diagnostic_msgs/msg/DiagnosticArray",
+                 "rosgraph_msgs/msg/Clock"}
+
+
+@dataclass
+class RecorderConfig:
+    """Parameters of recorder_node."""
+
+    # directory that receives one bag directory per episode (created if missing)
+    out_dir: str = "bags"
+    # topics to record (relative names resolve in the node's namespace); empty = all of RECORDED
+    topics: list[str] = field(default_factory=list)
+    # period of the /diagnostics report, seconds of node-clock time
+    diagnostics_period_s: float = 1.0
+    # wall seconds a message waits before it is routed to an episode (cross-topic reordering)
+    reorder_window_s: float = 1.0
+
+    def __post_init__(self):
+        from lcb_msgs_py.topics import BY_NAME, RECORDED
+
+        if not self.out_dir:
+            raise ValueError(f"out_dir must be a directory path, got {self.out_dir!r}")
+        if not self.topics:
+            self.topics = [t.name for t in RECORDED]
+        unknown = [t for t in self.topics if t not in BY_NAME]
+        if unknown:
+            raise ValueError(f"cannot record {unknown!r}: not in the topic contract {sorted(BY_NAME)}")
+        if not self.diagnostics_period_s > 0:
+            raise ValueError(f"diagnostics_period_s must be > 0, got {self.diagnostics_period_s!r}")
+        if not 0.0 <= self.reorder_window_s <= 60.0:
+            raise ValueError(f"reorder_window_s must be in [0, 60] s, got {self.reorder_window_s!r}")
+
+
+def rosbags_qos(profile):
+    """rclpy QoSProfile -> the rosbags Qos recorded as the topic's offered profile."""
+    from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+
+    def t(duration):
+        ns = duration.nanoseconds
+        return QosTime(ns // 10**9, ns % 10**9) if ns > 0 else QosTime(0, 0)
+
+    return [Qos(QosHistory(int(profile.history)), int(profile.depth),
+                QosReliability(int(profile.reliability)), QosDurability(int(profile.durability)),
+                t(profile.deadline), t(profile.lifespan), QosLiveliness(int(profile.liveliness)),
+                t(profile.liveliness_lease_duration), bool(profile.avoid_ros_namespace_conventions))]
+
+
+def make_node(node_name: str = "recorder"):
+    from rclpy.clock import Clock, ClockType
+    from rclpy.node import Node
+    from rclpy.serialization import deserialize_message
+
+    from lcb_msgs_py import qos as lq
+    from lcb_msgs_py.codecs import MalformedMessage
+    from lcb_msgs_py.latent import latent_from_msg
+    from lcb_msgs_py.status import diagnostic_array, diagnostic_status, status_from_msg
+    from lcb_msgs_py.topics import BY_NAME, DIAGNOSTICS, TASK_STATUS
+
+    class RecorderNode(Node):
+        def __init__(self):
+            super().__init__(node_name)
+            self.declare_parameter("out_dir", RecorderConfig.out_dir)
+            self.declare_parameter("topics", [""])
+            self.declare_parameter("diagnostics_period_s", RecorderConfig.diagnostics_period_s)
+            self.declare_parameter("reorder_window_s", RecorderConfig.reorder_window_s)
+            topics = [t for t in self.get_parameter("topics").value if t]
+            self.config = RecorderConfig(out_dir=self.get_parameter("out_dir").value, topics=topics,
+                                         diagnostics_period_s=self.get_parameter("diagnostics_period_s").value,
+                                         reorder_window_s=self.get_parameter("reorder_window_s").value)
+            contract = [BY_NAME[n] for n in self.config.topics]
+            latched = tuple(t.name for t in contract if t.qos in ("LATCHED", "LATENT"))
+            self.recorder = EpisodeRecorder(Path(self.config.out_dir).expanduser(), latched_topics=latched,
+                                            reorder_window_s=self.config.reorder_window_s)
+            # the reorder window is about DDS delivery, so it runs on a steady clock, not sim time
+            self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+            self._flush_timer = self.create_timer(0.2, self._flush, clock=self._steady)
+            self.malformed: dict[str, int] = {}
+            self._subs = []
+            for topic in contract:
+                # the latent is subscribed without a deadline: an infinite requested deadline
+                # matches any offered one, and the recorder must never miss the planner
+                profile = lq.latent_qos(0.0) if topic.qos == "LATENT" else lq.by_name(topic.qos)
+                qos_meta = rosbags_qos(profile)
+                self._subs.append(self.create_subscription(
+                    topic.msg_class(), topic.name,
+                    lambda data, t=topic, q=qos_meta: self._on_raw(t, q, data), profile, raw=True))
+            self._status_name = TASK_STATUS.name
+            self._status_cls = TASK_STATUS.msg_class()
+            self._diag_pub = self.create_publisher(DIAGNOSTICS.msg_class(), DIAGNOSTICS.name, lq.STATE)
+            self._diag_timer = self.create_timer(self.config.diagnostics_period_s, self._publish_diagnostics)
+            self._make_diag = (diagnostic_array, diagnostic_status)
+            self._status_from_msg, self._malformed_cls = status_from_msg, MalformedMessage
+            self._deserialize = deserialize_message
+            self._latent_cls, self._latent_from_msg = BY_NAME["planner/act_latent"].msg_class(), latent_from_msg
+            self.get_logger().info(f"recording {len(contract)} topics into {self.recorder.out_dir}")
+
+        def _wall_s(self) -> float:
+            return self._steady.now().nanoseconds * 1e-9
+
+        def _flush(self) -> None:
+            before = self.recorder.stats.bags_closed
+            self.recorder.flush(self._wall_s())
+            for path in self.recorder.stats.closed_paths[before:]:
+                self.get_logger().info(f"closed {path}")
+
+        def _route_ns(self, topic, data: bytes) -> int | None:
+            if topic.type_name in STAMPED_TYPES:
+                return header_stamp_ns(data)
+            if topic.qos == "LATENT":
+                try:  # route a latent by the stamp of the image it was planned from
+                    return self._latent_from_msg(self._deserialize(data, self._latent_cls)).stamp_ns
+                except (self._malformed_cls, ValueError):
+                    return None
+            return None
+
+        def _on_raw(self, topic, qos_meta, data: bytes) -> None:
+            t_ns = self.get_clock().now().nanoseconds
+            if topic.name == self._status_name:
+                self._on_status(data)
+            self.recorder.on_message(topic.name, topic.type_name, t_ns, self._route_ns(topic, data), data,
+                                     qos_meta, self._wall_s())
+
+        def _on_status(self, data: bytes) -> None:
+            try:
+                status, stamp_ns = self._status_from_msg(self._deserialize(data, self._status_cls))
+                info = EpisodeInfo(episode_id=status.episode, family=status.family,
+                                   instruction=status.instruction, seed=status.seed,
+                                   success=status.success, steps=status.step, done=status.done)
+            except (self._malformed_cls, ValueError) as exc:
+                kind = getattr(exc, "kind", "task_status")
+                self.malformed[kind] = self.malformed.get(kind, 0) + 1
+                if self.malformed[kind] == 1:
+                    self.get_logger().warning(f"malformed task status ({kind}), counted and ignored: {exc}")
+                return
+            before = self.recorder.bag_path
+            self.recorder.on_status(info, stamp_ns, self._wall_s())
+            if self.recorder.bag_path != before:
+                self.get_logger().info(f"episode {info.episode_id} ({info.family}): recording {self.recorder.bag_path}")
+
+        def _publish_diagnostics(self) -> None:
+            array, status = self._make_diag
+            s = self.recorder.stats
+            values = {"bags_closed": s.bags_closed, "messages_written": s.messages_written,
+                      "dropped_outside_episode": s.dropped_outside_episode, "dropped_late": s.dropped_late,
+                      "current_bag": str(self.recorder.bag_path or ""),
+                      **{f"malformed_{k}": v for k, v in self.malformed.items()}}
+            level = "warn" if self.malformed else "ok"
+            self._diag_pub.publish(array(self.get_clock().now().nanoseconds,
+                                         [status(f"{self.get_name()}: recorder", values, level=level,
+                                                 hardware_id="lcb_ros")]))
+
+        def close(self) -> list[Path]:
+            paths = self.recorder.close()
+            for path in paths:
+                print(f"[recorder] closed {path}", flush=True)  # the logger may be gone after shutdown
+            return paths
+
+    return RecorderNode()
+
+
+def main(args: list[str] | None = None) -> int:
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    rclpy.init(args=args)  # installs SIGINT and SIGTERM handlers that shut the context down
+    node = None
+    try:
+        node = make_node()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ValueError as exc:  # bad parameters: say which and exit non-zero
+        print(f"recorder_node: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            node.close()  # writes metadata.yaml: must run on every exit path
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
