@@ -1,0 +1,58 @@
+"""Run scripted-expert episodes: shared by `lcb sim oracle`, `lcb sim render` and dataset writing."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sim_bridge import constants as C
+from sim_bridge.experts import make_expert
+
+
+@dataclass
+class EpisodeRecord:
+    """One expert episode; per-step lists are aligned with the observation the action answered."""
+
+    family: str
+    seed: int
+    instruction: str
+    success: bool
+    steps: int
+    task_goal: dict
+    low_level_instructions_ordered: list[str]
+    frames: list[np.ndarray] = field(default_factory=list)  # (H, W, 3) uint8 per step
+    actions: list[np.ndarray] = field(default_factory=list)  # (2,) float32
+    effector_xy: list[np.ndarray] = field(default_factory=list)
+    effector_target_xy: list[np.ndarray] = field(default_factory=list)
+    low_level_instructions: list[str] = field(default_factory=list)
+    stages: list[str] = field(default_factory=list)
+    clip_count: int = 0
+    final_frame: np.ndarray | None = None  # observation after the last action
+
+
+def run_expert_episode(env, family: str, seed: int, record: bool = False) -> EpisodeRecord:
+    """Reset `env` to (seed, family), let the family's expert act until done."""
+    if family not in C.FAMILIES:
+        raise ValueError(f"unknown family {family!r}; valid: {', '.join(C.FAMILIES)}")
+    obs = env.reset(seed=seed, family=family)
+    expert = make_expert(family)
+    expert.reset(env)
+    info = env.task_info
+    rec = EpisodeRecord(family=family, seed=seed, instruction=info.instruction, success=False, steps=0,
+                        task_goal=info.goal, low_level_instructions_ordered=list(info.low_level_instructions))
+    done = False
+    while not done:
+        action = expert.act(env)
+        if record:
+            rec.frames.append(obs.rgb)
+            rec.actions.append(action)
+            rec.effector_xy.append(obs.effector_xy)
+            rec.effector_target_xy.append(obs.effector_target_xy)
+            rec.low_level_instructions.append(obs.low_level_instruction)
+            rec.stages.append(obs.stage)
+        obs, _, done, step_info = env.step(action)
+        rec.success = step_info["success"]
+        rec.clip_count = step_info["clip_count"]
+    rec.steps = env.step_count
+    rec.final_frame = obs.rgb if record else None
+    return rec
