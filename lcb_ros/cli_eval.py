@@ -1,0 +1,94 @@
+"""`lcb eval` (run the comparison) and `lcb eval report RESULTS.json` (tables + plots)."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+
+def _families(text: str) -> tuple[str, ...]:
+    from sim_bridge import constants as C
+
+    if text == "lt5":
+        return tuple(C.LT5)
+    if text == "all":
+        return tuple(C.FAMILIES)
+    fams = tuple(f.strip() for f in text.split(",") if f.strip())
+    for f in fams:
+        if f not in C.FAMILIES:
+            raise argparse.ArgumentTypeError(f"unknown family {f!r}; valid: lt5, all, {', '.join(C.FAMILIES)}")
+    return fams
+
+
+def _methods(text: str) -> tuple[str, ...]:
+    from lcb_ros.evaluation.conditioners import METHODS
+
+    if text == "all":
+        return METHODS
+    methods = tuple(m.strip() for m in text.split(",") if m.strip())
+    for m in methods:
+        if m not in METHODS:
+            raise argparse.ArgumentTypeError(f"unknown method {m!r}; valid: all, {', '.join(METHODS)}")
+    return methods
+
+
+def cmd_eval(args) -> int:
+    from lcb_ros.evaluation.evaluate import evaluate
+    from lcb_ros.evaluation.loop import EvalConfig
+
+    if args.ros:
+        from lcb_ros.evaluation.ros_eval import evaluate_ros
+        runner = evaluate_ros
+    else:
+        runner = evaluate
+    cfg = EvalConfig(families=args.families, episodes=args.episodes, seed=args.seed,
+                     num_blocks=args.blocks, max_steps=args.max_steps, replan_every=args.replan_every,
+                     sync=args.sync, planner_delay_steps=args.planner_delay_steps, workers=args.workers,
+                     instructions=args.instructions)
+    results = runner(cfg, args.methods, Path(args.checkpoint))
+    results["command"] = "lcb eval " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["eval"] else None
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(results, indent=1))
+        print(f"wrote {args.json}")
+    from lcb_ros.evaluation.report import markdown
+    print(markdown(results))
+    return 0
+
+
+def cmd_report(args) -> int:
+    from lcb_ros.evaluation.report import write_report
+
+    for path in write_report(Path(args.results), Path(args.out) if args.out else None):
+        print(f"wrote {path}")
+    return 0
+
+
+def register(top, groups) -> None:
+    from lcb_ros.evaluation.evaluate import DEFAULT_CHECKPOINT
+
+    p = top.add_parser("eval", help="evaluate methods in the simulator (in-process, or --ros)",
+                       description="Run seeded episodes per family and method; `lcb eval report` draws them.")
+    p.add_argument("--families", default="lt5", type=_families, help="lt5 (the paper's Table I), all, or a comma list")
+    p.add_argument("--methods", default="oracle-language,lcb", type=_methods,
+                   help="all, or a comma list of oracle-language, frozen-llm, finetuned-llm, lcb")
+    p.add_argument("--episodes", type=int, default=50, help="episodes per family (default 50)")
+    p.add_argument("--seed", type=int, default=0, help="base seed (episodes never overlap training seeds)")
+    p.add_argument("--blocks", type=int, default=8, choices=(4, 8))
+    p.add_argument("--max-steps", type=int, default=200, help="steps per episode (sort uses its budget)")
+    p.add_argument("--replan-every", type=int, default=40, help="LLM update period in env steps")
+    p.add_argument("--sync", action="store_true", help="the policy waits for each new latent")
+    p.add_argument("--planner-delay-steps", type=int, default=1,
+                   help="async in-process: steps before a new latent reaches the policy")
+    p.add_argument("--workers", type=int, default=2, help="worker processes (results do not depend on it)")
+    p.add_argument("--instructions", choices=("templated", "paraphrase"), default="templated")
+    p.add_argument("--ros", action="store_true", help="run the episodes through the three ROS nodes")
+    p.add_argument("--checkpoint", default=str(DEFAULT_CHECKPOINT))
+    p.add_argument("--json", help="write the results JSON here")
+    p.set_defaults(func=cmd_eval)
+    sub = p.add_subparsers(dest="subcommand", metavar="SUBCOMMAND")
+    r = sub.add_parser("report", help="markdown table (paper's Table I layout) + bar plot from a results JSON")
+    r.add_argument("results")
+    r.add_argument("--out", help="output directory (default: next to the results)")
+    r.set_defaults(func=cmd_report)

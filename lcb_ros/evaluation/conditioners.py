@@ -1,0 +1,76 @@
+"""The methods compared by `lcb eval`: each turns (observation, request) into the policy's latent.
+
+A conditioner is the only thing that differs between methods; env, policy and loop are shared,
+so a difference in success is a difference in the interface between planner and policy.
+    oracle-language  ground-truth low-level instruction -> text encoder      (the paper's "LangTable")
+    lcb              planner (LoRA + <ACT>) -> z_ACT                           (the method)
+    finetuned-llm    planner fine-tuned to write the instruction -> text encoder
+    frozen-llm       base LLM prompted few-shot with the scene -> text encoder
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+METHODS = ("oracle-language", "frozen-llm", "finetuned-llm", "lcb")
+
+
+@dataclass
+class Plan:
+    latent: np.ndarray | None  # (latent_dim,) float32, None = nothing to act on
+    text: str  # what the planner said (empty for the oracle)
+
+
+class OracleLanguage:
+    """The simulator's ground-truth sub-goal, re-read every step (it is privileged, and free)."""
+
+    name = "oracle-language"
+    every_step = True
+
+    def __init__(self, encoder):
+        self.encoder = encoder
+
+    def reset(self, task_info, request: str, scene: str = "") -> None:
+        pass
+
+    def plan(self, obs, request: str) -> Plan:
+        return Plan(self.encoder.encode_one(obs.low_level_instruction), "")
+
+
+class LCBConditioner:
+    """z_ACT from the planner's <ACT> token; no latent when the planner does not act."""
+
+    name = "lcb"
+    every_step = False
+
+    def __init__(self, planner, mode: str = "short"):
+        self.planner, self.mode = planner, mode
+
+    def reset(self, task_info, request: str, scene: str = "") -> None:
+        pass
+
+    def plan(self, obs, request: str) -> Plan:
+        result = self.planner.plan(obs.rgb, [{"role": "user", "content": request}], mode=self.mode)
+        return Plan(result.z_act, result.text)
+
+
+class TextPlannerConditioner:
+    """An LLM writes the policy's instruction as text; the policy's text encoder embeds it.
+
+    Used for both language baselines: the LLM fine-tuned to emit the exact instruction
+    (finetuned-llm), and the base LLM prompted few-shot (frozen-llm). `write(obs, request)`
+    returns the instruction text; an empty answer gives no latent (the policy holds).
+    """
+
+    every_step = False
+
+    def __init__(self, name: str, writer, encoder):
+        self.name, self.writer, self.encoder = name, writer, encoder
+
+    def reset(self, task_info, request: str, scene: str = "") -> None:
+        self.writer.reset(task_info, scene)
+
+    def plan(self, obs, request: str) -> Plan:
+        text = self.writer.write(obs, request).strip()
+        return Plan(self.encoder.encode_one(text) if text else None, text)

@@ -1,0 +1,144 @@
+"""`lcb eval`: build each method from its checkpoint, run seeded episodes over worker processes,
+aggregate per family with Wilson intervals, write the results JSON.
+
+Workers are separate `python -m lcb_ros.evaluation.worker` processes that exchange JSON files
+only (no pickle across processes). Episode seeds depend on (seed, family, index) alone and the
+merged outcomes are sorted, so the results do not depend on the number of workers.
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+from lcb_ros.evaluation.conditioners import METHODS
+from lcb_ros.evaluation.loop import EpisodeOutcome, EvalConfig, episode_specs, run_episode
+from lcb_ros.evaluation.stats import mean_rate, summarise
+
+DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "checkpoints" / "default"
+# Which sub-directory of a checkpoint each method loads; a missing one is an error, never a fallback.
+METHOD_PARTS = {
+    "oracle-language": ("policy",),
+    "frozen-llm": ("policy",),
+    "finetuned-llm": ("policy", "language_planner"),
+    "lcb": ("policy", "planner"),
+}
+
+
+def check_checkpoint(method: str, checkpoint: Path) -> None:
+    if method not in METHODS:
+        raise ValueError(f"unknown method {method!r}; valid: {', '.join(METHODS)}")
+    for part in METHOD_PARTS[method]:
+        if not (Path(checkpoint) / part / "config.json").is_file():
+            raise FileNotFoundError(f"method {method!r} needs {Path(checkpoint) / part}/config.json "
+                                    f"(train it with `lcb train ...`), and does not fall back to another")
+
+
+def build_conditioner(method: str, checkpoint: Path, encoder):
+    from lcb_ros.evaluation import conditioners as M
+
+    check_checkpoint(method, checkpoint)
+    if method == "oracle-language":
+        return M.OracleLanguage(encoder)
+    if method == "lcb":
+        from lcb_ros.planner import Planner
+        return M.LCBConditioner(Planner.from_pretrained(Path(checkpoint) / "planner"))
+    if method == "finetuned-llm":
+        from lcb_ros.evaluation.text_writers import LanguagePlannerWriter
+        return M.TextPlannerConditioner(method, LanguagePlannerWriter.from_pretrained(
+            Path(checkpoint) / "language_planner"), encoder)
+    from lcb_ros.evaluation.text_writers import FewShotInstructionWriter
+    return M.TextPlannerConditioner(method, FewShotInstructionWriter(), encoder)
+
+
+def run_specs(cfg: EvalConfig, method: str, checkpoint: Path, specs, num_threads: int = 0):
+    """Run (family, seed) episodes in this process; returns EpisodeOutcome list in spec order."""
+    from lcb_ros.evaluation.paraphrase import paraphrase_request
+    from lcb_ros.policy.runner import PolicyRunner
+    from lcb_ros.text_encoder import TextEncoder
+    from sim_bridge.pushing_env import PushingEnv, PushingEnvConfig
+
+    if num_threads:
+        import torch
+        torch.set_num_threads(num_threads)
+    encoder = TextEncoder.load()
+    conditioner = build_conditioner(method, checkpoint, encoder)
+    runner = PolicyRunner.from_pretrained(Path(checkpoint) / "policy", num_threads=num_threads)
+    env = PushingEnv(PushingEnvConfig(num_blocks=cfg.num_blocks, max_steps=cfg.max_steps))
+    outcomes = []
+    try:
+        for family, seed in specs:
+            override = None
+            if cfg.instructions == "paraphrase":
+                env.reset(seed=seed, family=family)  # the same board the episode will reset to
+                override = paraphrase_request(env.task_info, seed)
+            outcomes.append(run_episode(env, conditioner, runner, family, seed, cfg, override))
+    finally:
+        env.close()
+    return outcomes
+
+
+def _run_workers(cfg: EvalConfig, method: str, checkpoint: Path, specs) -> list[EpisodeOutcome]:
+    shards = [specs[i::cfg.workers] for i in range(cfg.workers)]
+    with tempfile.TemporaryDirectory(prefix="lcb_eval_") as tmp:
+        procs = []
+        for i, shard in enumerate(shards):
+            job = Path(tmp) / f"job_{i}.json"
+            job.write_text(json.dumps({"config": asdict(cfg), "method": method,
+                                       "checkpoint": str(checkpoint), "specs": shard}))
+            procs.append((subprocess.Popen([sys.executable, "-m", "lcb_ros.evaluation.worker", str(job),
+                                            str(Path(tmp) / f"out_{i}.json")], env=os.environ.copy()), i))
+        for proc, i in procs:
+            if proc.wait() != 0:
+                raise RuntimeError(f"evaluation worker {i} for {method!r} exited with {proc.returncode}")
+        rows = [r for i in range(len(shards)) for r in json.loads((Path(tmp) / f"out_{i}.json").read_text())]
+    order = {tuple(s): k for k, s in enumerate(specs)}
+    rows.sort(key=lambda r: order[(r["family"], r["seed"])])
+    return [EpisodeOutcome(**r) for r in rows]
+
+
+def git_commit() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                              cwd=Path(__file__).parent, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def evaluate(cfg: EvalConfig, methods, checkpoint: Path = DEFAULT_CHECKPOINT, progress=print) -> dict:
+    """Run every method on the same episodes; returns the results dict (see `lcb eval --help`)."""
+    from sim_bridge import constants as C
+
+    for m in methods:
+        check_checkpoint(m, checkpoint)
+    specs = episode_specs(cfg)
+    results: dict = {}
+    all_episodes = {}
+    for m in methods:
+        t0 = time.perf_counter()
+        if cfg.workers == 1:
+            outcomes = run_specs(cfg, m, checkpoint, specs)
+        else:
+            outcomes = _run_workers(cfg, m, checkpoint, specs)
+        wall = time.perf_counter() - t0
+        per_family = summarise([(o.family, o.success, o.steps) for o in outcomes])
+        entry = {f: r.to_json() for f, r in per_family.items()}
+        entry["mean_lt5"] = mean_rate(per_family, C.LT5)
+        sim_seconds = sum(o.steps for o in outcomes) / C.CONTROL_HZ
+        entry["throughput"] = {"episodes_per_minute": round(60 * len(outcomes) / wall, 2),
+                               "sim_time_over_wall_time": round(sim_seconds / wall, 2),
+                               "wall_seconds": round(wall, 1)}
+        results[m] = entry
+        all_episodes[m] = [o.to_json() for o in outcomes]
+        progress(f"{m}: " + ", ".join(f"{f} {r.success_rate:.2f}" for f, r in per_family.items())
+                 + (f" | mean_lt5 {entry['mean_lt5']:.3f}" if entry["mean_lt5"] is not None else ""))
+    results["config"] = asdict(cfg)
+    results["commit"] = git_commit()
+    results["checkpoint"] = str(checkpoint)
+    results["episodes"] = all_episodes
+    return results

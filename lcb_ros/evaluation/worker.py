@@ -1,0 +1,22 @@
+"""One evaluation worker process: `python -m lcb_ros.evaluation.worker JOB.json OUT.json`."""
+import json
+import sys
+from pathlib import Path
+
+from lcb_ros.evaluation.evaluate import run_specs
+from lcb_ros.evaluation.loop import EvalConfig
+
+
+def main(argv=None) -> int:
+    job_path, out_path = (argv or sys.argv[1:])[:2]
+    job = json.loads(Path(job_path).read_text())
+    cfg = EvalConfig(**job["config"])
+    specs = [tuple(s) for s in job["specs"]]
+    # Each worker gets one core: two workers on two cores beat one worker on two threads.
+    outcomes = run_specs(cfg, job["method"], Path(job["checkpoint"]), specs, num_threads=1)
+    Path(out_path).write_text(json.dumps([o.to_json() for o in outcomes]))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,130 @@
+"""`lcb eval`'s loop: seeded, deterministic, independent of workers; methods never fall back."""
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from lcb_ros.evaluation.conditioners import Plan
+from lcb_ros.evaluation.evaluate import check_checkpoint, evaluate
+from lcb_ros.evaluation.loop import EvalConfig, episode_specs, run_episode
+from lcb_ros.evaluation.paraphrase import PARAPHRASE_FILE, paraphrase_request, paraphrase_templates
+from lcb_ros.policy.configuration_policy import PolicyConfig
+from lcb_ros.policy.modeling_policy import PolicyModel
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def tiny_checkpoint(tmp_path_factory):
+    """A real (untrained) policy checkpoint in the text encoder's 384-d space."""
+    root = tmp_path_factory.mktemp("ckpt")
+    torch.manual_seed(0)
+    PolicyModel(PolicyConfig.tiny(latent_dim=384)).save_pretrained(root / "policy")
+    return root
+
+
+def _short(**kw):
+    base = dict(families=("block_to_block", "separate"), episodes=2, max_steps=6, workers=1)
+    base.update(kw)
+    return EvalConfig(**base)
+
+
+def test_seeds_depend_only_on_family_and_index():
+    a, b = _short(episodes=3), _short(episodes=3, workers=2)
+    assert episode_specs(a) == episode_specs(b)
+    seeds = [s for _, s in episode_specs(a)]
+    assert len(set(seeds)) == len(seeds)
+    assert EvalConfig(families=("separate",), episodes=1).seed_for("separate", 0) == \
+        _short().seed_for("separate", 0)
+
+
+def test_same_episodes_across_runs_and_workers(tiny_checkpoint):
+    one = evaluate(_short(), ["oracle-language"], tiny_checkpoint, progress=lambda _: None)
+    again = evaluate(_short(), ["oracle-language"], tiny_checkpoint, progress=lambda _: None)
+    two = evaluate(_short(workers=2), ["oracle-language"], tiny_checkpoint, progress=lambda _: None)
+    assert one["episodes"] == again["episodes"] == two["episodes"]
+    assert [e["family"] for e in one["episodes"]["oracle-language"]] == ["block_to_block"] * 2 + ["separate"] * 2
+    assert one["oracle-language"]["block_to_block"]["episodes"] == 2
+    assert json.loads(json.dumps(one))  # the results are plain JSON
+
+
+@pytest.mark.parametrize("method,part", [("lcb", "planner"), ("finetuned-llm", "language_planner")])
+def test_method_without_its_checkpoint_fails_instead_of_falling_back(tiny_checkpoint, method, part):
+    with pytest.raises(FileNotFoundError, match=f"{part}/config.json"):
+        check_checkpoint(method, tiny_checkpoint)
+
+
+class _CountingConditioner:
+    """Returns a distinct latent per plan so we can see which one the policy used."""
+    every_step = False
+
+    def __init__(self):
+        self.calls = []
+
+    def reset(self, task_info, request, scene=""):
+        pass
+
+    def plan(self, obs, request):
+        self.calls.append(obs.step)
+        return Plan(np.full(384, float(len(self.calls)), np.float32), f"plan {len(self.calls)}")
+
+
+class _RecordingRunner:
+    def __init__(self):
+        self.seen = []
+
+    def reset(self):
+        pass
+
+    def act(self, obs, latent, age):
+        from lcb_ros.policy.runner import ActResult
+        self.seen.append((None if latent is None else float(latent[0]), age))
+        return ActResult(np.zeros(2, np.float32), latent is None, "ok")
+
+
+@pytest.mark.parametrize("sync", [False, True])
+def test_replan_period_and_latent_delay(sync):
+    from sim_bridge.pushing_env import PushingEnv, PushingEnvConfig
+
+    env = PushingEnv(PushingEnvConfig(num_blocks=4, max_steps=12, render=False))
+    try:
+        cond, runner = _CountingConditioner(), _RecordingRunner()
+        cfg = EvalConfig(families=("block_to_block",), episodes=1, max_steps=12, replan_every=5,
+                         sync=sync, planner_delay_steps=2)
+        out = run_episode(env, cond, runner, "block_to_block", 7, cfg)
+    finally:
+        env.close()
+    assert cond.calls == [0, 5, 10] and out.plans == 3
+    used = [s[0] for s in runner.seen]
+    if sync:   # the policy waits: each new latent is used on the step it was planned for
+        assert used[:6] == [1, 1, 1, 1, 1, 2]
+        assert runner.seen[7][1] == pytest.approx(0.2)  # age in sim seconds at 10 Hz
+    else:      # async: no latent until it arrives, then the old one until the next arrives
+        assert used[:8] == [None, None, 1, 1, 1, 1, 1, 2]
+        assert runner.seen[2][1] == pytest.approx(0.2)
+    assert out.held_steps == (0 if sync else 2)
+
+
+def test_paraphrase_split_is_held_out_and_fills_every_family():
+    from sim_bridge import constants as C
+    from sim_bridge.pushing_env import PushingEnv, PushingEnvConfig
+
+    templates = paraphrase_templates()
+    assert sum(len(v) for v in templates.values()) >= 100
+    assert set(templates) == set(C.FAMILIES)
+    env = PushingEnv(PushingEnvConfig(render=False))
+    try:
+        for fam in C.FAMILIES:
+            env.reset(seed=3, family=fam)
+            text = paraphrase_request(env.task_info, 3)
+            assert "{" not in text and text != env.task_info.instruction
+            assert paraphrase_request(env.task_info, 3) == text
+    finally:
+        env.close()
+    # Never used for training: no module outside evaluation names the file.
+    name = PARAPHRASE_FILE.name
+    users = [p for p in REPO.glob("**/*.py") if name in p.read_text(errors="ignore")
+             and "evaluation" not in p.parts and "tests" not in p.parts]
+    assert users == []
