@@ -18,12 +18,15 @@ from sim_bridge.planning import plan_path, segment_clear
 from sim_bridge.tasks.higher import corner_center
 
 EFFECTOR_CLEARANCE = 0.045  # effector centre kept this far from block centres while travelling
-BLOCK_CLEARANCE = 0.065  # pushed block's route kept this far from other blocks
+BLOCK_CLEARANCE = 0.055  # pushed block's route kept this far from other blocks
 PRE_PUSH = 0.065  # pre-push point distance behind the block centre
 CONTACT = 0.03  # effector centre to block centre at contact (effector radius + half block)
 TRAVEL_STEP = 0.06  # per-step effector motion while travelling
 PUSH_STEP = 0.02  # per-step push advance (0.2 m/s: a 10 g block barely slides after contact)
 LOOKAHEAD = 0.10  # the push direction looks this far along the block's route
+# The pushed block's route keeps inside this box: beyond it the effector (confined to the board)
+# could no longer get behind the block to push it back.
+PUSHABLE_BOX = ((C.X_MIN + 0.04, C.X_MAX - 0.04), (C.Y_MIN + 0.04, C.Y_MAX - 0.04))
 SLOT_OFFSET = 0.035  # sort: the two blocks of a colour sit this far either side of the corner centre
 SORT_PLACED = 0.06  # sort: a block this close to its corner centre is left alone
 
@@ -64,7 +67,7 @@ class PushExpert:
         b, e = state.xy(block), state.effector_xy
         others = [(xy, BLOCK_CLEARANCE) for n, xy in state.blocks.items()
                   if n != block and n not in self.route_exclusions(env)]
-        route = plan_path(b, goal, others)
+        route = plan_path(b, goal, others, box=PUSHABLE_BOX)
         way = route[0]
         to_goal = float(np.linalg.norm(goal - b))
         if np.linalg.norm(way - b) > LOOKAHEAD:

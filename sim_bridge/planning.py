@@ -12,7 +12,7 @@ import math
 import numpy as np
 
 RESOLUTION = 0.02
-INSIDE_COST = 25.0  # cost multiplier for a cell inside an obstacle disc
+INSIDE_COST = 6.0  # cost multiplier inside an obstacle disc: detours up to ~6x shorter than a pass-through
 BOUNDS = ((0.10, 0.65), (-0.35, 0.35))  # blocks can sit slightly outside the effector's board
 
 _NEIGHBOURS = [(-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1)]
@@ -35,9 +35,14 @@ class Grid:
     def point(self, cell) -> np.ndarray:
         return self.centres[cell[0], cell[1]].copy()
 
-    def cost_map(self, obstacles) -> np.ndarray:
-        """(nx, ny) per-cell cost: 1 in free space, INSIDE_COST inside any obstacle disc."""
+    def cost_map(self, obstacles, box=None) -> np.ndarray:
+        """(nx, ny) per-cell cost: 1 in free space, INSIDE_COST inside any obstacle disc or
+        outside `box` ((x0, x1), (y0, y1)) when one is given."""
         inside = np.zeros((self.nx, self.ny), dtype=bool)
+        if box is not None:
+            (bx0, bx1), (by0, by1) = box
+            x, y = self.centres[..., 0], self.centres[..., 1]
+            inside |= (x < bx0) | (x > bx1) | (y < by0) | (y > by1)
         for xy, radius in obstacles:
             d2 = ((self.centres - np.asarray(xy)) ** 2).sum(axis=-1)
             inside |= d2 < radius * radius
@@ -47,23 +52,31 @@ class Grid:
 GRID = Grid()
 
 
-def segment_clear(a, b, obstacles, step: float = 0.005) -> bool:
-    """True when the straight segment a->b stays outside every obstacle disc."""
+def segment_clear(a, b, obstacles, step: float = 0.005, box=None) -> bool:
+    """True when the straight segment a->b stays outside every obstacle disc (and in `box`)."""
     a, b = np.asarray(a, float), np.asarray(b, float)
     n = max(2, int(np.linalg.norm(b - a) / step) + 1)
     pts = a + (b - a) * np.linspace(0.0, 1.0, n)[:, None]  # (n, 2)
+    if box is not None:
+        (bx0, bx1), (by0, by1) = box
+        # only the part of the segment leaving the box counts (start or goal may lie outside)
+        outside = (pts[:, 0] < bx0) | (pts[:, 0] > bx1) | (pts[:, 1] < by0) | (pts[:, 1] > by1)
+        ends_out = outside[0] or outside[-1]
+        if outside[1:-1].any() and not ends_out:
+            return False
     for xy, radius in obstacles:
         if np.any(((pts - np.asarray(xy)) ** 2).sum(axis=1) < radius * radius):
             return False
     return True
 
 
-def plan_path(start, goal, obstacles, grid: Grid = GRID) -> list[np.ndarray]:
-    """Waypoints from start to goal (start excluded, goal included) around obstacle discs."""
+def plan_path(start, goal, obstacles, grid: Grid = GRID, box=None) -> list[np.ndarray]:
+    """Waypoints from start to goal (start excluded, goal included) around obstacle discs,
+    preferring to stay inside `box` when one is given."""
     start, goal = np.asarray(start, float), np.asarray(goal, float)
-    if segment_clear(start, goal, obstacles):
+    if segment_clear(start, goal, obstacles, box=box):
         return [goal]
-    cost = grid.cost_map(obstacles)
+    cost = grid.cost_map(obstacles, box)
     s, g = grid.cell(start), grid.cell(goal)
     best = {s: 0.0}
     parent = {s: None}
@@ -92,16 +105,16 @@ def plan_path(start, goal, obstacles, grid: Grid = GRID) -> list[np.ndarray]:
         cells.append(cur)
         cur = parent[cur]
     points = [grid.point(c) for c in reversed(cells)][1:-1] + [goal]
-    return _shortcut(start, points, obstacles)
+    return _shortcut(start, points, obstacles, box)
 
 
-def _shortcut(start, points, obstacles) -> list[np.ndarray]:
+def _shortcut(start, points, obstacles, box=None) -> list[np.ndarray]:
     """Drop waypoints reachable in a straight obstacle-free line (greedy from the start)."""
     out, here, k = [], start, 0
     while k < len(points):
         far = k
         for m in range(len(points) - 1, k, -1):
-            if segment_clear(here, points[m], obstacles):
+            if segment_clear(here, points[m], obstacles, box=box):
                 far = m
                 break
         out.append(points[far])
