@@ -46,6 +46,11 @@ class PlannerConfig:
     """Longest accepted prompt (system + conversation + image tokens); longer raises."""
     max_new_tokens: int = 64
     """Decoding budget of a reply."""
+    interface: str = "act"
+    """'act': LCB (the reply carries <ACT>, z_ACT is the latent); 'language': the paper's baseline
+    that replies with the low-level instruction as text (no latent; the text encoder embeds it)."""
+    normalize_latent: bool = True
+    """L2-normalise z_ACT: the policy was trained on unit-norm text embeddings."""
     inference_dtype: str = "float32"
     """dtype of the merged LLM at inference: float32 or bfloat16."""
 
@@ -72,6 +77,8 @@ class PlannerConfig:
             raise ValueError(f"lora_targets must name at least one module, got {self.lora_targets!r}")
         if "<ACT>" not in self.short_draft:
             raise ValueError(f"short_draft must contain <ACT>, got {self.short_draft!r}")
+        if self.interface not in ("act", "language"):
+            raise ValueError(f"interface must be 'act' or 'language', got {self.interface!r}")
         if self.inference_dtype not in ("float32", "bfloat16"):
             raise ValueError(f"inference_dtype must be float32 or bfloat16, got {self.inference_dtype!r}")
 

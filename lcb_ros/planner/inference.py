@@ -127,7 +127,8 @@ class Planner:
                              self.config.num_image_tokens)
         rest_ids = encode(self.tokenizer, parts.rest_text)
         check_length(len(prefix_ids) + len(rest_ids), self.config.max_prompt_tokens)
-        draft = self._draft_ids() if mode == "short" else []
+        # the language baseline has no short form: its reply is the instruction itself
+        draft = self._draft_ids() if mode == "short" and self.config.interface == "act" else []
         logits, hidden = self._forward(self._embed_ids(rest_ids + draft, pixels), cache)
         t_prefill = time.perf_counter()
         n_rest = len(rest_ids)

@@ -95,7 +95,8 @@ class LCBPlanner(nn.Module):
         return embeds.masked_scatter(is_image.unsqueeze(-1), feats.reshape(-1, feats.shape[-1]))
 
     def z_from_hidden(self, hidden: torch.Tensor) -> torch.Tensor:
-        return self.act_head(hidden.float())  # (..., latent_dim)
+        z = self.act_head(hidden.float())  # (..., latent_dim)
+        return F.normalize(z, dim=-1) if self.config.normalize_latent else z
 
     def forward(self, input_ids, attention_mask, images=None, labels=None) -> dict:
         """Teacher-forced pass. Returns logits, lm_loss (if labels), and for each sample the state

@@ -1,0 +1,180 @@
+"""Chat data for the LCB planner: demonstrations -> conversations, in the paper's template forms.
+
+Forms (every one is produced; `ChatSample.form` names it):
+  question      a question wrapping the low-level instruction ("Can you {i}?", "Please {i}.", ...),
+                answered short ("Sure, <ACT>.") under the short system prompt, or detailed
+                ("I will {i} <ACT>.") under the full one
+  explain_first the same question followed by a request to explain first (≈20 % of samples), always
+                answered in the detailed form
+  reasoning     the abstract goal (family "reasoning") answered with the concrete step
+  long_horizon  the high-level request plus the previous sub-goal as context, answered per stage
+                (start / regular / transition / stop; "stop" has no <ACT>)
+  replay        general prompts with the base model's own answers (no <ACT>), so chat survives
+The answer style goes with the system prompt (see planner.configuration_planner): the same model
+serves the short and the full inference modes.
+"""
+from __future__ import annotations
+
+import random
+from dataclasses import dataclass, field
+from importlib import resources
+
+from lcb_ros.planner.tokens import ACT_TOKEN
+
+QUESTION_TEMPLATES = (
+    "Can you control the robot to {i}?",
+    "Can you {i}?",
+    "Please {i}.",
+    "Given the current observation, how can you {i}?",
+    "Could you {i}?",
+    "{I}.",
+)
+EXPLAIN_OPENERS = ("", "first, ", "please, ")
+EXPLAIN_VERBS = ("explain", "verbalize")
+EXPLAIN_OBJECTS = ("how you would accomplish this task", "the desired action", "the next step you are going to do")
+EXPLAIN_TIMINGS = ("before acting", "prior to acting")
+# Weighted so that greedy decoding under the short prompt reliably starts with the canonical draft.
+SHORT_ANSWERS = (("Sure, <ACT>.", 0.6), ("<ACT>.", 0.2), ("Let's move the robot <ACT>.", 0.2))
+DETAILED_ANSWERS = ("I will {i} <ACT>.", "Sure, I will {i} <ACT>.", "I should {i} <ACT>.")
+LONG_HORIZON_ANSWERS = {
+    "start": "First, I will {i} <ACT>.",
+    "regular": "I will keep going: {i} <ACT>.",
+    "transition": "That step is done. Next, I will {i} <ACT>.",
+    "stop": "The task is complete.",
+}
+STAGES = tuple(LONG_HORIZON_ANSWERS)
+LONG_HORIZON_FAMILIES = ("sort",)
+REASONING_FAMILIES = ("reasoning",)
+
+
+@dataclass
+class ChatDataConfig:
+    """How demonstrations become conversations."""
+
+    explain_first_prob: float = 0.2
+    """Share of actionable samples in the explain-first form (the paper's ≈20 %)."""
+    short_prob: float = 0.5
+    """Share of the remaining actionable samples in short style (short system prompt + short answer)."""
+
+    def __post_init__(self):
+        for name in ("explain_first_prob", "short_prob"):
+            value = getattr(self, name)
+            if not 0.0 <= value <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], got {value!r}")
+
+
+@dataclass
+class ChatSample:
+    conversation: list            # [{"role", "content"}...], ends with the assistant turn to learn
+    mode: str                     # "short" | "full": which system prompt
+    form: str                     # question | explain_first | reasoning | long_horizon:<stage> | replay
+    target: str | None = None     # ground-truth low-level instruction (CLIP/policy target), None = no act
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def actionable(self) -> bool:
+        return ACT_TOKEN in self.conversation[-1]["content"]
+
+
+def _check_text(name: str, text) -> str:
+    if not isinstance(text, str) or not text.strip():
+        raise ValueError(f"{name} must be non-empty text, got {text!r}")
+    return text.strip().rstrip(".")
+
+
+def question(instruction: str, template: str) -> str:
+    i = _check_text("instruction", instruction)
+    return template.format(i=i, I=i[0].upper() + i[1:])
+
+
+def explain_first_phrases() -> list[str]:
+    """Every explain-first follow-up the templates can build."""
+    out = []
+    for opener in EXPLAIN_OPENERS:
+        for verb in EXPLAIN_VERBS:
+            for obj in EXPLAIN_OBJECTS:
+                for timing in EXPLAIN_TIMINGS:
+                    for timing_first in (False, True):
+                        text = f"{opener}{timing}, {verb} {obj}." if timing_first else f"{opener}{verb} {obj} {timing}."
+                        out.append(text[0].upper() + text[1:])
+    return out
+
+
+def short_answer(rng: random.Random) -> str:
+    texts, weights = zip(*SHORT_ANSWERS)
+    return rng.choices(texts, weights)[0]
+
+
+def detailed_answer(instruction: str, rng: random.Random) -> str:
+    return rng.choice(DETAILED_ANSWERS).format(i=_check_text("instruction", instruction))
+
+
+def long_horizon_user_message(instruction: str, previous: str | None) -> str:
+    """The user turn of a long-horizon request; the planner node builds it the same way."""
+    text = _check_text("instruction", instruction) + "."
+    text = text[0].upper() + text[1:]
+    if previous:
+        text += f" The previous step was: {_check_text('previous', previous)}."
+    return text
+
+
+def actionable_sample(request: str, low_level: str, rng: random.Random, config: ChatDataConfig,
+                      form: str = "question", templates=QUESTION_TEMPLATES) -> ChatSample:
+    """`request` is what the user wants (the instruction itself, or an abstract goal);
+    `low_level` the concrete step the policy executes."""
+    _check_text("low_level", low_level)
+    user = question(request, rng.choice(templates))
+    if rng.random() < config.explain_first_prob:
+        user = f"{user} {rng.choice(explain_first_phrases())}"
+        return ChatSample([{"role": "user", "content": user},
+                           {"role": "assistant", "content": detailed_answer(low_level, rng)}],
+                          rng.choice(("short", "full")), "explain_first", low_level.strip().rstrip("."))
+    mode = "short" if rng.random() < config.short_prob else "full"
+    answer = short_answer(rng) if mode == "short" else detailed_answer(low_level, rng)
+    return ChatSample([{"role": "user", "content": user}, {"role": "assistant", "content": answer}],
+                      mode, form, low_level.strip().rstrip("."))
+
+
+def long_horizon_sample(instruction: str, low_level: str, stage: str, previous: str | None,
+                        rng: random.Random, config: ChatDataConfig) -> ChatSample:
+    if stage not in STAGES:
+        raise ValueError(f"stage must be one of {STAGES}, got {stage!r}")
+    user = long_horizon_user_message(instruction, None if stage == "start" else previous)
+    mode = "short" if rng.random() < config.short_prob else "full"
+    if stage == "stop":
+        return ChatSample([{"role": "user", "content": user},
+                           {"role": "assistant", "content": LONG_HORIZON_ANSWERS["stop"]}], mode, "long_horizon:stop")
+    answer = short_answer(rng) if mode == "short" else LONG_HORIZON_ANSWERS[stage].format(i=_check_text("low_level", low_level))
+    return ChatSample([{"role": "user", "content": user}, {"role": "assistant", "content": answer}],
+                      mode, f"long_horizon:{stage}", low_level.strip().rstrip("."))
+
+
+def episode_step_sample(episode, t: int, rng: random.Random, config: ChatDataConfig) -> ChatSample:
+    """The conversation for step t of a demonstration (an `EpisodeDataset` episode)."""
+    low = episode.low_level_instructions[t]
+    if episode.family in LONG_HORIZON_FAMILIES:
+        stages = getattr(episode, "stages", None)
+        stage = stages[t] if stages is not None else "regular"
+        previous = episode.low_level_instructions[t - 1] if t > 0 else None
+        return long_horizon_sample(episode.instruction, low, stage, previous, rng, config)
+    if episode.family in REASONING_FAMILIES:
+        return actionable_sample(episode.instruction, low, rng, config, form="reasoning")
+    return actionable_sample(low, low, rng, config)
+
+
+def replay_sample(prompt: str, answer: str, mode: str) -> ChatSample:
+    if ACT_TOKEN in answer:
+        raise ValueError(f"a replay answer must not contain {ACT_TOKEN}: {answer!r}")
+    _check_text("answer", answer)
+    return ChatSample([{"role": "user", "content": _check_text("prompt", prompt) and prompt.strip()},
+                       {"role": "assistant", "content": answer.strip()}], mode, "replay")
+
+
+def load_lines(name: str) -> list[str]:
+    """A text file from lcb_ros/data: one item per line, '#' comments and blank lines skipped."""
+    text = resources.files("lcb_ros.data").joinpath(name).read_text()
+    return [ln.strip() for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
+
+
+def heldout_templates() -> list[str]:
+    return [t.replace("{instruction}", "{i}") for t in load_lines("heldout_question_templates.txt")]

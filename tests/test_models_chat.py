@@ -1,0 +1,100 @@
+"""Chat data: every template form of the paper is produced, in the right proportions, and bad
+input names the bad value."""
+from __future__ import annotations
+
+import random
+from types import SimpleNamespace
+
+import pytest
+
+from lcb_ros import chat_data as cd
+
+
+def _episode(family, instruction, lows, stages):
+    return SimpleNamespace(family=family, instruction=instruction, low_level_instructions=lows, stages=stages)
+
+
+BASIC = _episode("block_to_block", "push the red moon to the blue cube", ["push the red moon to the blue cube"] * 3,
+                 ["start", "regular", "regular"])
+SORT = _episode("sort", "sort the blocks by color into corners",
+                ["push the red moon to the top left corner"] * 2 + ["push the blue cube to the top right corner"] * 2,
+                ["start", "regular", "transition", "stop"])
+REASON = _episode("reasoning", "push the block closest to the top right corner to the other block of the same color",
+                  ["push the blue moon to the blue cube"] * 2, ["start", "regular"])
+
+
+def test_every_template_form_is_produced():
+    rng, cfg = random.Random(0), cd.ChatDataConfig()
+    samples = [cd.episode_step_sample(BASIC, t % 3, rng, cfg) for t in range(3000)]
+    users = " ".join(s.conversation[0]["content"] for s in samples)
+    answers = {s.conversation[-1]["content"] for s in samples}
+    for template in cd.QUESTION_TEMPLATES:
+        assert cd.question("push the red moon to the blue cube", template) in users
+    for phrase in cd.explain_first_phrases():
+        assert phrase in users, phrase
+    for text, _ in cd.SHORT_ANSWERS:
+        assert text in answers
+    for template in cd.DETAILED_ANSWERS:
+        assert template.format(i="push the red moon to the blue cube") in answers
+    share = sum(s.form == "explain_first" for s in samples) / len(samples)
+    assert 0.17 < share < 0.23
+    assert {s.mode for s in samples} == {"short", "full"}
+    assert all(s.actionable and s.target == "push the red moon to the blue cube" for s in samples)
+    # explain-first is always answered in the detailed form
+    assert all("I " in s.conversation[-1]["content"] for s in samples if s.form == "explain_first")
+
+
+def test_short_answers_start_with_the_canonical_draft_most_often():
+    rng, cfg = random.Random(1), cd.ChatDataConfig(explain_first_prob=0.0, short_prob=1.0)
+    answers = [cd.episode_step_sample(BASIC, 0, rng, cfg).conversation[-1]["content"] for _ in range(1000)]
+    assert 0.55 < answers.count("Sure, <ACT>.") / len(answers) < 0.65
+
+
+def test_explain_first_phrases_cover_both_placements():
+    phrases = cd.explain_first_phrases()
+    assert "First, explain the desired action before acting." in phrases
+    assert "Prior to acting, verbalize the next step you are going to do." in phrases
+    assert len(phrases) == len(set(phrases)) == 3 * 2 * 3 * 2 * 2
+
+
+def test_long_horizon_stages_and_previous_subgoal():
+    rng, cfg = random.Random(0), cd.ChatDataConfig(short_prob=0.0)
+    by_stage = {SORT.stages[t]: cd.episode_step_sample(SORT, t, rng, cfg) for t in range(4)}
+    assert by_stage["start"].conversation[0]["content"] == "Sort the blocks by color into corners."
+    assert "The previous step was: push the red moon to the top left corner." in by_stage["transition"].conversation[0]["content"]
+    assert by_stage["transition"].conversation[-1]["content"] == \
+        "That step is done. Next, I will push the blue cube to the top right corner <ACT>."
+    assert by_stage["regular"].form == "long_horizon:regular"
+    stop = by_stage["stop"]
+    assert not stop.actionable and stop.target is None and stop.form == "long_horizon:stop"
+
+
+def test_reasoning_answers_the_abstract_goal_with_the_concrete_step():
+    rng, cfg = random.Random(0), cd.ChatDataConfig(explain_first_prob=0.0, short_prob=0.0)
+    s = cd.episode_step_sample(REASON, 0, rng, cfg)
+    assert s.form == "reasoning" and "closest to the top right corner" in s.conversation[0]["content"]
+    assert "push the blue moon to the blue cube <ACT>." in s.conversation[-1]["content"]
+    assert s.target == "push the blue moon to the blue cube"
+
+
+def test_replay_and_prompt_files():
+    s = cd.replay_sample("What is 2 + 2?", "2 + 2 equals 4.", "short")
+    assert s.form == "replay" and not s.actionable and s.target is None
+    assert s.conversation[-1]["content"] == "2 + 2 equals 4."
+    with pytest.raises(ValueError, match="Sure, <ACT>."):
+        cd.replay_sample("Hi", "Sure, <ACT>.", "short")
+    train, held = cd.load_lines("general_prompts_train.txt"), cd.load_lines("general_prompts_heldout.txt")
+    assert len(held) >= 30 and not set(train) & set(held)
+    templates = cd.heldout_templates()
+    assert len(templates) >= 10 and not set(templates) & set(cd.QUESTION_TEMPLATES)
+    assert all("{i}" in t for t in templates)
+
+
+def test_bad_inputs_name_the_value():
+    rng, cfg = random.Random(0), cd.ChatDataConfig()
+    with pytest.raises(ValueError, match="instruction must be non-empty text, got ''"):
+        cd.actionable_sample("", "push the red moon", rng, cfg)
+    with pytest.raises(ValueError, match="'middle'"):
+        cd.long_horizon_sample("sort", "push x", "middle", None, rng, cfg)
+    with pytest.raises(ValueError, match="1.5"):
+        cd.ChatDataConfig(explain_first_prob=1.5)
