@@ -1,0 +1,121 @@
+"""`lcb sim oracle`, `lcb sim render`, `lcb data generate` (registration stays import-light)."""
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+
+def _families(name: str) -> list[str]:
+    from sim_bridge.constants import FAMILIES
+
+    if name == "all":
+        return list(FAMILIES)
+    if name not in FAMILIES:
+        raise ValueError(f"unknown family {name!r}; valid: all, {', '.join(FAMILIES)}")
+    return [name]
+
+
+def run_oracle(families, episodes: int, seed: int, num_blocks: int = 8) -> dict:
+    """Expert success per family: {family: {episodes, successes, success_rate, mean_steps}}."""
+    from sim_bridge.oracle import run_expert_episode
+    from sim_bridge.pushing_env import PushingEnv, PushingEnvConfig
+
+    env = PushingEnv(PushingEnvConfig(num_blocks=num_blocks, render=False))
+    results = {}
+    for family in families:
+        recs = [run_expert_episode(env, family, s) for s in range(seed, seed + episodes)]
+        k = sum(r.success for r in recs)
+        results[family] = {"episodes": episodes, "successes": k, "success_rate": k / episodes,
+                           "mean_steps": sum(r.steps for r in recs) / episodes}
+    env.close()
+    return results
+
+
+def format_table(results: dict) -> str:
+    lines = ["| family | episodes | successes | success rate | mean steps |", "|---|---|---|---|---|"]
+    for family, r in results.items():
+        lines.append(f"| {family} | {r['episodes']} | {r['successes']} | {r['success_rate']:.2f} | {r['mean_steps']:.1f} |")
+    return "\n".join(lines)
+
+
+def cmd_oracle(args) -> int:
+    try:
+        families = _families(args.family)
+    except ValueError as exc:
+        print(exc)
+        return 2
+    start = time.perf_counter()
+    results = run_oracle(families, args.episodes, args.seed, args.num_blocks)
+    print(format_table(results))
+    print(f"({time.perf_counter() - start:.1f} s)")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(results, f, indent=1)
+    return 0
+
+
+def cmd_render(args) -> int:
+    from sim_bridge.oracle import run_expert_episode
+    from sim_bridge.pushing_env import PushingEnv, PushingEnvConfig
+    from sim_bridge.render import save_episode
+
+    try:
+        (family,) = _families(args.family)
+    except ValueError as exc:
+        print(exc if args.family != "all" else "render takes one family, not 'all'")
+        return 2
+    env = PushingEnv(PushingEnvConfig(num_blocks=args.num_blocks))
+    record = run_expert_episode(env, family, args.seed, record=True)
+    out = save_episode(record, args.out)
+    print(f"{family} seed {args.seed}: {record.instruction!r} -> "
+          f"{'success' if record.success else 'failure'} in {record.steps} steps; wrote {out}")
+    return 0
+
+
+def cmd_generate(args) -> int:
+    from sim_bridge.dataset import generate, parse_image_size
+
+    try:
+        families = _families(args.family)
+        size = parse_image_size(args.image_size)
+    except ValueError as exc:
+        print(exc)
+        return 2
+    start = time.perf_counter()
+    stats = generate(args.out, families, args.episodes, args.seed, workers=args.workers,
+                     image_size=size, num_blocks=args.num_blocks)
+    elapsed = time.perf_counter() - start
+    rate = stats["steps"] / elapsed if stats["written"] else 0.0
+    print(f"wrote {stats['written']} episodes ({stats['successes']} successful, {stats['steps']} steps), "
+          f"skipped {stats['skipped']} already present, {elapsed:.1f} s, {rate:.0f} steps/s -> {args.out}")
+    return 0
+
+
+def _common(p: argparse.ArgumentParser, family_default=None) -> None:
+    p.add_argument("--family", required=family_default is None, default=family_default,
+                   help="task family or 'all' (block_to_block, ..., reasoning, sort)")
+    p.add_argument("--seed", type=int, default=0, help="first episode seed")
+    p.add_argument("--num-blocks", type=int, default=8, choices=(4, 8), help="block set")
+
+
+def register(top, groups) -> None:
+    sim, data = groups["sim"], groups["data"]
+    p = sim.add_parser("oracle", help="run the scripted experts and print per-family success")
+    _common(p, "all")
+    p.add_argument("--episodes", type=int, default=50, help="episodes per family")
+    p.add_argument("--json", default=None, help="also write the results as JSON here")
+    p.set_defaults(func=cmd_oracle)
+
+    p = sim.add_parser("render", help="an expert episode as a GIF or PNG strip with its instruction")
+    _common(p)
+    p.add_argument("--out", required=True, help="output path ending in .gif or .png")
+    p.set_defaults(func=cmd_render)
+
+    p = data.add_parser("generate", help="write expert demonstration episodes (parallel, resumable)")
+    _common(p)
+    p.add_argument("--episodes", type=int, required=True, help="episodes per family")
+    p.add_argument("--out", required=True, help="dataset directory")
+    p.add_argument("--workers", type=int, default=2, help="parallel worker processes")
+    p.add_argument("--image-size", default="160x90", help="stored image size WxH")
+    p.set_defaults(func=cmd_generate)

@@ -1,0 +1,201 @@
+"""Demonstration datasets: parallel, resumable writer and a memory-mapped reader.
+
+Format (version 1), one directory per episode:
+
+    DIR/<family>/ep_<seed:06d>/
+        rgb.npy                 (T, h, w, 3) uint8   camera frame each action answered, resized
+                                                     with lcb_ros.image_ops.resize_rgb to h x w
+        actions.npy             (T, 2) float32       Δxy in metres (the expert's command)
+        effector_xy.npy         (T, 2) float32       measured effector position
+        effector_target_xy.npy  (T, 2) float32       commanded target before the action
+        meta.json               family, seed, instruction, success, steps, num_blocks,
+                                image_size [w, h], low_level_instructions (T str), stages (T str),
+                                subgoals (ordered sub-goal list), goal (task goal), clip_count,
+                                format_version
+
+An episode is written under a temporary name and renamed when complete: a killed run leaves no
+half episode, and a rerun skips every `ep_*` that exists (resume). Failed expert episodes are
+written too (meta.success = false); the reader skips them unless asked.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+FORMAT_VERSION = 1
+ARRAYS = ("rgb", "actions", "effector_xy", "effector_target_xy")
+
+
+def parse_image_size(text: str) -> tuple[int, int]:
+    """'160x90' -> (160, 90)."""
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise ValueError(f"image size must look like 160x90, got {text!r}") from None
+    if w <= 0 or h <= 0:
+        raise ValueError(f"image size must be positive, got {text!r}")
+    return w, h
+
+
+def episode_dir(root, family: str, seed: int) -> Path:
+    return Path(root) / family / f"ep_{seed:06d}"
+
+
+def write_episode(root, record, image_size: tuple[int, int], num_blocks: int) -> Path:
+    """Write one expert EpisodeRecord (recorded) atomically; returns its directory."""
+    from lcb_ros.image_ops import resize_rgb
+
+    final = episode_dir(root, record.family, record.seed)
+    tmp = final.parent / f".tmp_{final.name}_{os.getpid()}"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir(parents=True)
+    w, h = image_size
+    rgb = np.stack([resize_rgb(f, w, h) for f in record.frames])  # (T, h, w, 3)
+    np.save(tmp / "rgb.npy", rgb)
+    np.save(tmp / "actions.npy", np.stack(record.actions).astype(np.float32))
+    np.save(tmp / "effector_xy.npy", np.stack(record.effector_xy).astype(np.float32))
+    np.save(tmp / "effector_target_xy.npy", np.stack(record.effector_target_xy).astype(np.float32))
+    meta = {
+        "format_version": FORMAT_VERSION, "family": record.family, "seed": record.seed,
+        "instruction": record.instruction, "success": bool(record.success), "steps": record.steps,
+        "num_blocks": num_blocks, "image_size": [w, h], "clip_count": record.clip_count,
+        "low_level_instructions": record.low_level_instructions, "stages": record.stages,
+        "subgoals": record.low_level_instructions_ordered, "goal": record.task_goal,
+    }
+    (tmp / "meta.json").write_text(json.dumps(meta, indent=1))
+    os.replace(tmp, final)
+    return final
+
+
+@dataclass
+class Episode:
+    """One demonstration; arrays are read-only memory maps."""
+
+    rgb: np.ndarray  # (T, h, w, 3) uint8
+    actions: np.ndarray  # (T, 2) float32
+    effector_xy: np.ndarray  # (T, 2) float32
+    effector_target_xy: np.ndarray  # (T, 2) float32
+    instruction: str
+    low_level_instructions: list[str]  # (T,) current sub-goal per step
+    stages: list[str]  # (T,) start | regular | transition | stop
+    family: str
+    seed: int
+    success: bool
+    meta: dict
+
+    def __len__(self) -> int:
+        return len(self.actions)
+
+
+class EpisodeDataset:
+    """All episodes under DIR (any family sub-directory), sorted by (family, seed).
+
+    len(ds) = episodes; ds[i] -> Episode (memory-mapped); ds.step_index() -> (N_steps, 2) int64
+    array of (episode, t) for uniform random access to steps.
+    """
+
+    def __init__(self, root, families=None, successful_only: bool = True):
+        self.root = Path(root)
+        if not self.root.is_dir():
+            raise ValueError(f"dataset directory {str(root)!r} does not exist")
+        self.dirs, self.metas = [], []
+        for meta_path in sorted(self.root.glob("*/ep_*/meta.json")):
+            meta = json.loads(meta_path.read_text())
+            if families is not None and meta["family"] not in families:
+                continue
+            if successful_only and not meta["success"]:
+                continue
+            self.dirs.append(meta_path.parent)
+            self.metas.append(meta)
+
+    def __len__(self) -> int:
+        return len(self.dirs)
+
+    def __getitem__(self, i: int) -> Episode:
+        if not -len(self) <= i < len(self):
+            raise IndexError(f"episode index {i} out of range for {len(self)} episodes")
+        d, meta = self.dirs[i], self.metas[i]
+        arrays = {name: np.load(d / f"{name}.npy", mmap_mode="r") for name in ARRAYS}
+        return Episode(**arrays, instruction=meta["instruction"],
+                       low_level_instructions=meta["low_level_instructions"], stages=meta["stages"],
+                       family=meta["family"], seed=meta["seed"], success=meta["success"], meta=meta)
+
+    def step_index(self) -> np.ndarray:
+        rows = [np.stack([np.full(m["steps"], i), np.arange(m["steps"])], axis=1)
+                for i, m in enumerate(self.metas)]
+        return np.concatenate(rows).astype(np.int64) if rows else np.zeros((0, 2), np.int64)
+
+    @property
+    def num_steps(self) -> int:
+        return int(sum(m["steps"] for m in self.metas))
+
+
+# --- parallel generation -------------------------------------------------------------------
+_WORKER_ENV = None
+
+
+def _init_worker(num_blocks: int) -> None:
+    global _WORKER_ENV
+    from sim_bridge.pushing_env import PushingEnv, PushingEnvConfig
+
+    _WORKER_ENV = PushingEnv(PushingEnvConfig(num_blocks=num_blocks))
+
+
+def _generate_one(job) -> tuple[str, int, bool, int]:
+    from sim_bridge.oracle import run_expert_episode
+
+    root, family, seed, image_size, num_blocks = job
+    record = run_expert_episode(_WORKER_ENV, family, seed, record=True)
+    write_episode(root, record, image_size, num_blocks)
+    return family, seed, record.success, record.steps
+
+
+def generate(root, families, episodes: int, seed: int, workers: int = 2,
+             image_size: tuple[int, int] = (160, 90), num_blocks: int = 8, progress: bool = True) -> dict:
+    """Write `episodes` expert episodes per family (seeds seed..seed+episodes-1), skipping
+    episodes already on disk. Returns counts: written, skipped, successes, steps."""
+    import multiprocessing as mp
+
+    from tqdm import tqdm
+
+    if episodes <= 0:
+        raise ValueError(f"episodes must be positive, got {episodes!r}")
+    if workers <= 0:
+        raise ValueError(f"workers must be positive, got {workers!r}")
+    root = Path(root)
+    jobs, skipped = [], 0
+    for family in families:
+        for s in range(seed, seed + episodes):
+            if episode_dir(root, family, s).exists():
+                skipped += 1
+            else:
+                jobs.append((str(root), family, s, tuple(image_size), num_blocks))
+    stats = {"written": 0, "skipped": skipped, "successes": 0, "steps": 0}
+    if not jobs:
+        return stats
+    bar = tqdm(total=len(jobs), desc="episodes", unit="ep", disable=not progress)
+    if workers == 1:
+        _init_worker(num_blocks)
+        results = map(_generate_one, jobs)
+        pool = None
+    else:
+        pool = mp.get_context("spawn").Pool(workers, initializer=_init_worker, initargs=(num_blocks,))
+        results = pool.imap_unordered(_generate_one, jobs)
+    try:
+        for _, _, success, steps in results:
+            stats["written"] += 1
+            stats["successes"] += int(success)
+            stats["steps"] += steps
+            bar.update(1)
+    finally:
+        bar.close()
+        if pool is not None:
+            pool.close()
+            pool.join()
+    return stats
