@@ -214,11 +214,20 @@ def run_node(make_node, args=None, executor=None) -> int:
         except ValueError as exc:  # invalid parameters: the config names the bad value
             print(f"error: {exc}", file=sys.stderr)
             return 2
+        except Exception:
+            if rclpy.ok():
+                raise
+            return 0  # SIGINT/SIGTERM arrived while starting up: a clean stop, not a crash
         executor = executor or SingleThreadedExecutor()
         executor.add_node(node)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        # a signal can shut the context down while the executor builds its wait set; rclpy then
+        # raises RCLError instead of ExternalShutdownException. That is still a clean stop.
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
             close = getattr(node, "close", None)

@@ -1,0 +1,73 @@
+"""The shipped YAML parameter files load into the nodes (names match, types validate), and a
+node started as a process stops cleanly on SIGTERM."""
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import rclpy
+
+import nodes_support as ns
+from lcb_ros.nodes.planner_node import PlannerNodeConfig
+from lcb_ros.nodes.policy_node import PolicyNode
+from sim_bridge.node import SimBridgeNode
+
+CONFIG = Path(__file__).resolve().parent.parent / "config"
+
+
+def _graph_with_params(*files, namespace=""):
+    g = ns.Graph.__new__(ns.Graph)
+    g.context = rclpy.Context()
+    args = ["--ros-args"] + [a for f in files for a in ("--params-file", str(CONFIG / f))]
+    if namespace:
+        args += ["-r", f"__ns:={namespace}"]
+    rclpy.init(args=args, context=g.context)
+    g.executor = rclpy.executors.SingleThreadedExecutor(context=g.context)
+    g.nodes = []
+    return g
+
+
+def test_yaml_files_configure_the_nodes_in_any_namespace():
+    g = _graph_with_params("lcb.yaml", "lcb_sync.yaml", namespace="/robot1")
+    try:
+        policy = g.add(PolicyNode, ns.tiny_runner())
+        sim = g.add(SimBridgeNode, overrides=ns.params(autostart=False))
+        assert policy.get_namespace() == "/robot1"
+        assert policy.config.sync_every == 40 and policy.config.latent_timeout == 10.0
+        assert policy.get_parameter("use_sim_time").value is True
+        assert sim.config.lockstep is True and sim.config.image_width == 320
+        assert policy.get_clock().ros_time_is_active  # sim time from /clock
+    finally:
+        g.close()
+
+
+def test_planner_yaml_section_matches_its_config_fields():
+    import yaml
+
+    section = yaml.safe_load((CONFIG / "lcb.yaml").read_text())["/**/planner"]["ros__parameters"]
+    assert PlannerNodeConfig(**section).replan_every == 40
+
+
+def test_sim_bridge_process_exits_cleanly_on_sigterm(tmp_path):
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "sim_bridge.node", "--ros-args", "-p", "num_blocks:=4",
+         "-p", "image_width:=64", "-p", "image_height:=36"],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+    try:
+        line = ""
+        while "episode 0" not in line:  # started and stepping
+            line = proc.stdout.readline()
+            assert line, "node exited early"
+        proc.send_signal(signal.SIGTERM)
+        code = proc.wait(timeout=20)
+        assert code == 0, proc.stdout.read()
+    finally:
+        proc.kill()
+
+
+def test_bad_parameter_exits_with_code_2_naming_the_value():
+    out = subprocess.run([sys.executable, "-m", "sim_bridge.node", "--ros-args", "-p", "real_time_factor:=-3.0"],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and "-3.0" in out.stderr
