@@ -1,0 +1,106 @@
+"""Whole episodes: resets are never solved, experts work, stage labels, datasets, CLI."""
+import json
+import re
+
+import numpy as np
+import pytest
+
+from sim_bridge import constants as C
+from sim_bridge.oracle import run_expert_episode
+from sim_bridge.pushing_env import PushingEnv, PushingEnvConfig
+
+
+@pytest.fixture(scope="module")
+def fast_env():
+    e = PushingEnv(PushingEnvConfig(num_blocks=8, render=False))
+    yield e
+    e.close()
+
+
+@pytest.mark.parametrize("family", C.FAMILIES)
+def test_reset_is_never_solved_and_instruction_names_blocks(fast_env, family):
+    for seed in range(15):
+        fast_env.reset(seed=seed, family=family)
+        _, success = fast_env.task.reward(fast_env.state())
+        assert not success, (family, seed)
+        text = fast_env.task_info.instruction
+        if family in C.BASIC_FAMILIES:  # 8 blocks: every colour and shape twice -> full names only
+            named = fast_env.task_info.goal["block"]
+            assert named in text, (text, named)
+
+
+@pytest.mark.parametrize("family", C.BASIC_FAMILIES + ("reasoning",))
+def test_expert_solves_family(fast_env, family):
+    wins = sum(run_expert_episode(fast_env, family, seed).success for seed in range(3))
+    assert wins >= 2, family
+
+
+def test_four_block_set_uses_short_names_sometimes():
+    env = PushingEnv(PushingEnvConfig(num_blocks=4, render=False))
+    texts = []
+    for seed in range(30):
+        env.reset(seed=seed, family="point_to_block")
+        texts.append(env.task_info.instruction)
+    env.close()
+    assert any(re.search(r"the (red|blue|green|yellow) block", t) for t in texts)
+    assert any(re.search(r"the (moon|cube|star|pentagon)$", t) for t in texts)
+
+
+def test_sort_episode_stages_and_subgoals(fast_env):
+    rec = run_expert_episode(fast_env, "sort", 1, record=True)
+    assert rec.success
+    assert rec.stages[0] == "start" and "transition" in rec.stages
+    assert set(rec.stages) <= {"start", "regular", "transition", "stop"}
+    ordered = rec.low_level_instructions_ordered
+    seen = [s for i, s in enumerate(rec.low_level_instructions) if i == 0 or s != rec.low_level_instructions[i - 1]]
+    assert seen[0] == ordered[0] and all(s in ordered for s in seen)
+    assert rec.steps <= rec.task_goal["step_budget"]
+
+
+def test_dataset_roundtrip_and_resume(tmp_path):
+    from sim_bridge.dataset import EpisodeDataset, generate
+
+    stats = generate(tmp_path, ["point_to_block"], 3, 5, workers=1, image_size=(32, 18), progress=False)
+    assert stats["written"] == 3 and stats["skipped"] == 0
+    again = generate(tmp_path, ["point_to_block"], 4, 5, workers=1, image_size=(32, 18), progress=False)
+    assert again["written"] == 1 and again["skipped"] == 3
+    ds = EpisodeDataset(tmp_path, successful_only=False)
+    assert len(ds) == 4
+    ep = ds[2]
+    assert isinstance(ep.rgb, np.memmap) and ep.rgb.shape[1:] == (18, 32, 3) and ep.rgb.dtype == np.uint8
+    assert ep.actions.shape == (len(ep), 2) and ep.effector_xy.shape == (len(ep), 2)
+    assert len(ep.low_level_instructions) == len(ep.stages) == len(ep)
+    assert ep.family == "point_to_block" and ep.seed == 7 and ep.stages[0] == "start"
+    index = ds.step_index()
+    assert index.shape == (ds.num_steps, 2) and index[-1, 0] == 3
+    # the stored episode replays the expert of the same seed
+    env = PushingEnv(PushingEnvConfig(render=False))
+    rec = run_expert_episode(env, "point_to_block", 7, record=True)
+    np.testing.assert_allclose(ep.actions, np.stack(rec.actions))
+    assert ep.instruction == rec.instruction
+    with pytest.raises(IndexError):
+        ds[4]
+    assert not list(tmp_path.glob("*/.tmp_*"))
+
+
+def test_cli_oracle_json_and_unknown_family(tmp_path, capsys):
+    from lcb_ros.cli import main
+
+    out = tmp_path / "o.json"
+    assert main(["sim", "oracle", "--family", "point_to_block", "--episodes", "2", "--json", str(out)]) == 0
+    data = json.loads(out.read_text())
+    assert set(data["point_to_block"]) == {"episodes", "successes", "success_rate", "mean_steps"}
+    assert data["point_to_block"]["episodes"] == 2
+    assert main(["sim", "oracle", "--family", "fly", "--episodes", "1"]) == 2
+    assert "block_to_block" in capsys.readouterr().out
+
+
+def test_cli_render_png(tmp_path):
+    from PIL import Image
+
+    from lcb_ros.cli import main
+
+    out = tmp_path / "ep.png"
+    assert main(["sim", "render", "--family", "point_to_block", "--seed", "0", "--out", str(out)]) == 0
+    im = Image.open(out)
+    assert im.height > C.IMAGE_HEIGHT and im.width >= 2 * C.IMAGE_WIDTH
