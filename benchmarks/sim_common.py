@@ -1,0 +1,45 @@
+"""Machine info, git commit and result saving shared by the sim_* benchmarks."""
+from __future__ import annotations
+
+import json
+import os
+import platform
+import subprocess
+from pathlib import Path
+
+RESULTS = Path(__file__).resolve().parent / "results"
+
+
+def machine_info() -> dict:
+    cpu = platform.processor()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    import pybullet
+
+    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(),
+            "platform": platform.platform(), "pybullet_api": pybullet.getAPIVersion()}
+
+
+def git_commit() -> str:
+    root = Path(__file__).resolve().parent.parent
+    try:
+        sha = subprocess.check_output(["git", "rev-parse", "HEAD"], cwd=root, text=True).strip()
+        dirty = subprocess.run(["git", "diff", "--quiet", "HEAD", "--", "sim_bridge"], cwd=root).returncode
+        return sha + ("+dirty(sim_bridge)" if dirty else "")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def save(name: str, payload: dict, markdown: str) -> tuple[Path, Path]:
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    payload = {"benchmark": name, "commit": git_commit(), "machine": machine_info(), **payload}
+    jpath, mpath = RESULTS / f"{name}.json", RESULTS / f"{name}.md"
+    jpath.write_text(json.dumps(payload, indent=1))
+    head = f"# {name}\n\ncommit `{payload['commit']}` · {payload['machine']['cpu']} × {payload['machine']['cores']}\n\n"
+    mpath.write_text(head + markdown + "\n")
+    return jpath, mpath
