@@ -37,14 +37,16 @@ HOME_TCP = (0.40, 0.0, 0.25)
 DOWN_EULER = (math.pi, 0.0, 0.0)  # roll pitch yaw of a gripper pointing straight down
 # The commanded target is clipped to this box (metres) so IK is always asked something reachable.
 TARGET_LOW = (0.22, -0.52, 0.008)
-TARGET_HIGH = (0.72, 0.52, 0.40)
-IK_ITERATIONS = 40
+TARGET_HIGH = (0.80, 0.52, 0.40)
+IK_ITERATIONS = 20  # pybullet IK iterations per call
+IK_OUTER_ITERATIONS = 8  # calls on the kinematic twin, each from the previous solution
+IK_TOLERANCE = 1e-3  # metres: stop iterating once the twin's TCP is this close
 IK_RESIDUAL = 1e-4
 TIP_BELOW_TCP = 0.0113  # finger tips reach this far below the TCP (collision-mesh AABB)
 CLOSED_FINGERS_HALF = (0.0145, 0.030)  # closed pair half extent: across, along the finger axis
 
 # --- table ----------------------------------------------------------------------------------
-TABLE_X = (0.12, 0.98)
+TABLE_X = (0.12, 1.00)
 TABLE_Y = (-0.62, 0.62)
 TABLE_THICKNESS = 0.04
 
@@ -59,7 +61,7 @@ BLOCK_MASS = 0.08
 BLOCK_FRICTION = 0.8
 # Start positions are sampled here (block centres), away from every fixture and every push's end.
 BLOCK_REGION_X = (0.38, 0.58)
-BLOCK_REGION_Y = (-0.11, 0.11)
+BLOCK_REGION_Y = (-0.10, 0.10)
 MIN_BLOCK_SEPARATION = 0.11  # open fingers around one block must clear the next
 SETTLE_STEPS = 60  # physics steps after placement so blocks come to rest
 
@@ -77,10 +79,10 @@ HANDLE_POST_Y = 0.05  # posts outside the closed fingers' width
 HANDLE_Z = 0.045
 
 # --- sliding door on a shelf at the back, moving along y ------------------------------------
-SHELF_X = (0.67, 0.80)
+SHELF_X = (0.79, 0.92)  # far enough back that a hand over any block clears the knob
 SHELF_Y = (-0.24, 0.34)
 SHELF_HEIGHT = 0.22
-DOOR_X = 0.67  # door panel centre x
+DOOR_X = 0.79  # door panel centre x
 DOOR_WIDTH = 0.26
 DOOR_Y0 = -0.08  # door centre y at joint 0 ("right"); travel moves it left (+y)
 SLIDER_TRAVEL = 0.26
@@ -109,7 +111,7 @@ BUTTON_SPRING_FORCE = 3.0
 STATIC_SIZE = 200
 GRIPPER_SIZE = 84
 STATIC_EYE = (-0.05, 0.50, 1.10)  # behind the robot's left shoulder: the arm hides little of the desk
-STATIC_TARGET = (0.52, -0.05, 0.0)
+STATIC_TARGET = (0.55, -0.05, 0.0)
 STATIC_UP = (1.0, 0.0, 0.0)  # image-up is roughly +x (away from the robot), image-left roughly +y
 STATIC_FOV_DEG = 45.0
 GRIPPER_FOV_DEG = 75.0

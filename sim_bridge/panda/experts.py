@@ -122,7 +122,7 @@ class Expert:
                 Move((bx, by, Z_SAFE), turned, OPEN, settle=40)]
         if isinstance(t, PushBlock):
             gap = _extent_y(b, t.block) + C.CLOSED_FINGERS_HALF[0] + 0.015
-            sy, ey = by - t.direction * gap, by + t.direction * 0.15
+            sy, ey = by - t.direction * gap, by + t.direction * 0.14
             return [Move((bx, sy, Z_SAFE), np.pi / 2, CLOSE, tol=0.02), Move((bx, sy, 0.018), np.pi / 2, CLOSE, speed=0.6),
                     Move((bx, ey, 0.018), np.pi / 2, CLOSE, speed=0.4), Move((bx, ey, Z_SAFE), np.pi / 2, OPEN, settle=40)]
         # Place in drawer / stack: grasp unless already held, then carry and set down.
@@ -155,7 +155,7 @@ class Expert:
 
     def _plan_slider(self, state, direction):
         ky = C.DOOR_Y0 + state.slider
-        x, z = 0.61, C.KNOB_Z
+        x, z = C.DOOR_X - 0.005 - C.KNOB_SIZE[0] + 0.02, C.KNOB_Z  # fingers on the knob's near end
         start = ky - direction * (C.KNOB_SIZE[1] / 2 + C.CLOSED_FINGERS_HALF[1] + 0.015)
         end = ky + direction * 0.20
         return [Move((x, start, Z_SAFE), 0.0, CLOSE, tol=0.02), Move((x, start, z), 0.0, CLOSE, speed=0.5, tol=0.006),
@@ -191,7 +191,8 @@ class Expert:
                 self._grip_left = None
                 self.phases.pop(0)
                 continue
-            delta = np.asarray(phase.pos) - env.target_pos
+            goal = np.clip(phase.pos, C.TARGET_LOW, C.TARGET_HIGH)  # where the env lets the target go
+            delta = goal - env.target_pos
             dyaw = wrap_angle(phase.yaw - env.target_euler[2])
             if np.abs(delta).max() > 1e-6 or abs(dyaw) > 1e-6:
                 action[:3] = np.clip(delta / C.POSITION_SCALE, -phase.speed, phase.speed)
@@ -200,7 +201,7 @@ class Expert:
                 self._last_grip = phase.grip
                 return action
             measured = env.state().tcp_pos
-            if np.linalg.norm(measured - phase.pos) > phase.tol and self._settle < phase.settle:
+            if np.linalg.norm(measured - goal) > phase.tol and self._settle < phase.settle:
                 self._settle += 1
                 action[6] = phase.grip
                 return action

@@ -22,7 +22,15 @@ class Panda:
         self.ranges = [u - lo for lo, u in zip(self.lower, self.upper)]
         for finger in C.FINGER_LINKS:
             p.changeDynamics(self.body, finger, lateralFriction=1.5, spinningFriction=0.01, physicsClientId=client)
+        # IK runs on a kinematic twin in its own client: pybullet's IK starts from the joint state,
+        # so iterating on the twin (reset to each solution) converges without disturbing the world.
+        self.twin_client = p.connect(p.DIRECT)
+        self.twin = p.loadURDF(panda_urdf_path(), [0, 0, 0], useFixedBase=True, physicsClientId=self.twin_client)
         self.home()
+
+    def close(self):
+        if p.isConnected(self.twin_client):
+            p.disconnect(self.twin_client)
 
     def home(self):
         """Put the joints at the home configuration, gripper open, motors holding it."""
@@ -30,19 +38,32 @@ class Panda:
             p.resetJointState(self.body, j, q, physicsClientId=self.client)
         for j in C.FINGER_JOINTS:
             p.resetJointState(self.body, j, C.FINGER_MAX, physicsClientId=self.client)
-        self._set_arm(np.array(C.HOME_JOINTS))
+        self._last_q = np.array(C.HOME_JOINTS)
+        self._set_arm(self._last_q)
         self._set_gripper(C.GRIPPER_OPEN)
 
     def ik(self, pos, euler) -> np.ndarray:
         """Joint angles (7,) reaching the TCP pose, within the joint limits (null space toward home)."""
         orn = p.getQuaternionFromEuler(euler)
         rest = list(C.HOME_JOINTS) + [C.FINGER_MAX, C.FINGER_MAX]
-        q = p.calculateInverseKinematics(
-            self.body, C.TCP_LINK, list(pos), orn,
-            lowerLimits=self.lower, upperLimits=self.upper, jointRanges=self.ranges, restPoses=rest,
-            maxNumIterations=C.IK_ITERATIONS, residualThreshold=C.IK_RESIDUAL, physicsClientId=self.client)
-        q = np.asarray(q[: C.NUM_ARM_JOINTS])
-        return np.clip(q, self.lower[: C.NUM_ARM_JOINTS], self.upper[: C.NUM_ARM_JOINTS])
+        low, high = self.lower[: C.NUM_ARM_JOINTS], self.upper[: C.NUM_ARM_JOINTS]
+        q = self._last_q if self._last_q is not None else self.joint_angles()
+        for _ in range(C.IK_OUTER_ITERATIONS):
+            for j, qj in enumerate(q):
+                p.resetJointState(self.twin, j, qj, physicsClientId=self.twin_client)
+            sol = p.calculateInverseKinematics(
+                self.twin, C.TCP_LINK, list(pos), orn,
+                lowerLimits=self.lower, upperLimits=self.upper, jointRanges=self.ranges, restPoses=rest,
+                maxNumIterations=C.IK_ITERATIONS, residualThreshold=C.IK_RESIDUAL, physicsClientId=self.twin_client)
+            q = np.clip(np.asarray(sol[: C.NUM_ARM_JOINTS]), low, high)
+            for j, qj in enumerate(q):
+                p.resetJointState(self.twin, j, qj, physicsClientId=self.twin_client)
+            reached = p.getLinkState(self.twin, C.TCP_LINK, computeForwardKinematics=True,
+                                     physicsClientId=self.twin_client)[4]
+            if np.linalg.norm(np.asarray(reached) - pos) < C.IK_TOLERANCE:
+                break
+        self._last_q = q
+        return q
 
     def drive(self, pos, euler, gripper: float):
         """Motor targets toward the TCP pose and gripper command (>= 0 open, < 0 close)."""

@@ -1,0 +1,87 @@
+"""Run scripted experts on Panda tasks and chains (the `lcb sim oracle --robot panda` core)."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sim_bridge.panda.env import PandaEnv
+from sim_bridge.panda.experts import make_expert
+
+
+@dataclass
+class PandaEpisodeRecord:
+    """One expert subtask; the per-step lists are filled only when recording."""
+
+    family: str  # task name
+    seed: int
+    instruction: str
+    success: bool = False
+    steps: int = 0
+    clip_count: int = 0
+    static: list = field(default_factory=list)  # (200, 200, 3) uint8 per step, the frame each action answered
+    gripper: list = field(default_factory=list)  # (84, 84, 3) uint8 per step
+    proprio: list = field(default_factory=list)  # (15,) float32 per step
+    actions: list = field(default_factory=list)  # (7,) float32 per step
+    stages: list = field(default_factory=list)  # stage of the observation each action answered
+
+
+def play_expert(env: PandaEnv, obs, record: PandaEpisodeRecord | None = None) -> tuple[bool, int, object]:
+    """Run the current subtask's expert to success or the step limit; (success, steps, last obs)."""
+    expert = make_expert(env.task.name)
+    expert.reset(env)
+    done, info = False, {"success": False, "step": 0, "clip_count": 0}
+    while not done:
+        action = expert.act(env).astype(np.float32)
+        if record is not None:
+            record.static.append(obs.rgb_static)
+            record.gripper.append(obs.rgb_gripper)
+            record.proprio.append(obs.proprio)
+            record.actions.append(action)
+            record.stages.append(obs.stage)
+        obs, _, done, info = env.step(action)
+    if record is not None:
+        record.clip_count = info["clip_count"]
+    return bool(info["success"]), int(info["step"]), obs
+
+
+def run_expert_episode(env: PandaEnv, task: str, seed: int, record: bool = False) -> PandaEpisodeRecord:
+    """Reset to a start state where `task` is possible and let its expert act."""
+    obs = env.reset(seed=seed, task=task)
+    rec = PandaEpisodeRecord(task, seed, env.task_info.instruction)
+    rec.success, rec.steps, _ = play_expert(env, obs, rec if record else None)
+    return rec
+
+
+def run_oracle(tasks, episodes: int, seed: int = 0, env: PandaEnv | None = None) -> dict:
+    """{task: {episodes, successes, success_rate, mean_steps}} (the pushing oracle's JSON shape)."""
+    from sim_bridge.panda.env import PandaEnvConfig
+
+    own = env is None
+    env = env or PandaEnv(PandaEnvConfig(render=False))
+    results = {}
+    for task in tasks:
+        recs = [run_expert_episode(env, task, s) for s in range(seed, seed + episodes)]
+        k = sum(r.success for r in recs)
+        results[task] = {"episodes": episodes, "successes": k, "success_rate": k / episodes,
+                         "mean_steps": sum(r.steps for r in recs) / episodes}
+    if own:
+        env.close()
+    return results
+
+
+def run_expert_chain(env: PandaEnv, seed: int) -> list:
+    """Play one sampled 5-task chain with the experts; returns the per-subtask successes (stops at the first failure)."""
+    from sim_bridge.panda.chains import sample_chain
+
+    start, chain = sample_chain(seed)
+    obs = env.reset(seed=seed, task=chain[0], start=start)
+    outcomes = []
+    for i, task in enumerate(chain):
+        if i:
+            obs = env.begin_task(task)
+        ok, _, obs = play_expert(env, obs)
+        outcomes.append(ok)
+        if not ok:
+            break
+    return outcomes
