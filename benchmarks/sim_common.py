@@ -29,8 +29,11 @@ def git_commit() -> str:
     root = Path(__file__).resolve().parent.parent
     try:
         sha = subprocess.check_output(["git", "rev-parse", "HEAD"], cwd=root, text=True).strip()
-        dirty = subprocess.run(["git", "diff", "--quiet", "HEAD", "--", "sim_bridge"], cwd=root).returncode
-        return sha + ("+dirty(sim_bridge)" if dirty else "")
+        # only the pushing simulator's own files count (sim_bridge/panda and node.py are others')
+        paths = ["sim_bridge", ":!sim_bridge/panda", ":!sim_bridge/node.py", "benchmarks/sim_oracle.py",
+                 "benchmarks/sim_speed.py"]
+        dirty = subprocess.run(["git", "diff", "--quiet", "HEAD", "--", *paths], cwd=root).returncode
+        return sha + ("+dirty" if dirty else "")
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
 

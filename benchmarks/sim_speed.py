@@ -9,6 +9,7 @@ Saves benchmarks/results/sim_speed.{json,md}.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import tempfile
 import time
@@ -52,10 +53,13 @@ def step_timings(steps: int) -> dict:
             "reset_ms": q(reset_ms), "expert_act_ms": q(expert_ms)}
 
 
+GEN_FAMILIES = ["block_to_block", "block_to_absolute_location"]
+
+
 def generation_rate(episodes: int, workers: int) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         t = time.perf_counter()
-        stats = generate(tmp, ["block_to_block", "separate"], episodes // 2, 1000, workers=workers,
+        stats = generate(tmp, GEN_FAMILIES, episodes // 2, 1000, workers=workers,
                          image_size=(160, 90), progress=False)
         elapsed = time.perf_counter() - t
     return {"workers": workers, "episodes": stats["written"], "steps": stats["steps"], "seconds": elapsed,
@@ -65,7 +69,7 @@ def generation_rate(episodes: int, workers: int) -> dict:
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--steps", type=int, default=400)
-    ap.add_argument("--episodes", type=int, default=24)
+    ap.add_argument("--episodes", type=int, default=60)
     args = ap.parse_args()
     timing = step_timings(args.steps)
     gen = [generation_rate(args.episodes, w) for w in (1, 2)]
@@ -75,9 +79,10 @@ def main() -> int:
           "".join(f"| {k} | {v['median']:.2f} | {v['p90']:.2f} |\n" for k, v in timing.items()) +
           f"\ncontrol step with 320x180 render: median {s['median']:.2f} ms (target <= 15 ms: "
           f"{'met' if s['median'] <= 15 else 'NOT met'})\n\n"
-          "| dataset generation (160x90, block_to_block + separate) | episodes | steps | s | steps/s |\n|---|---|---|---|---|\n" +
+          f"| dataset generation (160x90, {' + '.join(GEN_FAMILIES)}) | episodes | steps | s | steps/s |\n|---|---|---|---|---|\n" +
           "".join(f"| {g['workers']} worker(s) | {g['episodes']} | {g['steps']} | {g['seconds']:.1f} | {g['steps_per_s']:.0f} |\n" for g in gen) +
-          "\n(includes worker start-up: spawn + imports, ~2 s per worker)")
+          "\n(includes worker start-up: spawn + imports, ~2 s per worker; the machine is shared, "
+          f"load average at the end {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
     print(md)
     save("sim_speed", {"timing": timing, "generation": gen}, md)
     return 0
