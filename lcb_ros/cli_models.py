@@ -1,6 +1,7 @@
 """`lcb train ...`: the policy (here) and the planner commands (lcb_ros/training/train_lcb.py).
 
     lcb train policy --data /work/data/lt5 --out runs/policy --steps 20000 --eval-episodes 20
+    lcb train policy --collect-episodes 300 --dagger-rounds 2 --out runs/policy   # no dataset needed
     lcb train eval-policy --checkpoint lcb_ros/checkpoints/default/policy --episodes 50
 
 Import-light: torch, pybullet and transformers are imported inside the handlers.
@@ -39,7 +40,9 @@ def cmd_train_policy(args) -> int:
     from lcb_ros.training.train_policy import TrainPolicyConfig, train_policy
 
     cfg = TrainPolicyConfig(
-        data=tuple(args.data), out=args.out, steps=args.steps, batch_size=args.batch_size, lr=args.lr,
+        data=tuple(args.data), out=args.out, collect_episodes=args.collect_episodes,
+        collect_noise_std=args.collect_noise_std, collect_seed=args.collect_seed,
+        dagger_rounds=args.dagger_rounds, dagger_episodes=args.dagger_episodes, steps=args.steps, batch_size=args.batch_size, lr=args.lr,
         weight_decay=args.weight_decay, warmup_steps=args.warmup_steps, seed=args.seed, threads=args.threads,
         log_every=args.log_every, save_every=args.save_every, eval_every=args.eval_every,
         eval_episodes=args.eval_episodes, eval_families=_families(args.eval_families),
@@ -75,7 +78,13 @@ def register(top, groups) -> None:
     train = groups["train"]
     p = train.add_parser("policy", help="behaviour-clone the language-conditioned policy on demonstrations",
                          formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("--data", nargs="+", required=True, help="dataset directory (lcb data generate --out)")
+    p.add_argument("--data", nargs="*", default=[], help="dataset directories (lcb data generate --out)")
+    p.add_argument("--collect-episodes", type=int, default=0,
+                   help="also collect this many expert episodes per family in-process (DART noise on half)")
+    p.add_argument("--collect-noise-std", type=float, default=0.01, help="DART noise std (m)")
+    p.add_argument("--collect-seed", type=int, default=500_000)
+    p.add_argument("--dagger-rounds", type=int, default=0, help="DAgger rounds spread over training")
+    p.add_argument("--dagger-episodes", type=int, default=20, help="per family per DAgger round")
     p.add_argument("--out", required=True, help="output checkpoint directory")
     p.add_argument("--steps", type=int, default=20_000)
     p.add_argument("--batch-size", type=int, default=64)

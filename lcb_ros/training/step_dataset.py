@@ -29,7 +29,8 @@ class StepDatasetConfig:
 
     # Past effector positions per item (t-1 .. t-k, the first position repeated before t = k).
     history_length: int = 4
-    # Keep only episodes whose expert succeeded (failed demonstrations teach failure).
+    # Keep only episodes whose expert succeeded (failed demonstrations teach failure); episodes
+    # flagged expert_labelled (DART / DAgger, relabelled by the expert) are always kept.
     only_successful: bool = True
     # Restrict to these families (None = all in the directory).
     families: tuple[str, ...] | None = None
@@ -56,7 +57,7 @@ class StepDataset(torch.utils.data.Dataset):
         keep = []
         for i in range(len(episodes)):
             ep = episodes[i]
-            if self.config.only_successful and not ep.success:
+            if self.config.only_successful and not (ep.success or getattr(ep, "expert_labelled", False)):
                 continue
             if self.config.families is not None and ep.family not in self.config.families:
                 continue

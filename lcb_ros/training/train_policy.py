@@ -24,6 +24,11 @@ class TrainPolicyConfig:
     """One behaviour-cloning run."""
 
     data: tuple[str, ...] = ()  # dataset directories (lcb data generate --out ...)
+    collect_episodes: int = 0  # extra in-process expert episodes per family (collect.py)
+    collect_noise_std: float = 0.01  # DART noise (m) on half of those episodes
+    collect_seed: int = 500_000  # first seed of collected episodes (below eval_seed)
+    dagger_rounds: int = 0  # DAgger rounds spread evenly over training
+    dagger_episodes: int = 20  # policy-driven, expert-labelled episodes per family per round
     out: str = ""  # output checkpoint directory
     steps: int = 20_000  # optimiser steps
     batch_size: int = 64  # samples per step
@@ -39,14 +44,15 @@ class TrainPolicyConfig:
     eval_episodes: int = 0  # episodes per family per evaluation (0 = no evaluation)
     eval_families: tuple[str, ...] = ()  # default: the paper's five
     eval_seed: int = 1_000_000  # first evaluation seed (held out from the data seeds)
+    eval_max_steps: int = 200  # step limit per evaluation episode (the benchmark uses 200)
     max_minutes: float = 0.0  # stop after this wall time (0 = no limit); the schedule keeps `steps`
     resume: bool = False  # continue from out/train_state
     policy: dict = field(default_factory=dict)  # PolicyConfig overrides (image size comes from data)
 
     def __post_init__(self):
         self.data = tuple(self.data)
-        if not self.data:
-            raise ValueError("data must name at least one dataset directory, got none")
+        if not self.data and not self.collect_episodes:
+            raise ValueError("give dataset directories (data) or collect_episodes > 0, got neither")
         for d in self.data:
             if not Path(d).is_dir():
                 raise ValueError(f"dataset directory {d!r} does not exist")
@@ -55,7 +61,8 @@ class TrainPolicyConfig:
         for name in ("steps", "batch_size", "threads", "log_every", "save_every"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)!r}")
-        for name in ("warmup_steps", "eval_every", "eval_episodes"):
+        for name in ("warmup_steps", "eval_every", "eval_episodes", "collect_episodes", "dagger_rounds",
+                     "dagger_episodes"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
         if not self.lr > 0:
@@ -110,7 +117,10 @@ def train_policy(cfg: TrainPolicyConfig) -> dict:
     from lcb_ros.text_encoder import TextEncoder
     from lcb_ros.training.policy_eval import PolicyEvalConfig, evaluate_policy
     from lcb_ros.training.step_dataset import StepDataset, StepDatasetConfig
-    from sim_bridge.dataset import EpisodeDataset
+    from lcb_ros.training.collect import CollectConfig, collect
+
+    if cfg.data:
+        from sim_bridge.dataset import EpisodeDataset
 
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
@@ -121,11 +131,18 @@ def train_policy(cfg: TrainPolicyConfig) -> dict:
 
     overrides = dict(cfg.policy)
     history = overrides.get("history_length", PolicyConfig.history_length)
-    parts = [StepDataset(EpisodeDataset(d), StepDatasetConfig(history_length=history, preload=True),
-                         encoder=encoder) for d in cfg.data]
-    steps_ds = parts[0] if len(parts) == 1 else None
-    if steps_ds is None:
-        raise ValueError(f"train on one dataset directory at a time for now, got {len(parts)}: {cfg.data}")
+    image_w = overrides.pop("image_width", 160)
+    image_h = overrides.pop("image_height", 90)
+    episodes = []
+    for d in cfg.data:
+        ds = EpisodeDataset(d)
+        episodes += [ds[i] for i in range(len(ds))]
+    if cfg.collect_episodes:
+        episodes += collect(CollectConfig(families=cfg.eval_families, episodes_per_family=cfg.collect_episodes,
+                                          seed=cfg.collect_seed, noise_std=cfg.collect_noise_std,
+                                          image_width=image_w, image_height=image_h))
+    step_cfg = StepDatasetConfig(history_length=history, preload=True)
+    steps_ds = StepDataset(episodes, step_cfg, encoder=encoder)
     width, height = steps_ds.image_size
     policy_cfg = PolicyConfig(image_width=width, image_height=height, latent_dim=encoder.dim,
                               notes={"data": list(cfg.data), "seed": cfg.seed, "steps": cfg.steps},
@@ -149,7 +166,8 @@ def train_policy(cfg: TrainPolicyConfig) -> dict:
     def evaluate(tag: str) -> dict:
         runner = PolicyRunner(model, PolicyRunnerConfig(num_threads=0))
         res = evaluate_policy(runner, encoder, PolicyEvalConfig(
-            families=cfg.eval_families, episodes=cfg.eval_episodes, seed=cfg.eval_seed))
+            families=cfg.eval_families, episodes=cfg.eval_episodes, seed=cfg.eval_seed,
+            max_steps=cfg.eval_max_steps))
         model.train()
         print(f"eval {tag}: mean {res['mean_success']:.3f} " +
               " ".join(f"{k}={v:.2f}" for k, v in res["per_family"].items()) + f" ({res['seconds']}s)", flush=True)
@@ -159,10 +177,23 @@ def train_policy(cfg: TrainPolicyConfig) -> dict:
     t0 = time.perf_counter()
     best = -1.0
     evals = []
+    dagger_episodes: list = []
     model.train()
     bar = tqdm(range(start, cfg.steps), initial=start, total=cfg.steps, desc="policy", mininterval=5)
     step = start
+    dagger_at = {cfg.steps * (r + 1) // (cfg.dagger_rounds + 1) for r in range(cfg.dagger_rounds)}
     for step in bar:
+        if step in dagger_at:
+            runner = PolicyRunner(model, PolicyRunnerConfig(num_threads=0))
+            new = collect(CollectConfig(families=cfg.eval_families, episodes_per_family=cfg.dagger_episodes,
+                                        seed=cfg.collect_seed + 10_000 * (len(dagger_episodes) + 1),
+                                        image_width=width, image_height=height),
+                          runner=runner, encoder=encoder, progress=False)
+            dagger_episodes += new
+            print(f"dagger at step {step}: +{len(new)} episodes, policy success "
+                  f"{np.mean([e.success for e in new]):.2f}", flush=True)
+            steps_ds = StepDataset(episodes + dagger_episodes, step_cfg, encoder=encoder)
+            model.train()
         for g in optimizer.param_groups:
             g["lr"] = lr_at(step, cfg)
         batch = steps_ds.get_batch(rng.integers(0, len(steps_ds), cfg.batch_size))

@@ -1,0 +1,232 @@
+"""The training loop behind `lcb train lcb` / `lcb train language-planner` (config: train_lcb.py)."""
+from __future__ import annotations
+
+import json
+import os
+import time
+from contextlib import nullcontext
+from dataclasses import asdict
+from pathlib import Path
+
+import torch
+
+from lcb_ros.training.losses import clip_loss, policy_loss, retrieval_top1
+from lcb_ros.training.train_lcb import TrainLCBConfig, _lr_factor
+
+POLICY_KEYS = ("rgb", "effector_xy", "effector_target_xy", "effector_history", "action", "latent")
+
+
+def _device(cfg: TrainLCBConfig) -> torch.device:
+    if cfg.device == "cuda" or (cfg.device == "auto" and torch.cuda.is_available()):
+        return torch.device("cuda", int(os.environ.get("LOCAL_RANK", 0)))
+    return torch.device("cpu")
+
+
+def _use_bf16(cfg: TrainLCBConfig, device: torch.device) -> bool:
+    if cfg.bf16 != "auto":
+        return cfg.bf16 == "on"
+    if device.type == "cuda":
+        return torch.cuda.is_bf16_supported()
+    # On CPU bf16 pays off only with native bf16 instructions (AVX-512 BF16 / AMX): ≈2× per step here.
+    check = getattr(torch.cpu, "_is_avx512_bf16_supported", None)
+    return bool(check and check())
+
+
+def _distributed(device: torch.device) -> tuple[int, int]:
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world > 1 and not torch.distributed.is_initialized():
+        torch.distributed.init_process_group("nccl" if device.type == "cuda" else "gloo")
+    if world > 1:
+        return torch.distributed.get_rank(), world
+    return 0, 1
+
+
+def save_optimizer(opt, directory: Path, step: int, extra: dict) -> None:
+    """Optimizer state as safetensors (tensors) + JSON (scalars): no pickle."""
+    from safetensors.torch import save_file
+
+    directory.mkdir(parents=True, exist_ok=True)
+    state = opt.state_dict()
+    tensors, scalars = {}, {}
+    for pid, st in state["state"].items():
+        for k, v in st.items():
+            if torch.is_tensor(v):
+                tensors[f"{pid}.{k}"] = v.detach().cpu().contiguous()
+            else:
+                scalars[f"{pid}.{k}"] = v
+    save_file(tensors, str(directory / "optimizer.safetensors"))
+    (directory / "state.json").write_text(json.dumps({"step": step, "param_groups": state["param_groups"],
+                                                      "scalars": scalars, **extra}, indent=1))
+
+
+def load_optimizer(opt, directory: Path) -> dict:
+    from safetensors.torch import load_file
+
+    meta = json.loads((directory / "state.json").read_text())
+    state = {}
+    for key, v in load_file(str(directory / "optimizer.safetensors")).items():
+        pid, name = key.split(".", 1)
+        state.setdefault(int(pid), {})[name] = v
+    for key, v in meta["scalars"].items():
+        pid, name = key.split(".", 1)
+        state.setdefault(int(pid), {})[name] = v
+    opt.load_state_dict({"state": state, "param_groups": meta["param_groups"]})
+    return meta
+
+
+def _build(cfg: TrainLCBConfig, latent_dim: int, dtype, out: Path):
+    from lcb_ros.planner import PlannerConfig
+    from lcb_ros.planner.modeling_planner import LCBPlanner
+
+    overrides = {**cfg.planner, "interface": cfg.interface, "latent_dim": latent_dim}
+    torch.manual_seed(cfg.seed)
+    if cfg.resume and (out / "planner" / "config.json").is_file():
+        planner = LCBPlanner.from_pretrained(out / "planner", dtype=dtype)
+    elif cfg.init:
+        planner = LCBPlanner.from_pretrained(cfg.init, dtype=dtype, config_overrides=overrides)
+    else:
+        planner = LCBPlanner.build(PlannerConfig(**overrides), dtype=dtype)
+    for p in planner.trainable_parameters():   # master weights in fp32 even over a bf16 base
+        p.data = p.data.float()
+    return planner
+
+
+def _replay(cfg, planner, dtype) -> dict:
+    if cfg.replay_prob == 0:
+        return {}
+    if cfg.replay_file:
+        data = json.loads(Path(cfg.replay_file).read_text())
+        unknown = sorted(set(data) - {"short", "full"})
+        if unknown:
+            raise ValueError(f"replay_file {cfg.replay_file!r} has unknown modes {unknown}")
+        return {m: {p: a for p, a in d.items() if a.strip()} for m, d in data.items()}
+    from lcb_ros.chat_data import load_lines
+    from lcb_ros.planner.replay import cached_answers
+
+    prompts = load_lines("general_prompts_train.txt")
+    disable = getattr(planner.llm, "disable_adapter", None)
+    out = {}
+    with disable() if disable else nullcontext():   # the base model's own answers
+        for mode in ("short", "full"):
+            answers = cached_answers(f"{planner.config.llm}|{dtype}", planner.llm, planner.tokenizer, prompts,
+                                     planner.config.system_prompt(mode),
+                                     suppress_ids=(planner.act_id, planner.image_id))
+            out[mode] = {p: a for p, a in answers.items() if a.strip()}   # an empty reply teaches nothing
+    return out
+
+
+def run(cfg: TrainLCBConfig) -> dict:
+    from tqdm import tqdm
+
+    from lcb_ros.chat_data import ChatDataConfig
+    from lcb_ros.policy import DEFAULT_CHECKPOINT, PolicyModel
+    from lcb_ros.text_encoder import TextEncoder
+    from lcb_ros.training.lcb_batches import PlannerBatchSampler
+    from lcb_ros.training.step_dataset import StepDataset, StepDatasetConfig
+    from sim_bridge.dataset import EpisodeDataset
+
+    torch.set_num_threads(cfg.threads)
+    device = _device(cfg)
+    rank, world = _distributed(device)
+    bf16 = _use_bf16(cfg, device)
+    dtype = torch.bfloat16 if bf16 else torch.float32
+    out = Path(cfg.out)
+    policy_dir = Path(cfg.policy) if cfg.policy else DEFAULT_CHECKPOINT
+    if cfg.resume and (out / "policy" / "config.json").is_file():
+        policy_dir = out / "policy"
+    policy = PolicyModel.from_pretrained(policy_dir).to(device).eval().requires_grad_(False)
+
+    encoder = TextEncoder.load()
+    data_cfg = StepDatasetConfig(history_length=policy.config.history_length, preload=True)
+    steps_ds = [StepDataset(EpisodeDataset(d), data_cfg, encoder=encoder) for d in cfg.data]
+    if encoder.dim != policy.config.latent_dim:
+        raise ValueError(f"policy latent_dim {policy.config.latent_dim} != text encoder dim {encoder.dim}")
+
+    planner = _build(cfg, policy.config.latent_dim, dtype, out)
+    replay = _replay(cfg, planner, dtype)
+    chat_cfg = ChatDataConfig(explain_first_prob=cfg.explain_first_prob, short_prob=cfg.short_prob)
+    sampler = PlannerBatchSampler(steps_ds, planner.tokenizer, planner.config, chat_cfg, replay,
+                                  cfg.replay_prob, cfg.seed, rank)
+    planner.to(device).train()
+    model = planner
+    if world > 1:
+        model = torch.nn.parallel.DistributedDataParallel(planner, find_unused_parameters=True)
+    side = [p for n, p in planner.named_parameters() if p.requires_grad and n.split(".")[0] in ("vision", "projector", "act_head")]
+    llm_params = [p for n, p in planner.named_parameters() if p.requires_grad and n.startswith("llm.")]
+    opt = torch.optim.AdamW([{"params": llm_params, "lr": cfg.lr, "base_lr": cfg.lr},
+                             {"params": side, "lr": cfg.lr_vision, "base_lr": cfg.lr_vision}], weight_decay=0.0)
+    total = cfg.steps + cfg.joint_steps
+    policy_model = policy
+
+    def enter_joint():
+        nonlocal policy_model
+        policy.train().requires_grad_(True)
+        policy_model = policy if world == 1 else torch.nn.parallel.DistributedDataParallel(policy)
+        opt.add_param_group({"params": list(policy.parameters()), "lr": cfg.lr_policy, "base_lr": cfg.lr_policy})
+
+    start = 0
+    if cfg.resume and (out / "train_state" / "state.json").is_file():
+        start = json.loads((out / "train_state" / "state.json").read_text())["step"]
+        if start >= cfg.steps and cfg.joint_steps:
+            enter_joint()
+        load_optimizer(opt, out / "train_state")
+    autocast = (lambda: torch.autocast(device.type, dtype=torch.bfloat16)) if bf16 else nullcontext
+    log_path = out / "log.jsonl"
+    if rank == 0:
+        out.mkdir(parents=True, exist_ok=True)
+    t_start, metrics = time.time(), {}
+    bar = tqdm(range(start, total), initial=start, total=total, disable=not cfg.progress or rank != 0,
+               desc=f"train {cfg.interface}")
+
+    def save(step: int):
+        if rank != 0:
+            return
+        planner.save_pretrained(out / "planner")
+        (out / "planner" / "training.json").write_text(json.dumps(
+            {"config": asdict(cfg), "step": step, "policy": str(policy_dir), "bf16": bf16, "world_size": world,
+             "metrics": metrics}, indent=1, default=str))
+        if cfg.joint_steps and step > cfg.steps:
+            policy.save_pretrained(out / "policy")
+        save_optimizer(opt, out / "train_state", step, {"seed": cfg.seed})
+
+    step = start
+    for step in bar:
+        if step == cfg.steps and cfg.joint_steps and policy_model is policy and not policy.training:
+            enter_joint()
+        for g in opt.param_groups:
+            g["lr"] = g["base_lr"] * _lr_factor(step, total, cfg.warmup_steps)
+        t0 = time.time()
+        batch = sampler.sample(step, cfg.batch_size)
+        ids, mask, labels = (batch[k].to(device) for k in ("input_ids", "attention_mask", "labels"))
+        acts = batch["acts"].to(device)
+        pb = {k: batch["policy"][k][batch["acts"]].to(device) for k in POLICY_KEYS}
+        zero = torch.zeros((), device=device)
+        with autocast():
+            result = model(ids, mask, batch["images"].to(device), labels)
+            z = result["z_act"][acts]                                         # (A, latent)
+            lm = result["lm_loss"]
+            clip = clip_loss(z, pb["latent"], batch["target_ids"].to(device)[acts], cfg.clip_temperature) \
+                if cfg.lambda_clip and len(z) >= 2 else zero
+            pol = policy_loss(policy_model, pb, z)[0] if cfg.lambda_policy and len(z) else zero
+            loss = cfg.lambda_policy * pol + cfg.lambda_lm * lm + cfg.lambda_clip * clip
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        grad_norm = torch.nn.utils.clip_grad_norm_([p for g in opt.param_groups for p in g["params"]], cfg.grad_clip)
+        opt.step()
+        if (step + 1) % cfg.log_every == 0 or step + 1 == total:
+            top1 = retrieval_top1(z.detach(), pb["latent"], batch["target_ids"].to(device)[acts]) if len(z) else float("nan")
+            metrics = {"step": step + 1, "loss": float(loss), "lm": float(lm), "clip": float(clip),
+                       "policy": float(pol), "z_top1": top1, "act_rows": int(acts.sum()),
+                       "grad_norm": float(grad_norm), "lr": opt.param_groups[0]["lr"], "s_per_step": time.time() - t0}
+            if rank == 0:
+                with log_path.open("a") as f:
+                    f.write(json.dumps(metrics) + "\n")
+                bar.set_postfix({k: round(v, 3) for k, v in metrics.items() if k in ("lm", "clip", "policy", "z_top1")})
+        if (step + 1) % cfg.save_every == 0:
+            save(step + 1)
+        if cfg.max_minutes and time.time() - t_start > 60 * cfg.max_minutes:
+            bar.write(f"stopping at step {step + 1}: max_minutes={cfg.max_minutes} reached")
+            break
+    save(step + 1)
+    metrics["trainable_checksum"] = float(sum(p.double().sum() for p in planner.trainable_parameters()))
+    return metrics

@@ -1,0 +1,182 @@
+"""`lcb train lcb` (LCB planner) and `lcb train language-planner` (the paper's baseline).
+
+Cold start: the policy is frozen; LoRA + the <ACT> row + projector + vision encoder + z_ACT head
+train on L = λ1·L_policy + λ2·L_LM + λ3·L_CLIP. An optional joint phase (--joint-steps) then
+unfreezes the policy. Any λ may be 0 (ablations); every term is logged. The language planner is the
+same model and data with replies that are the low-level instruction as text, trained on L_LM only.
+
+Multi-GPU / multi-process: launch with torchrun; each rank samples its own batches and DDP averages
+the gradients (gloo on CPU, nccl on CUDA). Rank 0 logs and saves.
+
+Output directory:
+  planner/          LCBPlanner.save_pretrained (what Planner.from_pretrained loads)
+  policy/           the policy after the joint phase (only with --joint-steps > 0)
+  train_state/      optimizer.safetensors + state.json (resume with --resume)
+  log.jsonl         one line per logged step: every loss term, z_ACT retrieval top-1, s/step
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+
+@dataclass
+class TrainLCBConfig:
+    """One training run of the planner."""
+
+    data: tuple = ()
+    """Dataset directories (lcb data generate --out)."""
+    out: str = "runs/lcb"
+    """Output directory (see module doc)."""
+    policy: str | None = None
+    """Policy checkpoint directory (None = the shipped lcb_ros/checkpoints/default/policy)."""
+    interface: str = "act"
+    """'act' = LCB, 'language' = the language-planner baseline."""
+    planner: dict = field(default_factory=dict)
+    """PlannerConfig overrides (e.g. {"llm": "/path/to/hf_dir", "lora_r": 16})."""
+    init: str | None = None
+    """Start from this planner checkpoint instead of a fresh LoRA (e.g. for a joint phase)."""
+    steps: int = 500
+    """Cold-start steps (policy frozen)."""
+    joint_steps: int = 0
+    """Joint steps after the cold start (policy unfrozen)."""
+    batch_size: int = 8
+    """Samples per step per process."""
+    lr: float = 3e-4
+    """Peak learning rate of LoRA and the <ACT> row."""
+    lr_vision: float = 1e-3
+    """Peak learning rate of the vision encoder, projector and z_ACT head."""
+    lr_policy: float = 1e-4
+    """Learning rate of the policy in the joint phase."""
+    warmup_steps: int = 20
+    """Linear warm-up, then cosine decay to 10 % over all steps."""
+    lambda_policy: float = 1.0
+    """λ1: behaviour cloning through the policy with z_ACT."""
+    lambda_lm: float = 1.0
+    """λ2: next-token loss on the assistant reply."""
+    lambda_clip: float = 1.0
+    """λ3: contrastive z_ACT <-> text embedding of the ground-truth instruction."""
+    clip_temperature: float = 0.07
+    """Temperature of the CLIP logits."""
+    replay_prob: float = 0.25
+    """Share of samples that are replay (base-model answers to general prompts); 0 = no replay."""
+    replay_file: str | None = None
+    """JSON {"short"|"full": {prompt: answer}} to replay instead of generating the base model's
+    answers (e.g. answers of a larger model); None = generate once and cache."""
+    explain_first_prob: float = 0.2
+    """Share of actionable samples in the explain-first form."""
+    short_prob: float = 0.5
+    """Share of the other actionable samples in short style."""
+    grad_clip: float = 1.0
+    """Max global gradient norm."""
+    seed: int = 0
+    """Seed of initialisation and batch sampling."""
+    threads: int = 2
+    """torch CPU threads per process."""
+    bf16: str = "auto"
+    """'auto' (bf16 base weights + autocast when the CPU/GPU supports bf16), 'on' or 'off'."""
+    device: str = "auto"
+    """'auto' (CUDA when present), 'cpu' or 'cuda'."""
+    log_every: int = 10
+    """Steps between log lines."""
+    save_every: int = 100
+    """Steps between checkpoints (and at the end)."""
+    max_minutes: float = 0.0
+    """Stop (and save) after this much wall time; 0 = no limit."""
+    resume: bool = False
+    """Continue from OUT/train_state."""
+    progress: bool = True
+    """Show a tqdm bar."""
+
+    def __post_init__(self):
+        self.data = tuple(self.data)
+        if not self.data:
+            raise ValueError("data must name at least one dataset directory, got ()")
+        if self.interface not in ("act", "language"):
+            raise ValueError(f"interface must be 'act' or 'language', got {self.interface!r}")
+        for name in ("steps", "batch_size", "log_every", "save_every", "threads"):
+            if not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
+                raise ValueError(f"{name} must be a positive int, got {getattr(self, name)!r}")
+        if self.joint_steps < 0 or self.warmup_steps < 0:
+            raise ValueError(f"joint_steps and warmup_steps must be >= 0, got {self.joint_steps}, {self.warmup_steps}")
+        for name in ("lambda_policy", "lambda_lm", "lambda_clip", "max_minutes"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
+        if self.lambda_policy + self.lambda_lm + self.lambda_clip == 0:
+            raise ValueError("all loss weights are 0: nothing to train")
+        if self.interface == "language" and (self.lambda_policy or self.lambda_clip):
+            raise ValueError(f"the language planner trains on L_LM only; got lambda_policy={self.lambda_policy}, "
+                             f"lambda_clip={self.lambda_clip}")
+        if self.bf16 not in ("auto", "on", "off"):
+            raise ValueError(f"bf16 must be auto, on or off, got {self.bf16!r}")
+        if self.device not in ("auto", "cpu", "cuda"):
+            raise ValueError(f"device must be auto, cpu or cuda, got {self.device!r}")
+        if not 0 < self.clip_temperature <= 1:
+            raise ValueError(f"clip_temperature must be in (0, 1], got {self.clip_temperature!r}")
+        if self.replay_file is not None and not Path(self.replay_file).is_file():
+            raise ValueError(f"replay_file {self.replay_file!r} does not exist")
+        for p in self.data:
+            if not Path(p).is_dir():
+                raise ValueError(f"dataset directory {p!r} does not exist")
+
+
+def _lr_factor(step: int, total: int, warmup: int) -> float:
+    if step < warmup:
+        return (step + 1) / warmup
+    progress = (step - warmup) / max(1, total - warmup)
+    return 0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * min(1.0, progress)))
+
+
+def train_lcb(config: TrainLCBConfig) -> dict:
+    """Run training; returns the last logged metrics."""
+    from lcb_ros.training.lcb_loop import run
+
+    return run(config)
+
+
+def _cmd_train(args, interface: str) -> int:
+    planner = json.loads(args.planner) if args.planner else {}
+    cfg = TrainLCBConfig(
+        data=tuple(args.data), out=args.out, policy=args.policy, interface=interface, planner=planner,
+        init=args.init, steps=args.steps, joint_steps=args.joint_steps, batch_size=args.batch_size,
+        lr=args.lr, lr_vision=args.lr_vision, lr_policy=args.lr_policy, warmup_steps=args.warmup_steps,
+        lambda_policy=args.lambda_policy if interface == "act" else 0.0, lambda_lm=args.lambda_lm,
+        lambda_clip=args.lambda_clip if interface == "act" else 0.0, clip_temperature=args.clip_temperature,
+        replay_prob=args.replay_prob, replay_file=args.replay_file, explain_first_prob=args.explain_first_prob, short_prob=args.short_prob,
+        seed=args.seed, threads=args.threads, bf16=args.bf16, device=args.device, log_every=args.log_every,
+        save_every=args.save_every, max_minutes=args.max_minutes, resume=args.resume,
+        progress=not args.no_progress)
+    metrics = train_lcb(cfg)
+    print(json.dumps(metrics, indent=1))
+    return 0
+
+
+def register_commands(train_subparsers) -> None:
+    """Add `lcb train lcb` and `lcb train language-planner` (called from lcb_ros/cli_models.py)."""
+    import argparse
+
+    d = TrainLCBConfig.__dataclass_fields__
+    for name, interface, help_text in (
+            ("lcb", "act", "train the LCB planner (<ACT> latent) against the frozen policy"),
+            ("language-planner", "language", "train the baseline planner that replies with the instruction as text")):
+        p = train_subparsers.add_parser(name, help=help_text, description=__doc__.split("\n\n")[0],
+                                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+        p.add_argument("--data", nargs="+", required=True, help="dataset directories")
+        p.add_argument("--out", required=True, help="output directory")
+        p.add_argument("--policy", default=None, help="policy checkpoint (default: the shipped one)")
+        p.add_argument("--planner", default=None, help='PlannerConfig overrides as JSON, e.g. \'{"lora_r": 16}\'')
+        p.add_argument("--init", default=None, help="start from this planner checkpoint")
+        for arg in ("steps", "joint_steps", "batch_size", "warmup_steps", "seed", "threads", "log_every",
+                    "save_every"):
+            p.add_argument("--" + arg.replace("_", "-"), type=int, default=d[arg].default)
+        for arg in ("lr", "lr_vision", "lr_policy", "lambda_policy", "lambda_lm", "lambda_clip",
+                    "clip_temperature", "replay_prob", "explain_first_prob", "short_prob", "max_minutes"):
+            p.add_argument("--" + arg.replace("_", "-"), type=float, default=d[arg].default)
+        p.add_argument("--replay-file", default=None, help="replay answers JSON {mode: {prompt: answer}}")
+        p.add_argument("--bf16", choices=("auto", "on", "off"), default="auto")
+        p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
+        p.add_argument("--resume", action="store_true", help="continue from OUT/train_state")
+        p.add_argument("--no-progress", action="store_true", help="no tqdm bar")
+        p.set_defaults(func=lambda args, i=interface: _cmd_train(args, i))
