@@ -98,12 +98,13 @@ class LCBPlanner(nn.Module):
         z = self.act_head(hidden.float())  # (..., latent_dim)
         return F.normalize(z, dim=-1) if self.config.normalize_latent else z
 
-    def forward(self, input_ids, attention_mask, images=None, labels=None) -> dict:
+    def forward(self, input_ids, attention_mask, images=None, labels=None, need_logits: bool = True) -> dict:
         """Teacher-forced pass. Returns logits, lm_loss (if labels), and for each sample the state
-        at its last `<ACT>` input position: act_hidden (B, hidden), z_act (B, latent), has_act (B,)."""
+        at its last `<ACT>` input position: act_hidden (B, hidden), z_act (B, latent), has_act (B,).
+        need_logits=False skips the vocabulary projection (most of a small model's cost)."""
         embeds = self.embed(input_ids, images)
         out = self.llm(inputs_embeds=embeds, attention_mask=attention_mask, output_hidden_states=True,
-                       use_cache=False)
+                       use_cache=False, logits_to_keep=0 if need_logits or labels is not None else 1)
         last = out.hidden_states[-1]                                # (B, T, hidden), after final norm
         is_act = input_ids == self.act_id                           # (B, T)
         has_act = is_act.any(1)                                     # (B,)

@@ -24,8 +24,9 @@ def _trim(text: str, finished: bool) -> str:
 
 
 def generate_answers(llm, tokenizer, prompts: list[str], system_prompt: str, max_new_tokens: int = 64,
-                     batch_size: int = 8) -> list[str]:
-    """Greedy base-model answers, batched with left padding and an explicit attention mask."""
+                     batch_size: int = 8, suppress_ids: tuple = ()) -> list[str]:
+    """Greedy base-model answers, batched with left padding and an explicit attention mask.
+    `suppress_ids`: tokens the base model never had (<ACT>, <image>), kept out of its answers."""
     import torch
 
     side = tokenizer.padding_side
@@ -40,7 +41,8 @@ def generate_answers(llm, tokenizer, prompts: list[str], system_prompt: str, max
             enc = tokenizer(texts, return_tensors="pt", padding=True, add_special_tokens=False)
             with torch.inference_mode():
                 out = llm.generate(**enc, max_new_tokens=max_new_tokens, do_sample=False,
-                                   pad_token_id=tokenizer.pad_token_id, eos_token_id=tokenizer.eos_token_id)
+                                   pad_token_id=tokenizer.pad_token_id, eos_token_id=tokenizer.eos_token_id,
+                                   suppress_tokens=list(suppress_ids) or None)
             for row in out[:, enc["input_ids"].shape[1]:]:
                 ids = row.tolist()
                 finished = tokenizer.eos_token_id in ids
@@ -53,13 +55,14 @@ def generate_answers(llm, tokenizer, prompts: list[str], system_prompt: str, max
 
 
 def cached_answers(llm_name: str, llm, tokenizer, prompts: list[str], system_prompt: str,
-                   max_new_tokens: int = 64) -> dict[str, str]:
+                   max_new_tokens: int = 64, suppress_ids: tuple = ()) -> dict[str, str]:
     """{prompt: answer}, generated on first use and cached by content hash."""
     key = hashlib.sha256(json.dumps([llm_name, prompts, system_prompt, max_new_tokens]).encode()).hexdigest()[:16]
     path = cache_root() / "replay" / f"{key}.json"
     if path.is_file():
         return json.loads(path.read_text())["answers"]
-    answers = dict(zip(prompts, generate_answers(llm, tokenizer, prompts, system_prompt, max_new_tokens)))
+    answers = dict(zip(prompts, generate_answers(llm, tokenizer, prompts, system_prompt, max_new_tokens,
+                                                       suppress_ids=suppress_ids)))
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp")
     tmp.write_text(json.dumps({"llm": llm_name, "system_prompt": system_prompt, "answers": answers}, indent=1))

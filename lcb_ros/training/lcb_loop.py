@@ -215,8 +215,8 @@ def run(cfg: TrainLCBConfig) -> dict:
         opt.step()
         if (step + 1) % cfg.log_every == 0 or step + 1 == total:
             top1 = retrieval_top1(z.detach(), pb["latent"], batch["target_ids"].to(device)[acts]) if len(z) else float("nan")
-            metrics = {"step": step + 1, "loss": float(loss), "lm": float(lm), "clip": float(clip),
-                       "policy": float(pol), "z_top1": top1, "act_rows": int(acts.sum()),
+            metrics = {"step": step + 1, "loss": float(loss.detach()), "lm": float(lm.detach()), "clip": float(clip.detach()),
+                       "policy": float(pol.detach()), "z_top1": top1, "act_rows": int(acts.sum()),
                        "grad_norm": float(grad_norm), "lr": opt.param_groups[0]["lr"], "s_per_step": time.time() - t0}
             if rank == 0:
                 with log_path.open("a") as f:

@@ -1,0 +1,204 @@
+"""LCB training on toy demonstrations written with the real dataset writer, a tiny policy and a
+tiny Llama with the real tokenizer: loss terms, end-to-end run + resume, the language baseline,
+DDP on two gloo processes."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import torch
+
+from conftest_planner import make_tiny_llm_dir
+
+TINY_PLANNER = {"vision_channels": [8, 8], "image_grid": [1, 2], "image_width": 32, "image_height": 24,
+                "lora_r": 4, "lora_alpha": 8, "max_new_tokens": 8}
+INSTRUCTIONS = ["push the red moon to the blue cube", "move the green star to the top left corner",
+                "slide the yellow pentagon slightly up", "put the blue cube next to the red moon"]
+
+
+@pytest.fixture(scope="module")
+def workdir(tmp_path_factory):
+    root = tmp_path_factory.mktemp("lcb_train")
+    os.environ["LCB_CACHE"] = str(root / "cache")   # replay answers of the tiny model stay here
+    from sim_bridge.dataset import write_episode
+
+    rng = np.random.default_rng(0)
+    data = root / "data"
+    for seed, text in enumerate(INSTRUCTIONS):
+        steps = 6
+        color = np.zeros((24, 32, 3), np.uint8)
+        color[..., seed % 3] = 60 * (seed + 1)
+        record = SimpleNamespace(
+            family="block_to_block", seed=seed, instruction=text, success=True, steps=steps, clip_count=0,
+            frames=[np.clip(color + rng.integers(0, 20, color.shape), 0, 255).astype(np.uint8) for _ in range(steps)],
+            actions=[rng.normal(0, 0.02, 2) for _ in range(steps)],
+            effector_xy=[rng.uniform(0.2, 0.5, 2) for _ in range(steps)],
+            effector_target_xy=[rng.uniform(0.2, 0.5, 2) for _ in range(steps)],
+            low_level_instructions=[text] * steps, stages=["start"] + ["regular"] * (steps - 1),
+            low_level_instructions_ordered=[text], task_goal={})
+        write_episode(data, record, (32, 24), 4)
+    from lcb_ros.policy import PolicyConfig, PolicyModel
+
+    torch.manual_seed(0)
+    PolicyModel(PolicyConfig.tiny(latent_dim=384)).save_pretrained(root / "policy")
+    # the tiny random model answers nothing useful, so its replay answers are given as a file
+    replay = {"short": {"What is 2 + 2?": "2 + 2 is 4.", "Say hello.": "Hello!"},
+              "full": {"Name a colour.": "Blue is a colour."}}
+    (root / "replay.json").write_text(json.dumps(replay))
+    return {"root": root, "data": str(data), "policy": str(root / "policy"), "replay": str(root / "replay.json"),
+            "llm": make_tiny_llm_dir(root / "tiny_llm")}
+
+
+def _config(w, out, **kw):
+    from lcb_ros.training.train_lcb import TrainLCBConfig
+
+    fields = dict(data=(w["data"],), out=str(out), policy=w["policy"], planner={**TINY_PLANNER, "llm": w["llm"]},
+                  steps=2, batch_size=4, log_every=1, save_every=2, bf16="off", threads=1, progress=False,
+                  replay_prob=0.25, replay_file=w["replay"], warmup_steps=1)
+    fields.update(kw)
+    return TrainLCBConfig(**fields)
+
+
+def _setup(w):
+    """The pieces run() builds, for direct loss checks on one fixed batch."""
+    from lcb_ros.chat_data import ChatDataConfig
+    from lcb_ros.planner import PlannerConfig
+    from lcb_ros.planner.modeling_planner import LCBPlanner
+    from lcb_ros.policy import PolicyModel
+    from lcb_ros.text_encoder import TextEncoder
+    from lcb_ros.training.lcb_batches import PlannerBatchSampler
+    from lcb_ros.training.step_dataset import StepDataset, StepDatasetConfig
+    from sim_bridge.dataset import EpisodeDataset
+
+    policy = PolicyModel.from_pretrained(w["policy"]).eval().requires_grad_(False)
+    steps = StepDataset(EpisodeDataset(w["data"]), StepDatasetConfig(history_length=2, preload=True),
+                        encoder=TextEncoder.load())
+    torch.manual_seed(0)
+    planner = LCBPlanner.build(PlannerConfig(**{**TINY_PLANNER, "llm": w["llm"]}))
+    sampler = PlannerBatchSampler([steps], planner.tokenizer, planner.config,
+                                  ChatDataConfig(explain_first_prob=0.0), {}, 0.0, seed=0)
+    return policy, planner, sampler
+
+
+def test_each_loss_term_decreases_on_a_fixed_batch(workdir):
+    from lcb_ros.training.lcb_loop import POLICY_KEYS
+    from lcb_ros.training.losses import clip_loss, policy_loss
+
+    policy, planner, sampler = _setup(workdir)
+    batch = sampler.sample(0, 6)
+    assert batch["acts"].all() and len(set(batch["target_ids"].tolist())) >= 2
+    pb = {k: batch["policy"][k] for k in POLICY_KEYS}
+    before = {n: p.detach().clone() for n, p in policy.named_parameters()}
+
+    def term(name):
+        labels = batch["labels"] if name == "lm" else None
+        r = planner(batch["input_ids"], batch["attention_mask"], batch["images"], labels, need_logits=name == "lm")
+        if name == "lm":
+            return r["lm_loss"]
+        if name == "clip":
+            return clip_loss(r["z_act"], pb["latent"], batch["target_ids"], 0.07)
+        return policy_loss(policy, pb, r["z_act"])[0]
+
+    for name in ("lm", "clip", "policy"):
+        opt = torch.optim.AdamW(planner.trainable_parameters(), lr=3e-3)
+        first = float(term(name).detach())
+        for _ in range(5):
+            loss = term(name)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        assert float(term(name).detach()) < first, name
+    # the frozen policy did not move: its loss only trained the planner side
+    assert all(torch.equal(p, before[n]) for n, p in policy.named_parameters())
+
+
+def test_train_lcb_end_to_end_resume_and_load(workdir, tmp_path):
+    from lcb_ros.planner.inference import Planner
+    from lcb_ros.training.train_lcb import train_lcb
+
+    out = tmp_path / "run"
+    metrics = train_lcb(_config(workdir, out, steps=2))
+    assert {"lm", "clip", "policy", "z_top1"} <= set(metrics)
+    log = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()]
+    assert [m["step"] for m in log] == [1, 2]
+    metrics = train_lcb(_config(workdir, out, steps=3, resume=True))
+    assert [json.loads(line)["step"] for line in (out / "log.jsonl").read_text().splitlines()] == [1, 2, 3]
+    assert json.loads((out / "train_state" / "state.json").read_text())["step"] == 3
+    planner = Planner.from_pretrained(out / "planner")
+    r = planner.plan(np.zeros((24, 32, 3), np.uint8), [{"role": "user", "content": "Can you push the red moon?"}])
+    assert isinstance(r.text, str) and (r.z_act is None or r.z_act.shape == (384,))
+
+
+def test_joint_phase_unfreezes_the_policy(workdir, tmp_path):
+    from lcb_ros.policy import PolicyModel
+    from lcb_ros.training.train_lcb import train_lcb
+
+    out = tmp_path / "joint"
+    train_lcb(_config(workdir, out, steps=1, joint_steps=2, replay_prob=0.0))
+    before = PolicyModel.from_pretrained(workdir["policy"]).state_dict()
+    after = PolicyModel.from_pretrained(out / "policy").state_dict()
+    assert any(not torch.equal(before[k], after[k]) for k in before if k.endswith("weight"))
+
+
+def test_language_planner_replies_with_the_instruction(workdir, tmp_path):
+    from lcb_ros.planner import PlannerConfig
+    from lcb_ros.training.lcb_batches import as_language_sample
+    from lcb_ros.training.train_lcb import TrainLCBConfig, train_lcb
+    from lcb_ros.chat_data import ChatSample
+
+    s = as_language_sample(ChatSample([{"role": "user", "content": "Can you push the red moon?"},
+                                       {"role": "assistant", "content": "Sure, <ACT>."}], "short", "question",
+                                      "push the red moon"))
+    assert s.conversation[-1]["content"] == "push the red moon." and not s.actionable
+    out = tmp_path / "lang"
+    train_lcb(_config(workdir, out, interface="language", lambda_policy=0.0, lambda_clip=0.0, steps=1, save_every=1))
+    assert PlannerConfig.load(out / "planner" / "config.json").interface == "language"
+    with pytest.raises(ValueError, match="lambda_policy=1.0"):
+        TrainLCBConfig(data=(workdir["data"],), interface="language")
+
+
+def test_bad_config_names_the_value(workdir):
+    from lcb_ros.training.train_lcb import TrainLCBConfig
+
+    with pytest.raises(ValueError, match="'/nonexistent'"):
+        TrainLCBConfig(data=("/nonexistent",))
+    with pytest.raises(ValueError, match="-1"):
+        TrainLCBConfig(data=(workdir["data"],), lambda_clip=-1)
+
+
+def _ddp_worker(rank, workdir, out, port):
+    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank), WORLD_SIZE="2",
+                      LOCAL_RANK=str(rank), LCB_CACHE=str(workdir["root"] / "cache"))
+    from lcb_ros.training.train_lcb import train_lcb
+
+    metrics = train_lcb(_config(workdir, out, steps=2, replay_prob=0.0, device="cpu"))
+    (out.parent / f"rank{rank}.json").write_text(json.dumps(metrics))
+    torch.distributed.destroy_process_group()
+
+
+def test_ddp_two_gloo_processes_stay_in_sync(workdir, tmp_path):
+    import socket
+
+    import torch.multiprocessing as mp
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    mp.spawn(_ddp_worker, args=(workdir, tmp_path / "ddp", port), nprocs=2, join=True)
+    r0, r1 = (json.loads((tmp_path / f"rank{r}.json").read_text()) for r in (0, 1))
+    # different batches per rank, identical weights after each averaged step
+    assert r0["trainable_checksum"] == r1["trainable_checksum"]
+    assert r0["lm"] != r1["lm"]
+    assert json.loads((tmp_path / "ddp" / "planner" / "training.json").read_text())["world_size"] == 2
+
+
+def test_registration_imports_nothing_heavy():
+    code = ("import argparse, sys; from lcb_ros.training.train_lcb import register_commands; "
+            "p = argparse.ArgumentParser(); register_commands(p.add_subparsers()); "
+            "assert not {'torch', 'transformers'} & set(sys.modules), sorted(sys.modules)")
+    subprocess.run([sys.executable, "-c", code], check=True)
