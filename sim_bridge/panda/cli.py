@@ -56,8 +56,15 @@ def chains(args) -> int:
     env = PandaEnv(PandaEnvConfig(render=False))
     start = time.perf_counter()
     outcomes = [run_expert_chain(env, s) for s in range(args.seed, args.seed + args.chains)]
-    summary = chain_summary(outcomes)
-    print(json.dumps(summary, indent=1))
+    summary = chain_summary([[ok for _, ok in chain] for chain in outcomes])
+    per_task = {}
+    for chain in outcomes:
+        for task, ok in chain:
+            per_task.setdefault(task, []).append(ok)
+    summary["per_task"] = {t: {"attempts": len(v), "success_rate": sum(v) / len(v)} for t, v in sorted(per_task.items())}
+    summary["chains_detail"] = [{"seed": s, "tasks": [t for t, _ in c], "successes": [ok for _, ok in c]}
+                                for s, c in zip(range(args.seed, args.seed + args.chains), outcomes)]
+    print(json.dumps({k: v for k, v in summary.items() if k != "chains_detail"}, indent=1))
     print(f"({time.perf_counter() - start:.1f} s)")
     if args.json:
         with open(args.json, "w") as f:

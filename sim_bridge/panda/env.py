@@ -55,6 +55,7 @@ class PandaEnvConfig:
     task: str = "open_drawer"  # task used when reset() gets none
     split: str = "train"  # instruction phrasings: "train" or the evaluation-only "eval"
     random_phrasing: bool = True  # sample a phrasing per subtask (False: always the canonical one)
+    full_meshes: bool = False  # render the original high-poly Panda visuals (slow; speed baseline)
 
     def __post_init__(self):
         for name in ("static_size", "gripper_size", "max_steps"):
@@ -90,7 +91,7 @@ class PandaEnv:
 
     def __init__(self, config: PandaEnvConfig | None = None):
         self.config = config or PandaEnvConfig()
-        self.scene = PandaScene()
+        self.scene = PandaScene(self.config.full_meshes)
         self.task = None
         self.task_info: PandaTaskInfo | None = None
         self.rng = np.random.default_rng(0)

@@ -71,7 +71,7 @@ def run_oracle(tasks, episodes: int, seed: int = 0, env: PandaEnv | None = None)
 
 
 def run_expert_chain(env: PandaEnv, seed: int) -> list:
-    """Play one sampled 5-task chain with the experts; returns the per-subtask successes (stops at the first failure)."""
+    """Play sampled chain `seed` with the experts: [(task, success), ...], stopping at the first failure."""
     from sim_bridge.panda.chains import sample_chain
 
     start, chain = sample_chain(seed)
@@ -81,7 +81,7 @@ def run_expert_chain(env: PandaEnv, seed: int) -> list:
         if i:
             obs = env.begin_task(task)
         ok, _, obs = play_expert(env, obs)
-        outcomes.append(ok)
+        outcomes.append((task, ok))
         if not ok:
             break
     return outcomes

@@ -1,8 +1,11 @@
 """The Franka Panda: loading, IK toward a target TCP pose, gripper, proprioception."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pybullet as p
+import pybullet_data
 
 from sim_bridge.panda import constants as C
 from sim_bridge.panda.assets import panda_urdf_path
@@ -11,9 +14,10 @@ from sim_bridge.panda.assets import panda_urdf_path
 class Panda:
     """A Panda on the origin; `drive(pos, euler, gripper)` sets joint motor targets for one step."""
 
-    def __init__(self, client: int):
+    def __init__(self, client: int, full_meshes: bool = False):
         self.client = client
-        self.body = p.loadURDF(panda_urdf_path(), [0, 0, 0], useFixedBase=True,
+        urdf = str(Path(pybullet_data.getDataPath()) / "franka_panda" / "panda.urdf") if full_meshes else panda_urdf_path()
+        self.body = p.loadURDF(urdf, [0, 0, 0], useFixedBase=True,
                                flags=p.URDF_USE_INERTIA_FROM_FILE, physicsClientId=client)
         info = [p.getJointInfo(self.body, j, physicsClientId=client) for j in range(p.getNumJoints(self.body, physicsClientId=client))]
         self.movable = [j for j, i in enumerate(info) if i[2] != p.JOINT_FIXED]  # 7 arm + 2 fingers

@@ -42,13 +42,17 @@ def sample_block_layout(rng: np.random.Generator) -> dict:
 class PandaScene:
     """Owns one pybullet DIRECT client with the desk, the robot and three blocks."""
 
-    def __init__(self):
+    def __init__(self, full_meshes: bool = False):
+        self.full_meshes = full_meshes  # pybullet_data's ~100 k-triangle visuals (speed baseline only)
         self.client = p.connect(p.DIRECT)
         self.static_view = p.computeViewMatrix(C.STATIC_EYE, C.STATIC_TARGET, C.STATIC_UP)
         self.static_proj = p.computeProjectionMatrixFOV(C.STATIC_FOV_DEG, 1.0, C.CAMERA_NEAR, C.CAMERA_FAR)
         self.gripper_proj = p.computeProjectionMatrixFOV(C.GRIPPER_FOV_DEG, 1.0, C.CAMERA_NEAR, C.CAMERA_FAR)
 
     def close(self):
+        if getattr(self, "robot", None) is not None:
+            self.robot.close()
+            self.robot = None
         if self.client is not None and p.isConnected(self.client):
             p.disconnect(self.client)
         self.client = None
@@ -61,7 +65,9 @@ class PandaScene:
         p.setGravity(0, 0, -9.81, physicsClientId=cid)
         p.setTimeStep(1.0 / C.PHYSICS_HZ, physicsClientId=cid)
         self.desk = p.loadURDF(str(DESK_URDF), useFixedBase=True, physicsClientId=cid)
-        self.robot = Panda(cid)
+        if getattr(self, "robot", None) is not None:
+            self.robot.close()  # its IK twin lives in a client of its own
+        self.robot = Panda(cid, self.full_meshes)
         self.blocks = {}
         for name, (size, rgba) in C.BLOCKS.items():
             half = [s / 2 for s in size]
