@@ -71,11 +71,22 @@ class TrainPolicyConfig:
             raise ValueError(f"max_minutes must be >= 0, got {self.max_minutes!r}")
 
 
-def lr_at(step: int, cfg: TrainPolicyConfig) -> float:
+def budget_fraction(step: int, seconds: float, cfg: TrainPolicyConfig) -> float:
+    """How much of the run is used: steps, or wall time when max_minutes is set (whichever is further)."""
+    frac = step / cfg.steps
+    if cfg.max_minutes:
+        frac = max(frac, seconds / (60 * cfg.max_minutes))
+    return min(1.0, frac)
+
+
+def lr_at(step: int, cfg: TrainPolicyConfig, fraction: float | None = None) -> float:
+    """Linear warm-up, then cosine decay to 5 % over the budget (so a time-capped run still anneals)."""
     if step < cfg.warmup_steps:
         return cfg.lr * (step + 1) / cfg.warmup_steps
-    progress = (step - cfg.warmup_steps) / max(1, cfg.steps - cfg.warmup_steps)
-    return cfg.lr * (0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * min(1.0, progress))))
+    progress = fraction if fraction is not None else step / cfg.steps
+    warm = cfg.warmup_steps / cfg.steps
+    progress = (progress - warm) / max(1e-9, 1 - warm)
+    return cfg.lr * (0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * min(1.0, max(0.0, progress)))))
 
 
 def save_train_state(directory: Path, optimizer, step: int, rng_state: dict) -> None:
@@ -181,9 +192,11 @@ def train_policy(cfg: TrainPolicyConfig) -> dict:
     model.train()
     bar = tqdm(range(start, cfg.steps), initial=start, total=cfg.steps, desc="policy", mininterval=5)
     step = start
-    dagger_at = {cfg.steps * (r + 1) // (cfg.dagger_rounds + 1) for r in range(cfg.dagger_rounds)}
+    dagger_at = [(r + 1) / (cfg.dagger_rounds + 1) for r in range(cfg.dagger_rounds)]
     for step in bar:
-        if step in dagger_at:
+        fraction = budget_fraction(step, time.perf_counter() - t0, cfg)
+        if dagger_at and fraction >= dagger_at[0]:
+            dagger_at.pop(0)
             runner = PolicyRunner(model, PolicyRunnerConfig(num_threads=0))
             new = collect(CollectConfig(families=cfg.eval_families, episodes_per_family=cfg.dagger_episodes,
                                         seed=cfg.collect_seed + 10_000 * (len(dagger_episodes) + 1),
@@ -195,7 +208,7 @@ def train_policy(cfg: TrainPolicyConfig) -> dict:
             steps_ds = StepDataset(episodes + dagger_episodes, step_cfg, encoder=encoder)
             model.train()
         for g in optimizer.param_groups:
-            g["lr"] = lr_at(step, cfg)
+            g["lr"] = lr_at(step, cfg, fraction)
         batch = steps_ds.get_batch(rng.integers(0, len(steps_ds), cfg.batch_size))
         loss, logs = model(batch)
         optimizer.zero_grad(set_to_none=True)
@@ -204,7 +217,7 @@ def train_policy(cfg: TrainPolicyConfig) -> dict:
         optimizer.step()
         done = step + 1 == cfg.steps or (cfg.max_minutes and time.perf_counter() - t0 > 60 * cfg.max_minutes)
         if (step + 1) % cfg.log_every == 0 or done:
-            rec = {"step": step + 1, "lr": lr_at(step, cfg), "seconds": round(time.perf_counter() - t0, 1), **logs}
+            rec = {"step": step + 1, "lr": lr_at(step, cfg, fraction), "seconds": round(time.perf_counter() - t0, 1), **logs}
             log.write(json.dumps(rec) + "\n")
             log.flush()
             bar.set_postfix(mse=f"{logs['mse']:.4f}", l1_mm=f"{1000 * logs['l1_m']:.2f}")
