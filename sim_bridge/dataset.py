@@ -169,6 +169,8 @@ def generate(root, families, episodes: int, seed: int, workers: int = 2,
     if workers <= 0:
         raise ValueError(f"workers must be positive, got {workers!r}")
     root = Path(root)
+    for stale in root.glob("*/.tmp_ep_*"):  # left by a killed run; the episode is redone below
+        shutil.rmtree(stale, ignore_errors=True)
     jobs, skipped = [], 0
     for family in families:
         for s in range(seed, seed + episodes):

@@ -28,6 +28,7 @@ LOOKAHEAD = 0.10  # the push direction looks this far along the block's route
 # could no longer get behind the block to push it back.
 PUSHABLE_BOX = ((C.X_MIN + 0.04, C.X_MAX - 0.04), (C.Y_MIN + 0.04, C.Y_MAX - 0.04))
 SLOT_OFFSET = 0.035  # sort: the two blocks of a colour sit this far either side of the corner centre
+SLOT_INWARD = 0.02  # sort: slots sit this far inside the corner centre, away from the board edges
 SORT_PLACED = 0.06  # sort: a block this close to its corner centre is left alone
 
 
@@ -39,6 +40,11 @@ def _unit(v) -> np.ndarray:
 def _on_board(xy, margin: float = 0.0) -> np.ndarray:
     return np.array([np.clip(xy[0], C.X_MIN + margin, C.X_MAX - margin),
                      np.clip(xy[1], C.Y_MIN + margin, C.Y_MAX - margin)])
+
+
+def _reachable(xy, slack: float = 0.015) -> bool:
+    """A block this close to the board (or on it) still has a side the effector can push from."""
+    return (C.X_MIN - slack < xy[0] < C.X_MAX + slack) and (C.Y_MIN - slack < xy[1] < C.Y_MAX + slack)
 
 
 class PushExpert:
@@ -172,9 +178,14 @@ class SortExpert(PushExpert):
         task = env.task
         for block in task.order:
             corner = task.assignment[block.split()[0]]
-            centre = corner_center(corner)
-            if np.linalg.norm(state.xy(block) - centre) >= SORT_PLACED:
-                return block, self.slot(task, block, corner), ()
+            d = np.linalg.norm(state.xy(block) - corner_center(corner))
+            if d < SORT_PLACED:
+                continue
+            if not _reachable(state.xy(block)) and d < C.SORT_SUCCESS:
+                continue  # counts as placed; nudging it from where we can reach would push it out
+            if not _reachable(state.xy(block)):
+                continue  # beyond the board edge: cannot be pushed back; sort the others
+            return block, self.slot(task, block, corner), ()
         return None, None, ()
 
     @staticmethod
@@ -184,7 +195,7 @@ class SortExpert(PushExpert):
         side = np.array([-inward[1], inward[0]])
         group = [n for n in task.order if n.split()[0] == block.split()[0]]
         sign = 1.0 if group.index(block) == 0 else -1.0
-        return centre + sign * SLOT_OFFSET * side
+        return centre + SLOT_INWARD * inward + sign * SLOT_OFFSET * side
 
 
 EXPERTS = {cls.family: cls for cls in (

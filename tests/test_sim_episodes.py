@@ -62,6 +62,7 @@ def test_dataset_roundtrip_and_resume(tmp_path):
 
     stats = generate(tmp_path, ["point_to_block"], 3, 5, workers=1, image_size=(32, 18), progress=False)
     assert stats["written"] == 3 and stats["skipped"] == 0
+    (tmp_path / "point_to_block" / ".tmp_ep_000008_123").mkdir()  # a half episode of a killed run
     again = generate(tmp_path, ["point_to_block"], 4, 5, workers=1, image_size=(32, 18), progress=False)
     assert again["written"] == 1 and again["skipped"] == 3
     ds = EpisodeDataset(tmp_path, successful_only=False)
