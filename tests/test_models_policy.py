@@ -39,6 +39,23 @@ def test_forward_loss_and_predict_shapes(cfg):
     assert model.predict(batch).shape == (6, cfg.action_dim)
 
 
+def test_integer_multiple_frames_are_box_averaged(cfg):
+    """A 2x dataset frame gives the same action as the same frame box-resized (what the runner does)."""
+    from lcb_ros.image_ops import resize_rgb
+
+    torch.manual_seed(0)
+    model = PolicyModel(cfg).eval()
+    batch = make_batch(cfg, b=2)
+    big = torch.randint(0, 256, (2, 2 * cfg.image_height, 2 * cfg.image_width, 3), dtype=torch.uint8)
+    small = torch.from_numpy(np.stack([resize_rgb(x.numpy(), cfg.image_width, cfg.image_height) for x in big]))
+    a = model.head(model._features(dict(batch, rgb=big)))  # normalised output: no clipping
+    b = model.head(model._features(dict(batch, rgb=small)))
+    other = model.head(model._features(dict(batch, rgb=small.flip(1))))
+    assert torch.allclose(a, b, atol=1e-3) and not torch.allclose(a, other, atol=1e-3)
+    with pytest.raises(ValueError, match=r"\(2, 48, 60, 3\)"):
+        model(dict(batch, rgb=torch.zeros(2, 48, 60, 3, dtype=torch.uint8)))
+
+
 def test_action_dim_is_a_config_field():
     cfg7 = PolicyConfig.tiny(action_dim=7)
     model = PolicyModel(cfg7)

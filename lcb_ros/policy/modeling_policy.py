@@ -11,7 +11,8 @@ Design (sized for 2 CPU cores, in the spirit of Language-Table's LAVA but much s
   normalisation and clips to the valid range.
 
 Batch layout (dict of tensors, B = batch):
-    rgb                (B, H, W, 3) uint8    camera, already at config.image_height x image_width
+    rgb                (B, H, W, 3) uint8    camera at config.image_height x image_width (or an integer
+                                             multiple of it: then box-averaged down inside the model)
     effector_xy        (B, 2) float32        measured effector position (m)
     effector_target_xy (B, 2) float32        commanded target position (m)
     effector_history   (B, history_length, 2) float32, effector_xy at t-1 .. t-k (clamped at 0)
@@ -138,14 +139,22 @@ class PolicyModel(nn.Module):
     def _features(self, batch: dict) -> torch.Tensor:
         c = self.config
         rgb = batch["rgb"]
-        if rgb.ndim != 4 or tuple(rgb.shape[1:]) != (c.image_height, c.image_width, 3):
+        factor = 1
+        if rgb.ndim == 4 and rgb.shape[3] == 3 and rgb.shape[1] % c.image_height == 0 \
+                and rgb.shape[1] // c.image_height == rgb.shape[2] / c.image_width:
+            factor = rgb.shape[1] // c.image_height
+        if factor < 1 or rgb.ndim != 4 or rgb.shape[2] != factor * c.image_width:
             raise ValueError(f"rgb batch has shape {tuple(rgb.shape)}, expected "
-                             f"(B, {c.image_height}, {c.image_width}, 3)")
+                             f"(B, {c.image_height}, {c.image_width}, 3) or an integer multiple of it")
         latent = batch["latent"].float()
         if latent.ndim != 2 or latent.shape[1] != c.latent_dim:
             raise ValueError(f"latent batch has shape {tuple(latent.shape)}, expected (B, {c.latent_dim})")
         latent = (latent - self.latent_mean) / self.latent_std              # (B, latent_dim)
-        image = rgb.permute(0, 3, 1, 2).float().div(255.0).sub(0.5)      # (B, 3, H, W)
+        image = rgb.permute(0, 3, 1, 2).float().div(255.0).sub(0.5)      # (B, 3, fH, fW)
+        if factor > 1:
+            # Frames stored at a multiple of the input size (e.g. a 160x90 dataset for an 80x45
+            # policy): area-average, the same box filter resize_rgb applies at run time.
+            image = F.avg_pool2d(image, factor)                            # (B, 3, H, W)
         if self.training and c.shift_augment_px > 0:
             image = random_shift(image, c.shift_augment_px)
         if self.training and c.latent_noise_std > 0:
