@@ -57,19 +57,19 @@ class PushExpert:
         self.pushing = False
 
     def goal(self, env, state):
-        """(block to move, goal xy, blocks the route and effector must avoid more widely)."""
-        return env.task.block, env.task.target_xy(state), ()
+        """(block to move, goal xy); block None = nothing left to do."""
+        return env.task.block, env.task.target_xy(state)
 
     def act(self, env) -> np.ndarray:
         state = env.state()
-        block, goal, keep_off = self.goal(env, state)
+        block, goal = self.goal(env, state)
         if block is None:
             return np.zeros(2, np.float32)
-        target = self.push_target(state, block, np.asarray(goal, float), keep_off, env)
+        target = self.push_target(state, block, np.asarray(goal, float), env)
         action = np.clip(target - state.effector_target_xy, -C.MAX_DELTA, C.MAX_DELTA)
         return action.astype(np.float32)
 
-    def push_target(self, state, block, goal, keep_off, env) -> np.ndarray:
+    def push_target(self, state, block, goal, env) -> np.ndarray:
         b, e = state.xy(block), state.effector_xy
         others = [(xy, BLOCK_CLEARANCE) for n, xy in state.blocks.items()
                   if n != block and n not in self.route_exclusions(env)]
@@ -138,7 +138,7 @@ class AbsoluteExpert(PushExpert):
     def goal(self, env, state):
         # Spots on the board edge: aim at the nearest point a block can be pushed to.
         spot = np.asarray(env.task.target_xy(state))
-        return env.task.block, _on_board(spot, margin=0.02), ()
+        return env.task.block, _on_board(spot, margin=0.02)
 
 
 class RelativeExpert(PushExpert):
@@ -185,8 +185,8 @@ class SortExpert(PushExpert):
                 continue  # counts as placed; nudging it from where we can reach would push it out
             if not _reachable(state.xy(block)):
                 continue  # beyond the board edge: cannot be pushed back; sort the others
-            return block, self.slot(task, block, corner), ()
-        return None, None, ()
+            return block, self.slot(task, block, corner)
+        return None, None
 
     @staticmethod
     def slot(task, block, corner) -> np.ndarray:
