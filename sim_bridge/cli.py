@@ -6,11 +6,12 @@ import json
 import time
 
 
-def _families(name: str) -> list[str]:
+def _families(name: str, num_blocks: int = 8) -> list[str]:
     from sim_bridge.constants import FAMILIES
 
     if name == "all":
-        return list(FAMILIES)
+        # reasoning needs a partner of the same colour or shape: the 8-block set only
+        return [f for f in FAMILIES if num_blocks == 8 or f != "reasoning"]
     if name not in FAMILIES:
         raise ValueError(f"unknown family {name!r}; valid: all, {', '.join(FAMILIES)}")
     return [name]
@@ -41,7 +42,7 @@ def format_table(results: dict) -> str:
 
 def cmd_oracle(args) -> int:
     try:
-        families = _families(args.family)
+        families = _families(args.family, args.num_blocks)
     except ValueError as exc:
         print(exc)
         return 2
@@ -77,7 +78,7 @@ def cmd_generate(args) -> int:
     from sim_bridge.dataset import generate, parse_image_size
 
     try:
-        families = _families(args.family)
+        families = _families(args.family, args.num_blocks)
         size = parse_image_size(args.image_size)
     except ValueError as exc:
         print(exc)
