@@ -155,6 +155,8 @@ def episode_step_sample(episode, t: int, rng: random.Random, config: ChatDataCon
     if episode.family in LONG_HORIZON_FAMILIES:
         stages = getattr(episode, "stages", None)
         stage = stages[t] if stages is not None else "regular"
+        if t == len(episode.low_level_instructions) - 1 and getattr(episode, "success", False):
+            stage = "stop"   # the demonstration's last frame: the task is (about to be) complete
         previous = episode.low_level_instructions[t - 1] if t > 0 else None
         return long_horizon_sample(episode.instruction, low, stage, previous, rng, config)
     if episode.family in REASONING_FAMILIES:

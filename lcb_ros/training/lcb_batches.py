@@ -12,12 +12,14 @@ import random
 import numpy as np
 import torch
 
-from lcb_ros.chat_data import ChatDataConfig, ChatSample, episode_step_sample, replay_sample
+from lcb_ros.chat_data import (LONG_HORIZON_FAMILIES, ChatDataConfig, ChatSample, episode_step_sample,
+                                replay_sample)
 from lcb_ros.image_ops import resize_rgb
 from lcb_ros.planner.prompting import pad_batch, training_example
 from lcb_ros.planner.tokens import ACT_TOKEN
 
 STOP_REPLY = "The task is complete."
+STOP_PROB = 0.1   # share of long-horizon rows taken at the episode's last (task complete) step
 
 
 def as_language_sample(sample: ChatSample) -> ChatSample:
@@ -44,6 +46,12 @@ class PlannerBatchSampler:
         self.sizes = np.array([len(ds) for ds in self.parts])
         self.tokenizer, self.config, self.chat_config = tokenizer, planner_config, chat_config
         self.replay = {m: sorted(a.items()) for m, a in replay.items() if a}
+        # rows per family: families are sampled uniformly (long-horizon episodes are ~10x longer
+        # and would otherwise dominate every batch)
+        self.family_rows = []
+        for ds, eps in zip(self.parts, self.episodes):
+            fam = np.array([eps[j].family for j in ds.index[:, 0]])
+            self.family_rows.append({f: np.flatnonzero(fam == f) for f in sorted(set(fam))})
         self.replay_prob, self.seed, self.rank = replay_prob, seed, rank
 
     def _rng(self, step: int) -> random.Random:
@@ -53,7 +61,16 @@ class PlannerBatchSampler:
         rng = self._rng(step)
         part = rng.choices(range(len(self.parts)), weights=self.sizes.tolist())[0]
         ds = self.parts[part]
-        rows = np.array([rng.randrange(len(ds)) for _ in range(batch_size)])
+        families = self.family_rows[part]
+        rows = []
+        for _ in range(batch_size):
+            fam_rows = families[rng.choice(sorted(families))]
+            row = int(fam_rows[rng.randrange(len(fam_rows))])
+            local = ds.index[row, 0]
+            if self.episodes[part][local].family in LONG_HORIZON_FAMILIES and rng.random() < STOP_PROB:
+                row = int(fam_rows[np.searchsorted(ds.index[fam_rows, 0], local, side="right") - 1])  # last step
+            rows.append(row)
+        rows = np.array(rows)
         policy_batch = ds.get_batch(rows)
         samples = []
         for r in rows:

@@ -108,7 +108,7 @@ def _replay(cfg, planner, dtype) -> dict:
     out = {}
     with disable() if disable else nullcontext():   # the base model's own answers
         for mode in ("short", "full"):
-            answers = cached_answers(f"{planner.config.llm}|{dtype}", planner.llm, planner.tokenizer, prompts,
+            answers = cached_answers(planner.config.llm, planner.llm, planner.tokenizer, prompts,
                                      planner.config.system_prompt(mode),
                                      suppress_ids=(planner.act_id, planner.image_id))
             out[mode] = {p: a for p, a in answers.items() if a.strip()}   # an empty reply teaches nothing
@@ -131,18 +131,21 @@ def run(cfg: TrainLCBConfig) -> dict:
     bf16 = _use_bf16(cfg, device)
     dtype = torch.bfloat16 if bf16 else torch.float32
     out = Path(cfg.out)
-    policy_dir = Path(cfg.policy) if cfg.policy else DEFAULT_CHECKPOINT
-    if cfg.resume and (out / "policy" / "config.json").is_file():
-        policy_dir = out / "policy"
-    policy = PolicyModel.from_pretrained(policy_dir).to(device).eval().requires_grad_(False)
-
     encoder = TextEncoder.load()
-    data_cfg = StepDatasetConfig(history_length=policy.config.history_length, preload=True)
+    if cfg.policy == "none":   # allowed only without policy terms (checked in TrainLCBConfig)
+        policy, policy_dir, history = None, "none", 0
+    else:
+        policy_dir = Path(cfg.policy) if cfg.policy else DEFAULT_CHECKPOINT
+        if cfg.resume and (out / "policy" / "config.json").is_file():
+            policy_dir = out / "policy"
+        policy = PolicyModel.from_pretrained(policy_dir).to(device).eval().requires_grad_(False)
+        history = policy.config.history_length
+        if encoder.dim != policy.config.latent_dim:
+            raise ValueError(f"policy latent_dim {policy.config.latent_dim} != text encoder dim {encoder.dim}")
+    data_cfg = StepDatasetConfig(history_length=history, preload=True)
     steps_ds = [StepDataset(EpisodeDataset(d), data_cfg, encoder=encoder) for d in cfg.data]
-    if encoder.dim != policy.config.latent_dim:
-        raise ValueError(f"policy latent_dim {policy.config.latent_dim} != text encoder dim {encoder.dim}")
 
-    planner = _build(cfg, policy.config.latent_dim, dtype, out)
+    planner = _build(cfg, encoder.dim, dtype, out)
     replay = _replay(cfg, planner, dtype)
     chat_cfg = ChatDataConfig(explain_first_prob=cfg.explain_first_prob, short_prob=cfg.short_prob)
     sampler = PlannerBatchSampler(steps_ds, planner.tokenizer, planner.config, chat_cfg, replay,
@@ -199,7 +202,7 @@ def run(cfg: TrainLCBConfig) -> dict:
         batch = sampler.sample(step, cfg.batch_size)
         ids, mask, labels = (batch[k].to(device) for k in ("input_ids", "attention_mask", "labels"))
         acts = batch["acts"].to(device)
-        pb = {k: batch["policy"][k][batch["acts"]].to(device) for k in POLICY_KEYS}
+        pb = {k: v[batch["acts"]].to(device) for k, v in batch["policy"].items() if k in POLICY_KEYS}
         zero = torch.zeros((), device=device)
         with autocast():
             result = model(ids, mask, batch["images"].to(device), labels)

@@ -31,7 +31,8 @@ class TrainLCBConfig:
     out: str = "runs/lcb"
     """Output directory (see module doc)."""
     policy: str | None = None
-    """Policy checkpoint directory (None = the shipped lcb_ros/checkpoints/default/policy)."""
+    """Policy checkpoint directory (None = the shipped lcb_ros/checkpoints/default/policy; 'none' =
+    no policy, only with lambda_policy = 0 and no joint phase)."""
     interface: str = "act"
     """'act' = LCB, 'language' = the language-planner baseline."""
     planner: dict = field(default_factory=dict)
@@ -109,6 +110,9 @@ class TrainLCBConfig:
         if self.interface == "language" and (self.lambda_policy or self.lambda_clip):
             raise ValueError(f"the language planner trains on L_LM only; got lambda_policy={self.lambda_policy}, "
                              f"lambda_clip={self.lambda_clip}")
+        if self.policy == "none" and (self.lambda_policy or self.joint_steps):
+            raise ValueError(f"policy='none' needs lambda_policy=0 and joint_steps=0, got "
+                             f"{self.lambda_policy}, {self.joint_steps}")
         if self.bf16 not in ("auto", "on", "off"):
             raise ValueError(f"bf16 must be auto, on or off, got {self.bf16!r}")
         if self.device not in ("auto", "cpu", "cuda"):
