@@ -102,3 +102,12 @@ def test_camera_orientation(env):
     assert r1 < r0 - 3
     r2, c2 = effector_pixel(env.step(np.array([0.0, 0.05]))[0])  # right = +y
     assert c2 > c1 + 3
+
+
+def test_coarse_locations():
+    from sim_bridge.pushing_env import coarse_location
+
+    assert coarse_location((0.16, -0.30)) == "top left"
+    assert coarse_location((0.375, 0.0)) == "center"
+    assert coarse_location((0.58, 0.0)) == "bottom"
+    assert coarse_location((0.40, 0.25)) == "right"

@@ -105,3 +105,18 @@ def test_cli_render_png(tmp_path):
     assert main(["sim", "render", "--family", "point_to_block", "--seed", "0", "--out", str(out)]) == 0
     im = Image.open(out)
     assert im.height > C.IMAGE_HEIGHT and im.width >= 2 * C.IMAGE_WIDTH
+    banner = np.asarray(im.convert("RGB"))[: im.height - C.IMAGE_HEIGHT]
+    assert (banner > 200).any()  # the instruction is written above the frames
+
+
+def test_render_gif_has_every_step(tmp_path):
+    from PIL import Image
+
+    from sim_bridge.render import save_episode
+
+    env = PushingEnv(PushingEnvConfig())
+    rec = run_expert_episode(env, "point_to_block", 1, record=True)
+    gif = Image.open(save_episode(rec, tmp_path / "ep.gif"))
+    assert gif.n_frames == rec.steps + 1
+    with pytest.raises(ValueError, match="ep.jpg"):
+        save_episode(rec, tmp_path / "ep.jpg")
