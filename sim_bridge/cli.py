@@ -85,7 +85,7 @@ def cmd_generate(args) -> int:
         return 2
     start = time.perf_counter()
     stats = generate(args.out, families, args.episodes, args.seed, workers=args.workers,
-                     image_size=size, num_blocks=args.num_blocks)
+                     image_size=size, num_blocks=args.num_blocks, action_noise=args.action_noise)
     elapsed = time.perf_counter() - start
     rate = stats["steps"] / elapsed if stats["written"] else 0.0
     print(f"wrote {stats['written']} episodes ({stats['successes']} successful, {stats['steps']} steps), "
@@ -119,4 +119,6 @@ def register(top, groups) -> None:
     p.add_argument("--out", required=True, help="dataset directory")
     p.add_argument("--workers", type=int, default=2, help="parallel worker processes")
     p.add_argument("--image-size", default="160x90", help="stored image size WxH")
+    p.add_argument("--action-noise", type=float, default=0.0,
+                   help="std (m) of Gaussian noise added to executed expert actions; labels stay clean")
     p.set_defaults(func=cmd_generate)

@@ -11,7 +11,10 @@ Format (version 1), one directory per episode:
         meta.json               family, seed, instruction, success, steps, num_blocks,
                                 image_size [w, h], low_level_instructions (T str), stages (T str),
                                 subgoals (ordered sub-goal list), goal (task goal), clip_count,
-                                format_version
+                                action_noise, format_version
+
+`actions` are the expert's labels; with action_noise > 0 the executed action was label + Gaussian
+noise of that std (so effector_target_xy[t+1] - effector_target_xy[t] differs from actions[t]).
 
 An episode is written under a temporary name and renamed when complete: a killed run leaves no
 half episode, and a rerun skips every `ep_*` that exists (resume). Failed expert episodes are
@@ -46,7 +49,8 @@ def episode_dir(root, family: str, seed: int) -> Path:
     return Path(root) / family / f"ep_{seed:06d}"
 
 
-def write_episode(root, record, image_size: tuple[int, int], num_blocks: int) -> Path:
+def write_episode(root, record, image_size: tuple[int, int], num_blocks: int,
+                  action_noise: float = 0.0) -> Path:
     """Write one expert EpisodeRecord (recorded) atomically; returns its directory."""
     from lcb_ros.image_ops import resize_rgb
 
@@ -67,6 +71,7 @@ def write_episode(root, record, image_size: tuple[int, int], num_blocks: int) ->
         "num_blocks": num_blocks, "image_size": [w, h], "clip_count": record.clip_count,
         "low_level_instructions": record.low_level_instructions, "stages": record.stages,
         "subgoals": record.low_level_instructions_ordered, "goal": record.task_goal,
+        "action_noise": float(action_noise),
     }
     (tmp / "meta.json").write_text(json.dumps(meta, indent=1))
     os.replace(tmp, final)
@@ -150,14 +155,15 @@ def _init_worker(num_blocks: int) -> None:
 def _generate_one(job) -> tuple[str, int, bool, int]:
     from sim_bridge.oracle import run_expert_episode
 
-    root, family, seed, image_size, num_blocks = job
-    record = run_expert_episode(_WORKER_ENV, family, seed, record=True)
-    write_episode(root, record, image_size, num_blocks)
+    root, family, seed, image_size, num_blocks, action_noise = job
+    record = run_expert_episode(_WORKER_ENV, family, seed, record=True, action_noise=action_noise)
+    write_episode(root, record, image_size, num_blocks, action_noise)
     return family, seed, record.success, record.steps
 
 
 def generate(root, families, episodes: int, seed: int, workers: int = 2,
-             image_size: tuple[int, int] = (160, 90), num_blocks: int = 8, progress: bool = True) -> dict:
+             image_size: tuple[int, int] = (160, 90), num_blocks: int = 8, progress: bool = True,
+             action_noise: float = 0.0) -> dict:
     """Write `episodes` expert episodes per family (seeds seed..seed+episodes-1), skipping
     episodes already on disk. Returns counts: written, skipped, successes, steps."""
     import multiprocessing as mp
@@ -168,6 +174,8 @@ def generate(root, families, episodes: int, seed: int, workers: int = 2,
         raise ValueError(f"episodes must be positive, got {episodes!r}")
     if workers <= 0:
         raise ValueError(f"workers must be positive, got {workers!r}")
+    if not (action_noise >= 0.0 and np.isfinite(action_noise)):
+        raise ValueError(f"action_noise must be a finite value >= 0, got {action_noise!r}")
     root = Path(root)
     for stale in root.glob("*/.tmp_ep_*"):  # left by a killed run; the episode is redone below
         shutil.rmtree(stale, ignore_errors=True)
@@ -177,7 +185,7 @@ def generate(root, families, episodes: int, seed: int, workers: int = 2,
             if episode_dir(root, family, s).exists():
                 skipped += 1
             else:
-                jobs.append((str(root), family, s, tuple(image_size), num_blocks))
+                jobs.append((str(root), family, s, tuple(image_size), num_blocks, float(action_noise)))
     stats = {"written": 0, "skipped": skipped, "successes": 0, "steps": 0}
     if not jobs:
         return stats

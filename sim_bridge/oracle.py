@@ -30,10 +30,19 @@ class EpisodeRecord:
     final_frame: np.ndarray | None = None  # observation after the last action
 
 
-def run_expert_episode(env, family: str, seed: int, record: bool = False) -> EpisodeRecord:
-    """Reset `env` to (seed, family), let the family's expert act until done."""
+def run_expert_episode(env, family: str, seed: int, record: bool = False,
+                       action_noise: float = 0.0) -> EpisodeRecord:
+    """Reset `env` to (seed, family), let the family's expert act until done.
+
+    action_noise > 0 executes expert action + N(0, action_noise^2) per axis (DART-style: the
+    recorded action stays the expert's clean label, the states visited drift off the expert's
+    path so a policy sees corrections). The noise is seeded by the episode seed.
+    """
     if family not in C.FAMILIES:
         raise ValueError(f"unknown family {family!r}; valid: {', '.join(C.FAMILIES)}")
+    if not (action_noise >= 0.0 and np.isfinite(action_noise)):
+        raise ValueError(f"action_noise must be a finite value >= 0, got {action_noise!r}")
+    noise_rng = np.random.default_rng([int(seed), 0x5EED])
     obs = env.reset(seed=seed, family=family)
     expert = make_expert(family)
     expert.reset(env)
@@ -50,7 +59,10 @@ def run_expert_episode(env, family: str, seed: int, record: bool = False) -> Epi
             rec.effector_target_xy.append(obs.effector_target_xy)
             rec.low_level_instructions.append(obs.low_level_instruction)
             rec.stages.append(obs.stage)
-        obs, _, done, step_info = env.step(action)
+        executed = action
+        if action_noise > 0.0:
+            executed = action + noise_rng.normal(0.0, action_noise, size=2).astype(np.float32)
+        obs, _, done, step_info = env.step(executed)
         rec.success = step_info["success"]
         rec.clip_count = step_info["clip_count"]
     rec.steps = env.step_count

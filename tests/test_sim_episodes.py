@@ -120,3 +120,17 @@ def test_render_gif_has_every_step(tmp_path):
     assert gif.n_frames == rec.steps + 1
     with pytest.raises(ValueError, match="ep.jpg"):
         save_episode(rec, tmp_path / "ep.jpg")
+
+
+def test_action_noise_is_seeded_and_keeps_clean_labels(fast_env):
+    clean = run_expert_episode(fast_env, "block_to_block", 4, record=True)
+    noisy = run_expert_episode(fast_env, "block_to_block", 4, record=True, action_noise=0.005)
+    again = run_expert_episode(fast_env, "block_to_block", 4, record=True, action_noise=0.005)
+    np.testing.assert_array_equal(np.stack(noisy.actions), np.stack(again.actions))
+    assert noisy.instruction == clean.instruction
+    targets = np.stack(noisy.effector_target_xy)
+    executed = np.diff(targets, axis=0)  # what the env actually received (until board clipping)
+    labels = np.stack(noisy.actions)[: len(executed)]
+    assert np.abs(executed - labels).max() > 1e-3  # noise was executed, labels stayed the expert's
+    with pytest.raises(ValueError, match="nan"):
+        run_expert_episode(fast_env, "block_to_block", 4, action_noise=float("nan"))
