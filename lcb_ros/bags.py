@@ -26,12 +26,26 @@ CUSTOM_PREFIX = "lcb."
 _typestore = None
 
 
+_msgdefs: dict[str, tuple[str, str]] = {}
+
+
 def typestore():
     """The Jazzy typestore (message definitions + RIHS01 hashes), built once."""
     global _typestore
     if _typestore is None:
         _typestore = get_typestore(Stores.ROS2_JAZZY)
     return _typestore
+
+
+def msgdef(msgtype: str) -> tuple[str, str]:
+    """(message definition text, RIHS01 hash) of a Jazzy type, cached: generating them takes
+    tens of ms per type, which a recorder must not pay while an episode starts."""
+    if msgtype not in _msgdefs:
+        store = typestore()
+        if msgtype not in store.types:
+            raise ValueError(f"message type {msgtype!r} is not in the Jazzy typestore")
+        _msgdefs[msgtype] = (store.generate_msgdef(msgtype, ros_version=2)[0], store.hash_rihs01(msgtype))
+    return _msgdefs[msgtype]
 
 
 @dataclass
@@ -93,10 +107,12 @@ class EpisodeBagWriter:
     def add_topic(self, topic: str, msgtype: str, qos: list[Qos] | tuple = ()) -> None:
         if topic in self._connections:
             return
-        if msgtype not in typestore().types:
-            raise ValueError(f"message type {msgtype!r} (topic {topic!r}) is not in the Jazzy typestore")
+        try:
+            text, rihs01 = msgdef(msgtype)
+        except ValueError as exc:
+            raise ValueError(f"{exc} (topic {topic!r})") from None
         self._connections[topic] = self._writer.add_connection(
-            topic, msgtype, typestore=typestore(), offered_qos_profiles=list(qos))
+            topic, msgtype, msgdef=text, rihs01=rihs01, offered_qos_profiles=list(qos))
         self.counts[topic] = 0
 
     def write(self, topic: str, msgtype: str, t_ns: int, cdr: bytes, qos: list[Qos] | tuple = ()) -> None:

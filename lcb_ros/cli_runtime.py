@@ -27,8 +27,9 @@ def register(top, groups) -> None:
     p.add_argument("--record", metavar="DIR", help="also run recorder_node writing one bag per episode to DIR")
     p.add_argument("--sim-time", action=argparse.BooleanOptionalAction, default=True,
                    help="use_sim_time for every node (the sim bridge publishes /clock); default on")
-    p.add_argument("--config-dir", metavar="DIR", help="directory of <node>.yaml parameter files "
+    p.add_argument("--config-dir", metavar="DIR", help="directory holding lcb.yaml (and lcb_sync.yaml) "
                                                        "(default: share/lcb_ros/config or the checkout's config/)")
+    p.add_argument("--sync", action="store_true", help="synchronous comparison mode (loads lcb_sync.yaml)")
     p.add_argument("--log-dir", metavar="DIR", help="write each node's output to DIR/<node>.log "
                                                     "instead of the terminal")
     p.add_argument("-p", "--param", action="append", default=[], metavar="NODE:NAME:=VALUE",
@@ -83,6 +84,8 @@ def register(top, groups) -> None:
     p.add_argument("--out", required=True, help="dataset root (DIR/<family>/ep_<seed>/)")
     p.add_argument("--image-size", default="160x90", help="WxH of stored frames")
     p.add_argument("--only-success", action="store_true", help="skip failed episodes")
+    p.add_argument("--num-blocks", type=int, default=8, choices=(4, 8),
+                   help="blocks on the board when recorded (bags do not hold it); default 8")
     p.set_defaults(func=cmd_from_bags)
 
 
@@ -102,7 +105,7 @@ def cmd_launch(args) -> int:
     from lcb_ros.runtime.launch import launch
 
     return launch(record_dir=args.record, sim_time=args.sim_time, config_dir=args.config_dir,
-                  log_dir=args.log_dir, params=args.param)
+                  log_dir=args.log_dir, params=args.param, sync=args.sync)
 
 
 def cmd_demo(args) -> int:
@@ -176,7 +179,8 @@ def cmd_from_bags(args) -> int:
 
     try:
         size = parse_image_size(args.image_size)
-        written = bags_to_dataset(args.bags, args.out, image_size=size, only_success=args.only_success)
+        written = bags_to_dataset(args.bags, args.out, image_size=size, only_success=args.only_success,
+                                  num_blocks=args.num_blocks)
     except ValueError as exc:
         print(f"lcb data from-bags: {exc}", file=sys.stderr)
         return 2

@@ -87,3 +87,35 @@ def test_config_files_are_found_in_a_checkout():
     assert share_dirs(), "no share dir with config/ found"
     with pytest.raises(ValueError, match="no_such.yaml"):
         config_file("no_such.yaml")
+
+
+def test_children_die_with_a_killed_supervisor(tmp_path):
+    pid_file = tmp_path / "child.pid"
+    supervisor = (
+        "import sys, time\n"
+        "from lcb_ros.runtime.processes import NodeSpec, ProcessGroup\n"
+        f"g = ProcessGroup([NodeSpec('c', [sys.executable, '-c', {POLITE!r}])], log_dir={str(tmp_path)!r})\n"
+        "g.start()\n"
+        f"open({str(pid_file)!r}, 'w').write(str(g.procs['c'].pid))\n"
+        "time.sleep(60)\n")
+    import os
+    import subprocess
+
+    sup = subprocess.Popen([sys.executable, "-c", supervisor])
+    try:
+        assert wait_for(lambda: pid_file.exists() and pid_file.read_text() != "")
+        child = int(pid_file.read_text())
+        assert wait_for(lambda: "up" in (tmp_path / "c.log").read_text())
+        sup.kill()  # SIGKILL: no chance to stop its children
+        sup.wait(5)
+
+        def gone():
+            try:
+                os.kill(child, 0)
+            except ProcessLookupError:
+                return True
+            # a zombie (reparented, not yet reaped) counts as gone
+            return open(f"/proc/{child}/stat").read().split()[2] == "Z"
+        assert wait_for(gone, timeout=10.0)
+    finally:
+        sup.kill()

@@ -14,7 +14,7 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from lcb_ros.bags import EpisodeInfo, header_stamp_ns
+from lcb_ros.bags import EpisodeInfo, header_stamp_ns, msgdef
 from lcb_ros.runtime.episode_recorder import EpisodeRecorder
 
 # Types whose first field is a builtin_interfaces/Time (a std_msgs/Header, or /clock's `clock`):
@@ -36,6 +36,8 @@ class RecorderConfig:
     diagnostics_period_s: float = 1.0
     # wall seconds a message waits before it is routed to an episode (cross-topic reordering)
     reorder_window_s: float = 1.0
+    # reader history depth per topic (keep-last); deep so bursts are never overwritten unread
+    queue_depth: int = 500
 
     def __post_init__(self):
         from lcb_msgs_py.topics import BY_NAME, RECORDED
@@ -49,6 +51,8 @@ class RecorderConfig:
             raise ValueError(f"cannot record {unknown!r}: not in the topic contract {sorted(BY_NAME)}")
         if not self.diagnostics_period_s > 0:
             raise ValueError(f"diagnostics_period_s must be > 0, got {self.diagnostics_period_s!r}")
+        if isinstance(self.queue_depth, bool) or not isinstance(self.queue_depth, int) or self.queue_depth < 1:
+            raise ValueError(f"queue_depth must be an int >= 1, got {self.queue_depth!r}")
         if not 0.0 <= self.reorder_window_s <= 60.0:
             raise ValueError(f"reorder_window_s must be in [0, 60] s, got {self.reorder_window_s!r}")
 
@@ -70,13 +74,14 @@ def rosbags_qos(profile):
 def make_node(node_name: str = "recorder"):
     from rclpy.clock import Clock, ClockType
     from rclpy.node import Node
+    from rclpy.qos import HistoryPolicy, QoSProfile
     from rclpy.serialization import deserialize_message
 
     from lcb_msgs_py import qos as lq
     from lcb_msgs_py.codecs import MalformedMessage
     from lcb_msgs_py.latent import latent_from_msg
     from lcb_msgs_py.status import diagnostic_array, diagnostic_status, status_from_msg
-    from lcb_msgs_py.topics import BY_NAME, DIAGNOSTICS, TASK_STATUS
+    from lcb_msgs_py.topics import BY_NAME, DIAGNOSTICS, TASK_START, TASK_STATUS
 
     class RecorderNode(Node):
         def __init__(self):
@@ -85,12 +90,17 @@ def make_node(node_name: str = "recorder"):
             self.declare_parameter("topics", [""])
             self.declare_parameter("diagnostics_period_s", RecorderConfig.diagnostics_period_s)
             self.declare_parameter("reorder_window_s", RecorderConfig.reorder_window_s)
+            self.declare_parameter("queue_depth", RecorderConfig.queue_depth)
             topics = [t for t in self.get_parameter("topics").value if t]
             self.config = RecorderConfig(out_dir=self.get_parameter("out_dir").value, topics=topics,
                                          diagnostics_period_s=self.get_parameter("diagnostics_period_s").value,
-                                         reorder_window_s=self.get_parameter("reorder_window_s").value)
+                                         reorder_window_s=self.get_parameter("reorder_window_s").value,
+                                         queue_depth=self.get_parameter("queue_depth").value)
             contract = [BY_NAME[n] for n in self.config.topics]
-            latched = tuple(t.name for t in contract if t.qos in ("LATCHED", "LATENT"))
+            for topic in contract:  # build definitions now, not when the first episode starts
+                msgdef(topic.type_name)
+            # carried into each new bag: latched topics, and the task/start request that began it
+            latched = tuple(t.name for t in contract if t.qos in ("LATCHED", "LATENT") or t is TASK_START)
             self.recorder = EpisodeRecorder(Path(self.config.out_dir).expanduser(), latched_topics=latched,
                                             reorder_window_s=self.config.reorder_window_s)
             # the reorder window is about DDS delivery, so it runs on a steady clock, not sim time
@@ -102,10 +112,16 @@ def make_node(node_name: str = "recorder"):
                 # the latent is subscribed without a deadline: an infinite requested deadline
                 # matches any offered one, and the recorder must never miss the planner
                 profile = lq.latent_qos(0.0) if topic.qos == "LATENT" else lq.by_name(topic.qos)
-                qos_meta = rosbags_qos(profile)
+                qos_meta = rosbags_qos(profile)  # what the publisher offers, for the bag's metadata
+                # a deep reader history: a burst (image + poses + status + clock at each step)
+                # must not overwrite samples before this single-threaded executor takes them;
+                # depth does not affect QoS matching
+                reader = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=self.config.queue_depth,
+                                    reliability=profile.reliability, durability=profile.durability,
+                                    deadline=profile.deadline)
                 self._subs.append(self.create_subscription(
                     topic.msg_class(), topic.name,
-                    lambda data, t=topic, q=qos_meta: self._on_raw(t, q, data), profile, raw=True))
+                    lambda data, t=topic, q=qos_meta: self._on_raw(t, q, data), reader, raw=True))
             self._status_name = TASK_STATUS.name
             self._status_cls = TASK_STATUS.msg_class()
             self._diag_pub = self.create_publisher(DIAGNOSTICS.msg_class(), DIAGNOSTICS.name, lq.STATE)
@@ -168,7 +184,7 @@ def make_node(node_name: str = "recorder"):
                       **{f"malformed_{k}": v for k, v in self.malformed.items()}}
             level = "warn" if self.malformed else "ok"
             self._diag_pub.publish(array(self.get_clock().now().nanoseconds,
-                                         [status(f"{self.get_name()}: recorder", values, level=level,
+                                         [status(f"lcb_ros/{self.get_name()}", values, level=level,
                                                  hardware_id="lcb_ros")]))
 
         def close(self) -> list[Path]:

@@ -20,6 +20,17 @@ from pathlib import Path
 from typing import IO
 
 NODE_NAMES = ("planner_node", "policy_node", "sim_bridge_node", "recorder_node")
+PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent() -> None:
+    """Runs in the child before exec: SIGTERM it when the supervisor dies, even by SIGKILL, so
+    no node outlives a killed `lcb launch` / demo / test (children have their own session, so a
+    terminal's Ctrl-C would not reach them either)."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
 @dataclass
@@ -90,10 +101,12 @@ class ProcessGroup:
             log = open(self.log_dir / f"{spec.name}.log", "ab")
             self._logs.append(log)
             proc = subprocess.Popen(spec.argv, env=env, stdout=log, stderr=subprocess.STDOUT,
-                                    stdin=subprocess.DEVNULL, start_new_session=True)
+                                    stdin=subprocess.DEVNULL, start_new_session=True,
+                                    preexec_fn=_die_with_parent)
         else:
             proc = subprocess.Popen(spec.argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                    stdin=subprocess.DEVNULL, start_new_session=True)
+                                    stdin=subprocess.DEVNULL, start_new_session=True,
+                                    preexec_fn=_die_with_parent)
             pump = threading.Thread(target=self._pump, args=(spec.name, proc.stdout), daemon=True)
             pump.start()
             self._pumps.append(pump)

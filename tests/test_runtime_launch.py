@@ -1,0 +1,219 @@
+"""Multi-process runs of the whole system (sim bridge + policy + planner with tiny models +
+recorder, sim time), each node in its own process as `lcb launch` starts them.
+
+1. One episode: the planner publishes at its configured period and the policy at its rate (ROS
+   time), each action answers the newest observation, the bag holds every published message and
+   reads back with rosbags and with the mcap reader.
+2. Fault: the planner is killed mid-episode -> the policy holds within latent_timeout and reports
+   it; the planner restarts -> the policy acts on the new (transient-local) latent again.
+"""
+import os
+import signal
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rclpy")
+pytest.importorskip("pybullet")
+
+from lcb_ros import bags  # noqa: E402
+from lcb_ros.runtime.launch import system_specs  # noqa: E402
+from lcb_ros.runtime.probe import GraphProbe  # noqa: E402
+from lcb_ros.runtime.processes import ProcessGroup  # noqa: E402
+from lcb_ros.runtime.ros_env import pick_domain_id, private_graph_env  # noqa: E402
+
+CAMERA = ("image_width:=64", "image_height:=36")
+STEP_S = 0.1                  # control period of the pushing sim (10 Hz)
+REPLAN_EVERY = 10             # planner period = 1.0 s of ROS time
+POLICY_HZ = 10.0
+STARTUP_S = 180.0             # four python processes importing torch on two shared cores
+
+
+@pytest.fixture(scope="module")
+def tiny_checkpoint(tmp_path_factory):
+    """policy/ and planner/ dirs of tiny models; the planner is trained to say 'Sure, <ACT>.'."""
+    import torch
+
+    from conftest_planner import make_tiny_llm_dir, tiny_planner_config
+    from lcb_ros.planner.modeling_planner import LCBPlanner
+    from lcb_ros.planner.prompting import pad_batch, training_example
+    from lcb_ros.policy import PolicyConfig, PolicyModel
+
+    root = tmp_path_factory.mktemp("tiny_ckpt")
+    torch.manual_seed(0)
+    PolicyModel(PolicyConfig.tiny(latent_dim=16)).save_pretrained(root / "policy")
+    model = LCBPlanner.build(tiny_planner_config(make_tiny_llm_dir(root / "llm")))
+    cfg = model.config
+    turns = [{"role": "user", "content": "Can you point at the red moon?"},
+             {"role": "assistant", "content": cfg.short_draft}]
+    ex = training_example(model.tokenizer, cfg.system_prompt("short"), turns, cfg.num_image_tokens,
+                          cfg.max_prompt_tokens)
+    batch = pad_batch([ex], model.tokenizer.pad_token_id)
+    images = torch.rand(1, 3, cfg.image_height, cfg.image_width)
+    opt = torch.optim.AdamW(model.trainable_parameters(), lr=1e-2)
+    for _ in range(40):
+        model(batch["input_ids"], batch["attention_mask"], images, batch["labels"])["lm_loss"].backward()
+        opt.step()
+        opt.zero_grad()
+    model.save_pretrained(root / "planner")
+    return root
+
+
+def start_system(tmp_path, ckpt, domain_seed, max_steps, latent_timeout, record=True):
+    env = private_graph_env(pick_domain_id(seed=domain_seed))
+    params = {
+        "sim_bridge_node": ["real_time_factor:=2.0", "autostart:=false", f"max_steps:={max_steps}",
+                            "diagnostics_period:=0.5", *CAMERA],
+        "policy_node": [f"checkpoint:={ckpt / 'policy'}", f"rate_hz:={POLICY_HZ}", f"latent_timeout:={latent_timeout}",
+                        "diagnostics_period:=0.5", "num_threads:=1", *CAMERA],
+        "planner_node": [f"checkpoint:={ckpt / 'planner'}", f"replan_every:={REPLAN_EVERY}",
+                         "diagnostics_period:=0.5", *CAMERA],
+        "recorder_node": ["diagnostics_period_s:=0.5"],
+    }
+    specs = system_specs(params=params, sim_time=True, record_dir=tmp_path / "bags" if record else None,
+                         overrides_dir=tmp_path / "params", env={**env, "OMP_NUM_THREADS": "1", "HF_HUB_OFFLINE": "1"})
+    group = ProcessGroup(specs, log_dir=tmp_path / "logs")
+    probe = GraphProbe(env, watch_actions=True, watch_latents=True, watch_clock=True)
+    group.start()
+    return group, probe
+
+
+def wait_up(probe, group, nodes, timeout=STARTUP_S):
+    """All nodes report on /diagnostics; False at once if a process died."""
+    names = [f"lcb_ros/{n}" for n in nodes]
+    return probe.wait_for(lambda: all(n in probe.diagnostics for n in names)
+                          or len(group.running()) < len(group.procs), timeout) and \
+        len(group.running()) == len(group.procs)
+
+
+def logs(group):
+    return "\n".join(f"--- {n}\n{group.log_tail(n, 15)}" for n in group.procs)
+
+
+def stop_nodes_then_recorder(group):
+    for name in ("planner_node", "policy_node", "sim_bridge_node"):
+        group.signal_one(name, signal.SIGINT)
+    for name in ("planner_node", "policy_node", "sim_bridge_node"):
+        group.procs[name].wait(timeout=20)
+    time.sleep(1.5)  # longer than the recorder's reorder window: everything in flight is routed
+    return group.stop(grace_s=15.0)
+
+
+def test_one_episode_rates_causality_and_complete_bag(tmp_path, tiny_checkpoint):
+    group, probe = start_system(tmp_path, tiny_checkpoint, os.getpid() + 11, max_steps=60, latent_timeout=10.0)
+    try:
+        assert wait_up(probe, group, ["sim_bridge", "policy", "planner", "recorder"]), logs(group)
+        probe.start_episode("point_to_block", 3)
+        final = probe.wait_episode_done(0, timeout=120.0)
+        assert final is not None, logs(group)
+        time.sleep(1.5)  # three diagnostics periods: the counters below are final (system idle)
+        diag = {n: probe.diag(n)["values"] for n in ("sim_bridge", "policy", "planner")}
+        codes = stop_nodes_then_recorder(group)
+    finally:
+        group.stop(grace_s=5.0)
+        probe.close()
+    assert all(c == 0 for c in codes.values()), (codes, logs(group))
+
+    (bag,) = bags.find_bags(tmp_path / "bags")
+    info = bags.read_bag_info(bag)
+    assert info.episode.family == "point_to_block" and info.episode.seed == 3
+    assert info.episode.steps == final.value.step and info.episode.done
+
+    # every published message is in the bag (publisher-side counters from /diagnostics)
+    observations = int(diag["sim_bridge"]["steps"]) + int(diag["sim_bridge"]["episodes"])
+    counts = {name: t["count"] for name, t in info.topics.items()}
+    s0 = probe.episode_status(0)[0].stamp_ns
+    expected = {"camera/image_raw": observations, "ee_pose": observations, "ee_target": observations,
+                "task/status": observations, "camera/camera_info": 1, "instruction": 1, "task/start": 1,
+                "action": int(diag["policy"]["actions"]), "planner/reply": int(diag["planner"]["plans"]),
+                "planner/act_latent": int(diag["planner"]["latent_seq"]) + 1,
+                "/clock": sum(1 for s in probe.clock_stamps if s >= s0)}
+    assert counts == expected
+
+    messages = list(bags.iter_messages(bag))  # every message deserialises with rosbags
+    assert len(messages) == info.message_count == sum(expected.values())
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    with open(next(Path(bag).glob("*.mcap")), "rb") as f:
+        decoded = [ch.topic for _, ch, _, _ in make_reader(f, decoder_factories=[DecoderFactory()])
+                   .iter_decoded_messages()]
+    assert {t: decoded.count(t) for t in set(decoded)} == expected
+
+    by_topic = {}
+    for topic, _, log_ns, msg in messages:
+        by_topic.setdefault(topic, []).append((log_ns, msg))
+    # planner period in ROS time. Plans are scheduled at steps 0, N, 2N, ... (planning stamp =
+    # that step's observation); an instruction arriving with the episode may add one extra plan.
+    from lcb_msgs_py.latent import latent_from_msg
+
+    latents = [(t, latent_from_msg(m)) for t, m in by_topic["planner/act_latent"]]
+    period_ns = round(REPLAN_EVERY * STEP_S * 1e9)
+    scheduled = {}
+    for t, lat in latents:
+        k, rem = divmod(lat.stamp_ns - s0, period_ns)
+        if rem == 0:
+            scheduled.setdefault(k, t)
+    last_k = (final.stamp_ns - s0) // period_ns
+    assert sorted(scheduled) == list(range(last_k + (final.value.step % REPLAN_EVERY != 0))), latents
+    # publish times (sim clock at the recorder) from the 2nd scheduled plan on; the first one
+    # also pays the planner's one-off warm-up
+    publish = [scheduled[k] for k in sorted(scheduled)[1:]]
+    assert len(publish) >= 3
+    period = (publish[-1] - publish[0]) / (len(publish) - 1) * 1e-9
+    assert period == pytest.approx(REPLAN_EVERY * STEP_S, rel=0.10)
+    # policy rate in ROS time, +-10 %
+    action_log = [t for t, _ in by_topic["action"]]
+    rate = (len(action_log) - 1) / ((action_log[-1] - action_log[0]) * 1e-9)
+    assert rate == pytest.approx(POLICY_HZ, rel=0.10)
+    # each action answers an observation that had been published, never an older one than the last
+    image_log = {m.header.stamp.sec * 10**9 + m.header.stamp.nanosec: t for t, m in by_topic["camera/image_raw"]}
+    stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, m in by_topic["action"]]
+    assert all(s in image_log for s in stamps)
+    assert all(b > a for a, b in zip(stamps, stamps[1:])), "an action answered an older observation"
+    assert all(image_log[s] <= t for s, (t, _) in zip(stamps, by_topic["action"]))
+    assert len(set(stamps)) >= 0.9 * len(image_log), "the policy skipped observations"
+    assert np.isfinite([m.vector.x for _, m in by_topic["action"]]).all()
+
+
+def test_planner_killed_policy_holds_then_resumes_on_restart(tmp_path, tiny_checkpoint):
+    timeout_s = 1.0  # latent_timeout, ROS seconds
+    group, probe = start_system(tmp_path, tiny_checkpoint, os.getpid() + 23, max_steps=2000,
+                                latent_timeout=timeout_s, record=False)
+    try:
+        assert wait_up(probe, group, ["sim_bridge", "policy", "planner"]), logs(group)
+        probe.start_episode("block_to_block", 5)
+        acting = lambda: probe.diag("policy") is not None and probe.diag("policy")["message"].startswith("acting")  # noqa: E731
+        assert probe.wait_for(lambda: len(probe.latents) >= 3 and acting(), 60.0), logs(group)
+
+        assert group.kill_one("planner_node") == -signal.SIGKILL  # no chance to say goodbye
+        with probe.lock:
+            last_latent = probe.latents[-1].stamp_ns
+        holding = lambda: probe.diag_value("policy", "holds[stale_latent]", "0") not in ("0", None)  # noqa: E731
+        assert probe.wait_for(lambda: holding() and "stale_latent" in probe.diag("policy")["message"], 30.0), \
+            logs(group)
+        with probe.lock:
+            after = [a for a in probe.actions if a.stamp_ns > last_latent]
+        first_hold = next(a.stamp_ns for a in after if not np.any(a.value))
+        # holds start within latent_timeout of the newest latent's planning stamp (+1 step of slack
+        # for the policy timer's phase), and every later action until a restart is a hold
+        assert (first_hold - last_latent) * 1e-9 <= timeout_s + STEP_S + 1e-6
+        assert all(not np.any(a.value) for a in after if a.stamp_ns >= first_hold)
+        assert group.running() == ["sim_bridge_node", "policy_node"]
+
+        restart_after = probe.actions[-1].stamp_ns
+        group.start_one(next(s for s in group.specs if s.name == "planner_node"))
+        assert probe.wait_for(lambda: any(lat.stamp_ns > restart_after for lat in probe.latents), STARTUP_S), \
+            logs(group)
+        with probe.lock:
+            new_latent = next(lat for lat in probe.latents if lat.stamp_ns > restart_after)
+        assert new_latent.value.seq == 0  # a fresh planner process
+        assert probe.wait_for(lambda: acting() and any(
+            a.stamp_ns >= new_latent.stamp_ns and np.any(a.value) for a in probe.actions), 30.0), logs(group)
+        stale = probe.diag_value("policy", "holds[stale_latent]")
+    finally:
+        group.stop(grace_s=10.0)
+        probe.close()
+    assert int(stale) >= 1
