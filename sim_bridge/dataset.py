@@ -141,71 +141,11 @@ class EpisodeDataset:
         return int(sum(m["steps"] for m in self.metas))
 
 
-# --- parallel generation -------------------------------------------------------------------
-_WORKER_ENV = None
-
-
-def _init_worker(num_blocks: int) -> None:
-    global _WORKER_ENV
-    from sim_bridge.pushing_env import PushingEnv, PushingEnvConfig
-
-    _WORKER_ENV = PushingEnv(PushingEnvConfig(num_blocks=num_blocks))
-
-
-def _generate_one(job) -> tuple[str, int, bool, int]:
-    from sim_bridge.oracle import run_expert_episode
-
-    root, family, seed, image_size, num_blocks, action_noise = job
-    record = run_expert_episode(_WORKER_ENV, family, seed, record=True, action_noise=action_noise)
-    write_episode(root, record, image_size, num_blocks, action_noise)
-    return family, seed, record.success, record.steps
-
-
 def generate(root, families, episodes: int, seed: int, workers: int = 2,
              image_size: tuple[int, int] = (160, 90), num_blocks: int = 8, progress: bool = True,
              action_noise: float = 0.0) -> dict:
-    """Write `episodes` expert episodes per family (seeds seed..seed+episodes-1), skipping
-    episodes already on disk. Returns counts: written, skipped, successes, steps."""
-    import multiprocessing as mp
+    """Write expert episodes in parallel worker processes; see sim_bridge.dataset_gen.generate."""
+    from sim_bridge.dataset_gen import generate as _generate
 
-    from tqdm import tqdm
-
-    if episodes <= 0:
-        raise ValueError(f"episodes must be positive, got {episodes!r}")
-    if workers <= 0:
-        raise ValueError(f"workers must be positive, got {workers!r}")
-    if not (action_noise >= 0.0 and np.isfinite(action_noise)):
-        raise ValueError(f"action_noise must be a finite value >= 0, got {action_noise!r}")
-    root = Path(root)
-    for stale in root.glob("*/.tmp_ep_*"):  # left by a killed run; the episode is redone below
-        shutil.rmtree(stale, ignore_errors=True)
-    jobs, skipped = [], 0
-    for family in families:
-        for s in range(seed, seed + episodes):
-            if episode_dir(root, family, s).exists():
-                skipped += 1
-            else:
-                jobs.append((str(root), family, s, tuple(image_size), num_blocks, float(action_noise)))
-    stats = {"written": 0, "skipped": skipped, "successes": 0, "steps": 0}
-    if not jobs:
-        return stats
-    bar = tqdm(total=len(jobs), desc="episodes", unit="ep", disable=not progress)
-    if workers == 1:
-        _init_worker(num_blocks)
-        results = map(_generate_one, jobs)
-        pool = None
-    else:
-        pool = mp.get_context("spawn").Pool(workers, initializer=_init_worker, initargs=(num_blocks,))
-        results = pool.imap_unordered(_generate_one, jobs)
-    try:
-        for _, _, success, steps in results:
-            stats["written"] += 1
-            stats["successes"] += int(success)
-            stats["steps"] += steps
-            bar.update(1)
-    finally:
-        bar.close()
-        if pool is not None:
-            pool.close()
-            pool.join()
-    return stats
+    return _generate(root, families, episodes, seed, workers=workers, image_size=image_size,
+                     num_blocks=num_blocks, progress=progress, action_noise=action_noise)

@@ -134,3 +134,16 @@ def test_action_noise_is_seeded_and_keeps_clean_labels(fast_env):
     assert np.abs(executed - labels).max() > 1e-3  # noise was executed, labels stayed the expert's
     with pytest.raises(ValueError, match="nan"):
         run_expert_episode(fast_env, "block_to_block", 4, action_noise=float("nan"))
+
+
+def test_parallel_workers_write_the_same_episodes(tmp_path):
+    from sim_bridge.dataset import EpisodeDataset, generate
+
+    generate(tmp_path / "one", ["point_to_block"], 2, 0, workers=1, image_size=(32, 18), progress=False)
+    stats = generate(tmp_path / "two", ["point_to_block"], 2, 0, workers=2, image_size=(32, 18), progress=False)
+    assert stats["written"] == 2
+    one, two = EpisodeDataset(tmp_path / "one"), EpisodeDataset(tmp_path / "two")
+    assert len(one) == len(two) == 2
+    for a, b in zip(one, two):  # determinism holds across processes
+        np.testing.assert_array_equal(a.actions, b.actions)
+        np.testing.assert_array_equal(a.rgb, b.rgb)
