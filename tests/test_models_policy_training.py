@@ -97,3 +97,16 @@ def test_cli_registration_is_import_light():
             "print('torch' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip().splitlines()[-1] == "False"
+
+
+def test_lr_schedule_anneals_over_the_step_or_time_budget(tmp_path):
+    from lcb_ros.training.train_policy import TrainPolicyConfig, budget_fraction, lr_at
+
+    cfg = TrainPolicyConfig(out=str(tmp_path), collect_episodes=1, steps=1000, warmup_steps=100, lr=1e-3)
+    assert lr_at(0, cfg) == pytest.approx(1e-5)
+    assert lr_at(100, cfg) == pytest.approx(1e-3)
+    assert lr_at(999, cfg) == pytest.approx(5e-5, rel=0.01)
+    cfg.max_minutes = 1.0
+    # half the steps but the full minute used: the schedule is at its end
+    assert budget_fraction(500, 60.0, cfg) == 1.0
+    assert lr_at(500, cfg, budget_fraction(500, 60.0, cfg)) == pytest.approx(5e-5)
