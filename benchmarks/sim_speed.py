@@ -81,7 +81,7 @@ def main() -> int:
           f"{'met' if s['median'] <= 15 else 'NOT met'})\n\n"
           f"| dataset generation (160x90, {' + '.join(GEN_FAMILIES)}) | episodes | steps | s | steps/s |\n|---|---|---|---|---|\n" +
           "".join(f"| {g['workers']} worker(s) | {g['episodes']} | {g['steps']} | {g['seconds']:.1f} | {g['steps_per_s']:.0f} |\n" for g in gen) +
-          "\n(includes worker start-up: spawn + imports, ~2 s per worker; the machine is shared, "
+          "\n(includes worker start-up: subprocess + imports, ~1-2 s per worker; the machine is shared, "
           f"load average at the end {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
     print(md)
     save("sim_speed", {"timing": timing, "generation": gen}, md)
