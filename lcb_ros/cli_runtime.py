@@ -186,5 +186,5 @@ def cmd_from_bags(args) -> int:
         return 2
     for line in written:
         print(line)
-    print(f"{len(written)} episodes written to {args.out}")
+    print(f"{sum(line.startswith('wrote') for line in written)} episodes written to {args.out}")
     return 0

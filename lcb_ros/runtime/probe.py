@@ -41,19 +41,27 @@ class GraphProbe:
         self.latents: list[Received] = []
         self.clock_stamps: list[int] = []
         n = self.node
-        n.create_subscription(topics.DIAGNOSTICS.msg_class(), topics.DIAGNOSTICS.name, self._on_diag, qos.STATE)
+
+        def deep(profile):
+            # the probe counts messages: a deep reader history so a busy moment never overwrites one
+            from rclpy.qos import HistoryPolicy, QoSProfile
+
+            return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=500, reliability=profile.reliability,
+                              durability=profile.durability)
+        n.create_subscription(topics.DIAGNOSTICS.msg_class(), topics.DIAGNOSTICS.name, self._on_diag,
+                              deep(qos.STATE))
         n.create_subscription(topics.TASK_STATUS.msg_class(), topics.TASK_STATUS.name, self._on_status,
-                              topics.qos_for(topics.TASK_STATUS))
+                              deep(topics.qos_for(topics.TASK_STATUS)))
         if watch_actions:
             n.create_subscription(topics.ACTION.msg_class(), topics.ACTION.name, self._on_action,
-                                  topics.qos_for(topics.ACTION))
+                                  deep(topics.qos_for(topics.ACTION)))
         if watch_latents:
             n.create_subscription(topics.LATENT.msg_class(), topics.LATENT.name, self._on_latent,
-                                  qos.latent_qos(0.0))
+                                  deep(qos.latent_qos(0.0)))
         if watch_clock:
             n.create_subscription(topics.CLOCK.msg_class(), topics.CLOCK.name,
                                   lambda m: self._append(self.clock_stamps, codecs.stamp_to_ns(m.clock)),
-                                  topics.qos_for(topics.CLOCK))
+                                  deep(topics.qos_for(topics.CLOCK)))
         self.start_pub = n.create_publisher(topics.TASK_START.msg_class(), topics.TASK_START.name,
                                             topics.qos_for(topics.TASK_START))
         self._executor = SingleThreadedExecutor(context=self.context)

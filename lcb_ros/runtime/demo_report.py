@@ -1,0 +1,109 @@
+"""What `lcb demo` reports, measured from the recorded bags (ROS time), not from node self-reports.
+
+Per episode: success and steps (bag metadata), the policy's action rate and the planner's latent
+rate over the episode's sim-time span, and latent ages: for each action, its observation stamp
+minus the planning stamp of the newest latent the recorder had received by then.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from lcb_ros import bags
+
+
+def _stamp(msg) -> int:
+    return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+
+
+def bag_measurements(path) -> dict:
+    from lcb_msgs_py.latent import latent_from_msg
+
+    status_stamps, action_log, action_stamp, latents = [], [], [], []
+    for topic, _, log_ns, msg in bags.iter_messages(path, ["task/status", "action", "planner/act_latent"]):
+        if topic == "task/status":
+            status_stamps.append(_stamp(msg))
+        elif topic == "action":
+            action_log.append(log_ns)
+            action_stamp.append(_stamp(msg))
+        else:
+            latents.append((log_ns, latent_from_msg(msg).stamp_ns))
+    span_s = (max(status_stamps) - min(status_stamps)) * 1e-9 if len(status_stamps) > 1 else 0.0
+    ages = []
+    for log_ns, stamp in zip(action_log, action_stamp):
+        known = [s for t, s in latents if t <= log_ns and s <= stamp]
+        if known:
+            ages.append((stamp - max(known)) * 1e-9)
+    policy_hz = ((len(action_log) - 1) / ((action_log[-1] - action_log[0]) * 1e-9)
+                 if len(action_log) > 1 and action_log[-1] > action_log[0] else 0.0)
+    return {"sim_s": span_s, "actions": len(action_log), "latents": len(latents),
+            "policy_hz": policy_hz, "planner_hz": len(latents) / span_s if span_s else 0.0,
+            "sim_hz": (len(status_stamps) - 1) / span_s if span_s else 0.0,
+            "latent_age_s_mean": float(np.mean(ages)) if ages else None,
+            "latent_age_s_max": float(np.max(ages)) if ages else None,
+            "actions_without_latent": len(action_log) - len(ages)}
+
+
+def episode_report(bag_dir, episodes: list[dict]) -> dict:
+    """Attach each episode's bag and measurements; overall rates over all episodes."""
+    by_id = {}
+    for path in bags.find_bags(bag_dir):
+        info = bags.read_bag_info(path)
+        if info.episode is not None:
+            by_id[info.episode.episode_id] = (path, info)
+    out = []
+    for ep in episodes:
+        path, info = by_id.get(ep["episode"], (None, None))
+        row = {"family": ep["family"], "success": bool(ep["success"]), "steps": int(ep["steps"]),
+               "bag": str(path) if path else None, "seed": ep["seed"], "wall_s": round(ep["wall_s"], 2)}
+        if path is not None:
+            row.update(bag_measurements(path))
+            row["bag_success"] = info.episode.success
+        out.append(row)
+    sim = sum(r.get("sim_s", 0.0) for r in out)
+    wall = sum(r["wall_s"] for r in out)
+    ages = [r["latent_age_s_mean"] for r in out if r.get("latent_age_s_mean") is not None]
+    rates = {"sim_bridge": sum(r["steps"] for r in out) / sim if sim else 0.0,
+             "policy": sum(r.get("actions", 0) for r in out) / sim if sim else 0.0,
+             "planner": sum(r.get("latents", 0) for r in out) / sim if sim else 0.0}
+    return {"episodes": out, "rates_hz": rates,
+            "latent_age_s": {"mean": float(np.mean(ages)) if ages else None,
+                             "max": max((r["latent_age_s_max"] for r in out if r.get("latent_age_s_max") is not None),
+                                        default=None)},
+            "success_rate": sum(r["success"] for r in out) / len(out) if out else 0.0,
+            "real_time_factor_achieved": sim / wall if wall else 0.0}
+
+
+def write_gif(bag, path, every: int = 2, max_frames: int = 120) -> Path:
+    """GIF of an episode's camera frames (every `every`-th, at the sim's real-time pace)."""
+    from PIL import Image
+
+    from lcb_msgs_py.codecs import image_from_msg
+
+    frames = [image_from_msg(m) for _, _, _, m in bags.iter_messages(bag, ["camera/image_raw"])]
+    if not frames:
+        raise ValueError(f"bag {str(bag)!r} holds no camera frames")
+    picked = frames[::every][:max_frames]
+    images = [Image.fromarray(np.ascontiguousarray(f)) for f in picked]
+    path = Path(path)
+    images[0].save(path, save_all=True, append_images=images[1:], duration=100 * every, loop=0)
+    return path
+
+
+def _fmt(v, digits=2):
+    return "-" if v is None else f"{v:.{digits}f}"
+
+
+def print_summary(summary: dict) -> None:
+    print("\n| family | success | steps | policy Hz | planner Hz | latent age mean / max (s) | bag |")
+    print("|---|---|---|---|---|---|---|")
+    for r in summary["episodes"]:
+        print(f"| {r['family']} | {r['success']} | {r['steps']} | {_fmt(r.get('policy_hz'), 1)} | "
+              f"{_fmt(r.get('planner_hz'))} | {_fmt(r.get('latent_age_s_mean'))} / {_fmt(r.get('latent_age_s_max'))} | "
+              f"{Path(r['bag']).name if r['bag'] else '-'} |")
+    rates = summary["rates_hz"]
+    print(f"\nrates (ROS time): sim_bridge {rates['sim_bridge']:.2f} Hz, policy {rates['policy']:.2f} Hz, "
+          f"planner {rates['planner']:.3f} Hz; success {summary['success_rate']:.0%}; "
+          f"real-time factor achieved {summary['real_time_factor_achieved']:.2f}; wall {summary['wall_s']:.1f} s")
+    print(f"GIF: {summary['gif']}")
