@@ -99,3 +99,43 @@ def hull_vertices(shape: str) -> list[list[float]]:
     pts, _ = outline(shape)
     h = C.BLOCK_HEIGHT / 2.0
     return [[x, y, z] for x, y in pts for z in (-h, h)]
+
+
+def footprint_polygon(shape: str, xy, yaw: float) -> np.ndarray:
+    """(N, 2) convex hull of the block footprint placed at xy with yaw (what collides)."""
+    pts, _ = outline(shape)
+    hull = _convex_hull(pts)
+    c, s = np.cos(yaw), np.sin(yaw)
+    return hull @ np.array([[c, s], [-s, c]]) + np.asarray(xy, dtype=np.float64)
+
+
+def _convex_hull(pts: np.ndarray) -> np.ndarray:
+    """Monotone-chain convex hull, counter-clockwise."""
+    order = sorted(map(tuple, pts))
+
+    def half(points):
+        out = []
+        for p in points:
+            while len(out) >= 2 and _cross(out[-2], out[-1], p) <= 0:
+                out.pop()
+            out.append(p)
+        return out[:-1]
+
+    return np.array(half(order) + half(order[::-1]))
+
+
+def _cross(o, a, b) -> float:
+    return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+
+def polygons_overlap(a: np.ndarray, b: np.ndarray, margin: float = 0.0) -> bool:
+    """Separating-axis test for convex polygons: True unless a gap wider than margin exists."""
+    for poly in (a, b):
+        edges = np.roll(poly, -1, axis=0) - poly
+        normals = np.stack([edges[:, 1], -edges[:, 0]], axis=1)
+        normals /= np.linalg.norm(normals, axis=1, keepdims=True) + 1e-12
+        pa, pb = a @ normals.T, b @ normals.T  # (Na, E), (Nb, E) projections
+        gap = np.maximum(pb.min(0) - pa.max(0), pa.min(0) - pb.max(0))  # (E,)
+        if np.any(gap > margin):
+            return False
+    return True

@@ -39,8 +39,9 @@ BLOCKS_8 = (
     "green cube", "green star", "yellow star", "yellow pentagon",
 )
 BLOCK_SETS = {4: BLOCKS_4, 8: BLOCKS_8}
-# Reset rejection: blocks may not overlap (centre distance below this) nor start near the effector.
-MIN_BLOCK_SEPARATION = 0.06
+# Reset rejection: a block may not overlap an earlier one (footprints, convex hulls at their yaws,
+# closer than BLOCK_PLACEMENT_GAP) nor lie within MIN_EFFECTOR_CLEARANCE of the effector.
+BLOCK_PLACEMENT_GAP = 0.002
 MIN_EFFECTOR_CLEARANCE = 0.06
 SETTLE_STEPS = 48  # physics steps after placement so blocks come to rest
 

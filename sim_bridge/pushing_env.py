@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sim_bridge import constants as C
+from sim_bridge.block_shapes import footprint_polygon, polygons_overlap
 from sim_bridge.env_types import Observation, SceneState, TaskInfo
 from sim_bridge.scene_builder import SceneBuilder
 from sim_bridge.tasks import BoardRejected, make_task
@@ -101,19 +102,24 @@ class PushingEnv:
         return self._observation("start")
 
     def _place_scene(self) -> None:
-        rng = self.rng
         effector = self._sample_xy()
         placed: list[np.ndarray] = []
-        for _ in self.block_names:
+        yaws: list[float] = []
+        polygons: list[np.ndarray] = []
+        for name in self.block_names:
+            shape = name.split()[1]
             while True:
                 xy = self._sample_xy()
+                yaw = float(self.rng.uniform(-np.pi, np.pi))
                 if np.linalg.norm(xy - effector) < C.MIN_EFFECTOR_CLEARANCE:
                     continue
-                if any(np.linalg.norm(xy - q) < C.MIN_BLOCK_SEPARATION for q in placed):
+                poly = footprint_polygon(shape, xy, yaw)
+                if any(polygons_overlap(poly, q, C.BLOCK_PLACEMENT_GAP) for q in polygons):
                     continue
                 placed.append(xy)
+                yaws.append(yaw)
+                polygons.append(poly)
                 break
-        yaws = rng.uniform(-np.pi, np.pi, size=len(self.block_names))
         self.scene.build(self.block_names, placed, yaws, effector)
         self._target = effector.copy()
         self.scene.settle(self._target)

@@ -111,3 +111,27 @@ def test_coarse_locations():
     assert coarse_location((0.375, 0.0)) == "center"
     assert coarse_location((0.58, 0.0)) == "bottom"
     assert coarse_location((0.40, 0.25)) == "right"
+
+
+def test_footprint_overlap_test():
+    from sim_bridge.block_shapes import footprint_polygon, polygons_overlap
+
+    a = footprint_polygon("cube", (0.3, 0.0), 0.0)
+    assert polygons_overlap(a, footprint_polygon("cube", (0.3, 0.039), 0.0))
+    assert not polygons_overlap(a, footprint_polygon("cube", (0.3, 0.041), 0.0))
+    assert polygons_overlap(a, footprint_polygon("cube", (0.3, 0.045), np.pi / 4))  # corner pokes in
+    moon = footprint_polygon("moon", (0.3, 0.0), 0.0)  # 0.053 long along x
+    assert polygons_overlap(moon, footprint_polygon("cube", (0.3 + 0.045, 0.0), 0.0))
+    assert not polygons_overlap(moon, footprint_polygon("cube", (0.3 + 0.048, 0.0), 0.0))
+
+
+def test_reset_blocks_do_not_overlap(env):
+    from sim_bridge.block_shapes import footprint_polygon, polygons_overlap
+
+    for seed in range(5):
+        env.reset(seed=seed, family="separate")
+        polys = [footprint_polygon(n.split()[1], env.scene.block_xy(n), env.scene.block_yaw(n))
+                 for n in env.block_names]
+        for i in range(len(polys)):
+            for j in range(i):
+                assert not polygons_overlap(polys[i], polys[j]), (seed, i, j)
