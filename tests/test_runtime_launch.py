@@ -43,7 +43,7 @@ def tiny_checkpoint(tmp_path_factory):
 
     root = tmp_path_factory.mktemp("tiny_ckpt")
     torch.manual_seed(0)
-    PolicyModel(PolicyConfig.tiny(latent_dim=16)).save_pretrained(root / "policy")
+    PolicyModel(PolicyConfig.tiny(latent_dim=16, image_width=32, image_height=18)).save_pretrained(root / "policy")
     model = LCBPlanner.build(tiny_planner_config(make_tiny_llm_dir(root / "llm")))
     cfg = model.config
     turns = [{"role": "user", "content": "Can you point at the red moon?"},
@@ -217,3 +217,38 @@ def test_planner_killed_policy_holds_then_resumes_on_restart(tmp_path, tiny_chec
         group.stop(grace_s=10.0)
         probe.close()
     assert int(stale) >= 1
+
+
+def test_demo_runs_episodes_through_ros_and_writes_json_bags_gif(tmp_path, tiny_checkpoint):
+    import json
+
+    from PIL import Image
+
+    from lcb_ros.runtime.demo import DemoConfig, run_demo
+
+    camera = list(CAMERA)
+    config = DemoConfig(checkpoint=str(tiny_checkpoint), out_dir=str(tmp_path / "demo"),
+                        json_path=str(tmp_path / "demo.json"), families=["point_to_block", "separate"],
+                        seed=7, max_steps=15, real_time_factor=3.0, timeout_s=400.0,
+                        domain_id=pick_domain_id(seed=os.getpid() + 31),
+                        params={"sim_bridge_node": camera, "policy_node": camera,
+                                "planner_node": camera + ["replan_every:=5"]})
+    assert run_demo(config) == 0
+    summary = json.loads((tmp_path / "demo.json").read_text())
+    assert [e["family"] for e in summary["episodes"]] == ["point_to_block", "separate"]
+    for e in summary["episodes"]:
+        assert 1 <= e["steps"] <= 15 and isinstance(e["success"], bool)
+        info = bags.read_bag_info(e["bag"])
+        assert info.episode.family == e["family"] and info.episode.steps == e["steps"]
+        assert e["latents"] >= 1 and e["latent_age_s_mean"] is not None
+    assert set(summary["rates_hz"]) == {"sim_bridge", "policy", "planner"}
+    assert summary["rates_hz"]["sim_bridge"] == pytest.approx(1 / STEP_S, rel=0.1)
+    gif = Image.open(summary["gif"])
+    assert gif.n_frames >= 5 and gif.size == (64, 36)
+
+
+def test_demo_without_checkpoint_fails_with_a_clear_message(tmp_path, capsys):
+    from lcb_ros.cli import main
+
+    assert main(["demo", "--checkpoint", str(tmp_path / "nope"), "--out", str(tmp_path)]) == 2
+    assert "nope" in capsys.readouterr().out
