@@ -7,7 +7,9 @@ end: IK + 8 physics steps + snapshot + both renders (static 200x200, wrist 84x84
 same episodes:
 - `both_cameras` (headline): the default low-poly render meshes;
 - `no_render`: render=False (what oracle and expert runs pay);
-- baseline `both_cameras_full_meshes`: pybullet_data's original ~100 k-triangle visual meshes.
+- baseline `both_cameras_full_meshes`: pybullet_data's original ~100 k-triangle visual meshes (on the
+  first --baseline-tasks tasks only: it is slow).
+The first render after each world rebuild is a warm-up and not timed (it loads the meshes).
 Also times each camera alone. Saves benchmarks/results/panda_speed.{json,md}.
 """
 from __future__ import annotations
@@ -32,22 +34,25 @@ def stats(samples) -> dict:
             "mean_ms": float(ms.mean()), "n": int(ms.size)}
 
 
-def time_steps(config, tasks, steps_per_task: int) -> tuple[list, list, list]:
-    """(step times, static-render times, wrist-render times) over expert episodes."""
+def time_steps(config, tasks, steps_per_task: int) -> tuple[list, list, list, list]:
+    """(step wall times, step CPU times, static-render times, wrist-render times) over expert episodes."""
     from sim_bridge.panda.env import PandaEnv
     from sim_bridge.panda.experts import make_expert
 
     env = PandaEnv(config)
-    step_t, static_t, wrist_t = [], [], []
+    step_t, cpu_t, static_t, wrist_t = [], [], [], []
     for i, task in enumerate(tasks):
         env.reset(seed=i, task=task)
+        env.scene.render_static(config.static_size)  # warm-up: the first render after a rebuild loads meshes
+        env.scene.render_gripper(config.gripper_size)
         expert = make_expert(task)
         expert.reset(env)
         for _ in range(steps_per_task):
             action = expert.act(env)  # privileged planning, not part of the robot's step
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             _, _, done, _ = env.step(action)
             step_t.append(time.perf_counter() - t0)
+            cpu_t.append(time.process_time() - c0)
             if config.render:
                 t0 = time.perf_counter()
                 env.scene.render_static(config.static_size)
@@ -58,7 +63,7 @@ def time_steps(config, tasks, steps_per_task: int) -> tuple[list, list, list]:
             if done:
                 break
     env.close()
-    return step_t, static_t, wrist_t
+    return step_t, cpu_t, static_t, wrist_t
 
 
 def main(argv=None) -> int:
@@ -67,28 +72,33 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--steps", type=int, default=60, help="timed steps per task episode")
     ap.add_argument("--tasks", default=DEFAULT_TASKS, help="comma-separated tasks (one episode each)")
+    ap.add_argument("--baseline-tasks", type=int, default=2, help="tasks (from the start of --tasks) for the slow full-mesh baseline")
     args = ap.parse_args(argv)
     tasks = args.tasks.split(",")
     runs = {}
-    for name, cfg in (("both_cameras", PandaEnvConfig(render=True)),
-                      ("no_render", PandaEnvConfig(render=False)),
-                      ("both_cameras_full_meshes", PandaEnvConfig(render=True, full_meshes=True))):
-        step_t, static_t, wrist_t = time_steps(cfg, tasks, args.steps)
-        runs[name] = {"step": stats(step_t)}
+    for name, cfg, run_tasks in (("both_cameras", PandaEnvConfig(render=True), tasks),
+                                 ("no_render", PandaEnvConfig(render=False), tasks),
+                                 ("both_cameras_full_meshes", PandaEnvConfig(render=True, full_meshes=True),
+                                  tasks[: args.baseline_tasks])):
+        step_t, cpu_t, static_t, wrist_t = time_steps(cfg, run_tasks, args.steps)
+        runs[name] = {"step": stats(step_t), "step_cpu": stats(cpu_t)}
         if static_t:
             runs[name]["static_render"] = stats(static_t)
             runs[name]["wrist_render"] = stats(wrist_t)
         print(f"{name:26s} step median {runs[name]['step']['median_ms']:.1f} ms", flush=True)
     target = 40.0
     headline = runs["both_cameras"]["step"]["median_ms"]
-    lines = ["| configuration | step median ms | step p90 ms | static render ms | wrist render ms | steps |",
-             "|---|---|---|---|---|---|"]
+    lines = ["| configuration | step median ms (wall) | step p90 ms (wall) | step median ms (CPU) | static render ms | wrist render ms | steps |",
+             "|---|---|---|---|---|---|---|"]
     for name, r in runs.items():
         sr = f"{r['static_render']['median_ms']:.1f}" if "static_render" in r else "-"
         wr = f"{r['wrist_render']['median_ms']:.1f}" if "wrist_render" in r else "-"
-        lines.append(f"| {name} | {r['step']['median_ms']:.1f} | {r['step']['p90_ms']:.1f} | {sr} | {wr} | {r['step']['n']} |")
+        lines.append(f"| {name} | {r['step']['median_ms']:.1f} | {r['step']['p90_ms']:.1f} | "
+                     f"{r['step_cpu']['median_ms']:.1f} | {sr} | {wr} | {r['step']['n']} |")
     verdict = "meets" if headline <= target else "misses"
-    lines += ["", f"Target: control step with both cameras <= {target:.0f} ms median: {verdict} ({headline:.1f} ms).",
+    cpu = runs["both_cameras"]["step_cpu"]["median_ms"]
+    lines += ["", f"Target: control step with both cameras <= {target:.0f} ms median (wall clock): {verdict} "
+              f"({headline:.1f} ms; {cpu:.1f} ms of CPU time per step, which is what an idle core would take).",
               f"Load average during the run (1 min): {os.getloadavg()[0]:.2f} (the CPU is shared)",
               "", "Command: `python benchmarks/panda_speed.py " + " ".join(argv or sys.argv[1:]) + "`"]
     jpath, mpath = save("panda_speed", {"tasks": tasks, "steps_per_task": args.steps, "target_ms": target,
