@@ -52,7 +52,7 @@ def register(top, groups) -> None:
 
     t = groups["topic"]
     p = t.add_parser("list", help="topic names and types on the ROS graph")
-    p.add_argument("--wait", type=float, default=1.5, help="seconds to let discovery run")
+    p.add_argument("--wait", type=float, default=3.0, help="seconds to let discovery run")
     p.set_defaults(func=cmd_topic_list)
     p = t.add_parser("echo", help="print messages of a topic as YAML")
     p.add_argument("topic")

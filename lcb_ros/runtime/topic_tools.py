@@ -69,7 +69,16 @@ def to_yaml(value, indent: int = 0) -> str:
 
 def _scalar(v) -> str:
     if isinstance(v, str):
-        return repr(v) if (v == "" or v.strip() != v or ":" in v) else v
+        # quote what YAML would read as something else: '', '14', 'true', 'nan', 'a: b', ...
+        import yaml
+
+        plain = v != "" and v.strip() == v and ":" not in v and "\n" not in v
+        if plain:
+            try:
+                plain = isinstance(yaml.safe_load(v), str)
+            except yaml.YAMLError:
+                plain = False
+        return v if plain else repr(v)
     if isinstance(v, float):
         return repr(v) if math.isfinite(v) else str(v)
     if isinstance(v, list):
@@ -138,7 +147,7 @@ def _run(fn) -> int:
         return 2
 
 
-def topic_list(wait_s: float = 1.5) -> int:
+def topic_list(wait_s: float = 3.0) -> int:
     def body():
         g = _Graph("lcb_topic_list")
         try:
