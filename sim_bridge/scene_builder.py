@@ -1,7 +1,8 @@
 """The pybullet world of the pushing simulator: table, board, blocks, effector, camera.
 
-One DIRECT client per builder. `build` resets the simulation and creates every body again, so a
-scene depends only on the positions passed in (determinism across resets).
+One DIRECT client per builder. `build` removes every movable body and creates it again (over
+shapes made once), so a scene depends only on the positions passed in (determinism across resets
+is checked in tests/test_sim_env.py and tests/test_sim_episodes.py).
 
 Rendering: the table and board never move and never occlude anything, so they are rendered once
 into a background image; each frame renders only blocks and effector and composites them over
@@ -39,13 +40,39 @@ class SceneBuilder:
         self.effector = -1
         self.constraint = -1
         self._pivot_xy = np.zeros(2)  # where the constraint currently pulls the effector
+        self._init_world()
 
-    def build(self, names, xys, yaws, effector_xy) -> None:
+    def _init_world(self) -> None:
+        """Table and every shape, once. pybullet does not free mesh shapes on resetSimulation
+        (~140 KB per reset), so resets remove and re-create bodies over these cached shapes."""
         cid = self.client
         p.resetSimulation(physicsClientId=cid)
         p.setGravity(0, 0, -9.81, physicsClientId=cid)
         p.setTimeStep(1.0 / C.PHYSICS_HZ, physicsClientId=cid)
         self._make_table()
+        self._visual: dict[str, int] = {}
+        self._collision: dict[str, int] = {}
+        for shape in C.SHAPES:
+            self._collision[shape] = p.createCollisionShape(p.GEOM_MESH, vertices=hull_vertices(shape),
+                                                            physicsClientId=cid)
+            mesh = prism_mesh(shape)
+            for color, rgb in C.COLORS.items():
+                self._visual[f"{color} {shape}"] = p.createVisualShape(
+                    p.GEOM_MESH, vertices=mesh["vertices"], indices=mesh["indices"],
+                    normals=mesh["normals"], rgbaColor=(*rgb, 1.0), physicsClientId=cid)
+        self._effector_col = p.createCollisionShape(p.GEOM_CYLINDER, radius=C.EFFECTOR_RADIUS,
+                                                    height=C.EFFECTOR_LENGTH, physicsClientId=cid)
+        self._effector_vis = p.createVisualShape(p.GEOM_CYLINDER, radius=C.EFFECTOR_RADIUS,
+                                                 length=C.EFFECTOR_LENGTH, rgbaColor=EFFECTOR_RGBA,
+                                                 physicsClientId=cid)
+
+    def build(self, names, xys, yaws, effector_xy) -> None:
+        cid = self.client
+        if self.constraint >= 0:
+            p.removeConstraint(self.constraint, physicsClientId=cid)
+        for body in [*self.blocks.values(), self.effector]:
+            if body >= 0:
+                p.removeBody(body, physicsClientId=cid)
         self.blocks = {}
         for name, xy, yaw in zip(names, xys, yaws):
             self.blocks[name] = self._make_block(name, xy, yaw)
@@ -79,26 +106,18 @@ class SceneBuilder:
 
     def _make_block(self, name: str, xy, yaw: float) -> int:
         cid = self.client
-        color, shape = name.split()
-        mesh = prism_mesh(shape)
-        vis = p.createVisualShape(
-            p.GEOM_MESH, vertices=mesh["vertices"], indices=mesh["indices"], normals=mesh["normals"],
-            rgbaColor=(*C.COLORS[color], 1.0), physicsClientId=cid)
-        col = p.createCollisionShape(p.GEOM_MESH, vertices=hull_vertices(shape), physicsClientId=cid)
         orn = p.getQuaternionFromEuler([0, 0, float(yaw)])
-        body = p.createMultiBody(C.BLOCK_MASS, col, vis, basePosition=[xy[0], xy[1], C.BLOCK_HEIGHT / 2 + 1e-4],
+        body = p.createMultiBody(C.BLOCK_MASS, self._collision[name.split()[1]], self._visual[name],
+                                 basePosition=[xy[0], xy[1], C.BLOCK_HEIGHT / 2 + 1e-4],
                                  baseOrientation=orn, physicsClientId=cid)
         p.changeDynamics(body, -1, lateralFriction=C.BLOCK_LATERAL_FRICTION, physicsClientId=cid)
         return body
 
     def _make_effector(self, xy) -> None:
         cid = self.client
-        col = p.createCollisionShape(p.GEOM_CYLINDER, radius=C.EFFECTOR_RADIUS, height=C.EFFECTOR_LENGTH,
-                                     physicsClientId=cid)
-        vis = p.createVisualShape(p.GEOM_CYLINDER, radius=C.EFFECTOR_RADIUS, length=C.EFFECTOR_LENGTH,
-                                  rgbaColor=EFFECTOR_RGBA, physicsClientId=cid)
         pos = self._effector_pos(xy)
-        self.effector = p.createMultiBody(EFFECTOR_MASS, col, vis, basePosition=pos, physicsClientId=cid)
+        self.effector = p.createMultiBody(EFFECTOR_MASS, self._effector_col, self._effector_vis,
+                                          basePosition=pos, physicsClientId=cid)
         p.changeDynamics(self.effector, -1, lateralFriction=0.1, linearDamping=0, angularDamping=0,
                          physicsClientId=cid)
         self.constraint = p.createConstraint(self.effector, -1, -1, -1, p.JOINT_FIXED, [0, 0, 0], [0, 0, 0],
