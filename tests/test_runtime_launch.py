@@ -252,3 +252,39 @@ def test_demo_without_checkpoint_fails_with_a_clear_message(tmp_path, capsys):
 
     assert main(["demo", "--checkpoint", str(tmp_path / "nope"), "--out", str(tmp_path)]) == 2
     assert "nope" in capsys.readouterr().out
+
+
+def test_lcb_launch_starts_separate_processes_and_ctrl_c_stops_all(tmp_path, tiny_checkpoint):
+    import subprocess
+    import sys
+
+    env = private_graph_env(pick_domain_id(seed=os.getpid() + 37))
+    overrides = [f"policy_node:checkpoint:={tiny_checkpoint / 'policy'}",
+                 f"planner_node:checkpoint:={tiny_checkpoint / 'planner'}",
+                 "sim_bridge_node:real_time_factor:=2.0", "sim_bridge_node:max_steps:=20"]
+    overrides += [f"{exe}:{c}" for exe in ("sim_bridge_node", "policy_node", "planner_node") for c in CAMERA]
+    argv = [sys.executable, "-m", "lcb_ros.cli", "launch", "--record", str(tmp_path / "bags"),
+            "--log-dir", str(tmp_path / "logs")] + [a for o in overrides for a in ("-p", o)]
+    launcher = subprocess.Popen(argv, env={**os.environ, **env, "OMP_NUM_THREADS": "1"},
+                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    probe = GraphProbe(env)
+    try:
+        up = probe.wait_for_nodes(["sim_bridge", "policy", "planner", "recorder"], STARTUP_S)
+        assert up and launcher.poll() is None
+        assert probe.wait_episode_done(0, timeout=60.0) is not None  # the autostarted episode ran
+        launcher.send_signal(signal.SIGINT)  # what Ctrl-C in a terminal sends
+        out, _ = launcher.communicate(timeout=60)
+    finally:
+        probe.close()
+        if launcher.poll() is None:
+            launcher.kill()
+    assert launcher.returncode == 0, out
+    # each node's command line holds its own overrides file: none of them may still be running
+    marks = [w for line in out.splitlines() if line.startswith("lcb launch: ") and " -m lcb_ros.cli run " in line
+             for w in line.split() if w.endswith(".overrides.yaml")]
+    assert len(marks) == 4
+    ps = subprocess.run(["ps", "-eo", "args"], capture_output=True, text=True).stdout
+    assert not [m for m in marks if m in ps]
+    for name in ("sim_bridge_node", "policy_node", "planner_node", "recorder_node"):
+        assert f"{name} stopped (code 0)" in out, out
+    assert [b.name for b in bags.find_bags(tmp_path / "bags")] == ["ep_0000_block_to_block_seed0"]
