@@ -84,6 +84,12 @@ def test_recorder_writes_every_message_and_closes_on_signal(ros, tmp_path, stop_
                 for name in ("task/status", "camera/image_raw", "action"):
                     sent[ep][name] = sent[ep].get(name, 0) + 1
                 spin_until(ctx, node, lambda: False, timeout=0.02)
+        # a latent with a broken layout is still a message on the topic: recorded as-is (routed by
+        # receive time, so into the newest episode), and the recorder keeps going
+        broken = topics.LATENT.msg_class()()
+        broken.data = [1.0, float("nan")]
+        pubs[topics.LATENT.name].publish(broken)
+        sent[1]["planner/act_latent"] += 1
         assert spin_until(ctx, node, lambda: any(
             status.diagnostic_values(s).get("malformed_task_status") == "1" for d in diag for s in d.status)), \
             group.log_tail("recorder")

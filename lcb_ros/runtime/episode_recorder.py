@@ -11,8 +11,10 @@ committed, so the status of a new episode has arrived by then.
 A bag spans its episode's first status up to the next episode's start (the policy keeps acting
 after `done`; those messages stay with their episode). Messages before the first episode are
 counted in `dropped_outside_episode`. Latched topics (transient-local: latent, instruction, reply,
-camera info) are copied into each new bag from the newest value routed before the episode's
-start, so every bag is self-contained; the copied topics are listed in `lcb.carried_over`. At most
+camera info) and the task/start request are copied into each new bag from the newest value routed
+before the episode's start, so every bag is self-contained (the sim bridge publishes an episode's
+instruction just before its first status, so it routes before the start and arrives as a copy);
+the copied topics are listed in `lcb.carried_over`. At most
 two bags are open (the newest and its predecessor, until the window passes), which bounds the
 loss on a hard crash; close() commits everything and closes all bags.
 """
