@@ -92,6 +92,9 @@ class PushingEnv:
             break
         else:
             raise RuntimeError(f"no valid {family} board after {MAX_RESET_TRIES} tries (seed {seed})")
+        return self._start_episode(info, seed)
+
+    def _start_episode(self, info: TaskInfo, seed: int) -> Observation:
         info.seed = int(seed)
         self.task_info = info
         self._step = 0
@@ -100,6 +103,26 @@ class PushingEnv:
         self._max_steps = max(self.config.max_steps, int(info.goal.get("step_budget", 0)))
         self._done = False
         return self._observation("start")
+
+    def reset_scene(self, blocks: dict, effector_xy, family: str, seed: int = 0, yaws: dict | None = None) -> Observation:
+        """Reset to hand-placed blocks ({name: (x, y)} for every block of the set) and effector;
+        the task samples its goal from `seed`. Raises ValueError if the task rejects the board."""
+        if family not in C.FAMILIES:
+            raise ValueError(f"unknown family {family!r}; valid: {', '.join(C.FAMILIES)}")
+        if sorted(blocks) != sorted(self.block_names):
+            raise ValueError(f"blocks must name exactly {self.block_names}, got {sorted(blocks)}")
+        self.rng = np.random.default_rng(int(seed))
+        self.task = make_task(family, self.rng, num_blocks=self.config.num_blocks)
+        yaws = yaws or {}
+        self.scene.build(self.block_names, [np.asarray(blocks[n], float) for n in self.block_names],
+                         [float(yaws.get(n, 0.0)) for n in self.block_names], np.asarray(effector_xy, float))
+        self._target = np.asarray(effector_xy, float).copy()
+        self.scene.settle(self._target)
+        try:
+            info = self.task.reset(self.state())
+        except BoardRejected as exc:
+            raise ValueError(f"{family} rejects this board: {exc}") from None
+        return self._start_episode(info, seed)
 
     def _place_scene(self) -> None:
         effector = self._sample_xy()

@@ -147,3 +147,30 @@ def test_parallel_workers_write_the_same_episodes(tmp_path):
     for a, b in zip(one, two):  # determinism holds across processes
         np.testing.assert_array_equal(a.actions, b.actions)
         np.testing.assert_array_equal(a.rgb, b.rgb)
+
+
+def test_expert_pushes_around_a_block_in_the_way():
+    from sim_bridge.experts import make_expert
+
+    env = PushingEnv(PushingEnvConfig(render=False))
+    blocks = {"red moon": (0.38, -0.15), "blue cube": (0.38, 0.15), "green cube": (0.38, 0.0),
+              "red pentagon": (0.20, -0.27), "blue moon": (0.20, 0.27), "green star": (0.58, -0.27),
+              "yellow star": (0.58, 0.27), "yellow pentagon": (0.20, 0.0)}
+    for seed in range(300):  # find the seed whose goal is red moon -> blue cube
+        env.reset_scene(blocks, (0.47, -0.05), "block_to_block", seed=seed)
+        if (env.task.block, env.task.other) == ("red moon", "blue cube"):
+            break
+    else:
+        pytest.fail("no seed picked the pair")
+    start = env.block_positions()["green cube"]
+    expert = make_expert("block_to_block")
+    expert.reset(env)
+    done, info = False, {}
+    while not done:
+        _, _, done, info = env.step(expert.act(env))
+    assert info["success"]
+    moved = np.linalg.norm(np.subtract(env.block_positions()["green cube"], start))
+    assert moved < 0.02, moved  # went around the block in the way, not through it
+    with pytest.raises(ValueError, match="exactly"):
+        env.reset_scene({"red moon": (0.3, 0.0)}, (0.4, 0.0), "block_to_block")
+    env.close()
