@@ -56,6 +56,28 @@ def step_timings(steps: int) -> dict:
 GEN_FAMILIES = ["block_to_block", "block_to_absolute_location"]
 
 
+def render_baseline(frames: int = 100) -> dict:
+    """Baseline for the composited render: the same scene with table and board drawn as geometry
+    every frame (what SceneBuilder did before compositing)."""
+    env = PushingEnv(PushingEnvConfig(num_blocks=8))
+    env.reset(seed=0, family="block_to_block")
+    env.scene._make_table(visual=True)  # extra visual bodies in this throwaway env only
+    full, composited = [], []
+    for _ in range(frames):
+        t = time.perf_counter()
+        env.scene._render_raw()
+        full.append(1e3 * (time.perf_counter() - t))
+    env.close()
+    env = PushingEnv(PushingEnvConfig(num_blocks=8))
+    env.reset(seed=0, family="block_to_block")
+    for _ in range(frames):
+        t = time.perf_counter()
+        env.scene.render()
+        composited.append(1e3 * (time.perf_counter() - t))
+    env.close()
+    return {"full_geometry_render_ms": float(np.median(full)), "composited_render_ms": float(np.median(composited))}
+
+
 def generation_rate(episodes: int, workers: int) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         t = time.perf_counter()
@@ -72,6 +94,7 @@ def main() -> int:
     ap.add_argument("--episodes", type=int, default=60)
     args = ap.parse_args()
     timing = step_timings(args.steps)
+    baseline = render_baseline()
     gen = [generation_rate(args.episodes, w) for w in (1, 2)]
     s = timing["step_with_render_ms"]
     md = (f"`python benchmarks/sim_speed.py --steps {args.steps} --episodes {args.episodes}`\n\n"
@@ -79,12 +102,15 @@ def main() -> int:
           "".join(f"| {k} | {v['median']:.2f} | {v['p90']:.2f} |\n" for k, v in timing.items()) +
           f"\ncontrol step with 320x180 render: median {s['median']:.2f} ms (target <= 15 ms: "
           f"{'met' if s['median'] <= 15 else 'NOT met'})\n\n"
+          f"render baseline (same run, same scene): table+board as geometry every frame "
+          f"{baseline['full_geometry_render_ms']:.2f} ms vs composited over the pre-rendered background "
+          f"{baseline['composited_render_ms']:.2f} ms (median of 100)\n\n"
           f"| dataset generation (160x90, {' + '.join(GEN_FAMILIES)}) | episodes | steps | s | steps/s |\n|---|---|---|---|---|\n" +
           "".join(f"| {g['workers']} worker(s) | {g['episodes']} | {g['steps']} | {g['seconds']:.1f} | {g['steps_per_s']:.0f} |\n" for g in gen) +
           "\n(includes worker start-up: subprocess + imports, ~1-2 s per worker; the machine is shared, "
           f"load average at the end {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
     print(md)
-    save("sim_speed", {"timing": timing, "generation": gen}, md)
+    save("sim_speed", {"timing": timing, "render_baseline": baseline, "generation": gen}, md)
     return 0
 
 
