@@ -41,6 +41,18 @@ def _distributed(device: torch.device) -> tuple[int, int]:
     return 0, 1
 
 
+def _policy_frames(rgb: torch.Tensor, config) -> torch.Tensor:
+    """Dataset frames (B, h, w, 3) uint8 -> the policy's input size, with the shared resize."""
+    if tuple(rgb.shape[1:3]) == (config.image_height, config.image_width):
+        return rgb
+    import numpy as np
+
+    from lcb_ros.image_ops import resize_rgb
+
+    frames = [resize_rgb(f, config.image_width, config.image_height) for f in rgb.cpu().numpy()]
+    return torch.from_numpy(np.stack(frames)).to(rgb.device) if frames else rgb[:, :config.image_height, :config.image_width]
+
+
 def save_optimizer(opt, directory: Path, step: int, extra: dict) -> None:
     """Optimizer state as safetensors (tensors) + JSON (scalars): no pickle."""
     from safetensors.torch import save_file
@@ -155,8 +167,11 @@ def run(cfg: TrainLCBConfig) -> dict:
     if world > 1:
         model = torch.nn.parallel.DistributedDataParallel(planner, find_unused_parameters=True)
     side = [p for n, p in planner.named_parameters() if p.requires_grad and n.split(".")[0] in ("vision", "projector", "act_head")]
-    llm_params = [p for n, p in planner.named_parameters() if p.requires_grad and n.startswith("llm.")]
-    opt = torch.optim.AdamW([{"params": llm_params, "lr": cfg.lr, "base_lr": cfg.lr},
+    llm_named = [(n, p) for n, p in planner.named_parameters() if p.requires_grad and n.startswith("llm.")]
+    act_row = [p for n, p in llm_named if "trainable_tokens_delta" in n]
+    lora = [p for n, p in llm_named if "trainable_tokens_delta" not in n]
+    opt = torch.optim.AdamW([{"params": lora, "lr": cfg.lr, "base_lr": cfg.lr},
+                             {"params": act_row, "lr": cfg.lr_act_row, "base_lr": cfg.lr_act_row},
                              {"params": side, "lr": cfg.lr_vision, "base_lr": cfg.lr_vision}], weight_decay=0.0)
     total = cfg.steps + cfg.joint_steps
     policy_model = policy
@@ -203,6 +218,8 @@ def run(cfg: TrainLCBConfig) -> dict:
         ids, mask, labels = (batch[k].to(device) for k in ("input_ids", "attention_mask", "labels"))
         acts = batch["acts"].to(device)
         pb = {k: v[batch["acts"]].to(device) for k, v in batch["policy"].items() if k in POLICY_KEYS}
+        if policy is not None:
+            pb["rgb"] = _policy_frames(pb["rgb"], policy.config)
         zero = torch.zeros((), device=device)
         with autocast():
             result = model(ids, mask, batch["images"].to(device), labels)

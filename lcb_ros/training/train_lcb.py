@@ -47,6 +47,9 @@ class TrainLCBConfig:
     """Samples per step per process."""
     lr: float = 3e-4
     """Peak learning rate of LoRA and the <ACT> row."""
+    lr_act_row: float = 1e-2
+    """Peak learning rate of the <ACT> embedding row (one row: it needs a larger step than LoRA to
+    make <ACT> win the greedy argmax within a few hundred steps)."""
     lr_vision: float = 1e-3
     """Peak learning rate of the vision encoder, projector and z_ACT head."""
     lr_policy: float = 1e-4
@@ -145,7 +148,8 @@ def _cmd_train(args, interface: str) -> int:
     cfg = TrainLCBConfig(
         data=tuple(args.data), out=args.out, policy=args.policy, interface=interface, planner=planner,
         init=args.init, steps=args.steps, joint_steps=args.joint_steps, batch_size=args.batch_size,
-        lr=args.lr, lr_vision=args.lr_vision, lr_policy=args.lr_policy, warmup_steps=args.warmup_steps,
+        lr=args.lr, lr_act_row=args.lr_act_row, lr_vision=args.lr_vision, lr_policy=args.lr_policy,
+        warmup_steps=args.warmup_steps,
         lambda_policy=args.lambda_policy if interface == "act" else 0.0, lambda_lm=args.lambda_lm,
         lambda_clip=args.lambda_clip if interface == "act" else 0.0, clip_temperature=args.clip_temperature,
         replay_prob=args.replay_prob, replay_file=args.replay_file, explain_first_prob=args.explain_first_prob, short_prob=args.short_prob,
@@ -175,7 +179,7 @@ def register_commands(train_subparsers) -> None:
         for arg in ("steps", "joint_steps", "batch_size", "warmup_steps", "seed", "threads", "log_every",
                     "save_every"):
             p.add_argument("--" + arg.replace("_", "-"), type=int, default=d[arg].default)
-        for arg in ("lr", "lr_vision", "lr_policy", "lambda_policy", "lambda_lm", "lambda_clip",
+        for arg in ("lr", "lr_act_row", "lr_vision", "lr_policy", "lambda_policy", "lambda_lm", "lambda_clip",
                     "clip_temperature", "replay_prob", "explain_first_prob", "short_prob", "max_minutes"):
             p.add_argument("--" + arg.replace("_", "-"), type=float, default=d[arg].default)
         p.add_argument("--replay-file", default=None, help="replay answers JSON {mode: {prompt: answer}}")
