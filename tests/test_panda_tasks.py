@@ -96,5 +96,8 @@ def test_stack_needs_the_top_block_resting_alone_on_the_base():
     blue = block(y=0.1, z=0.0225, contacts=("table", "red"))
     on_top = block(y=0.1, z=0.07, contacts=("blue",))
     assert task.success(start, scene(red=on_top, blue=blue))
+    side_by_side = scene(red=block(y=0.05, contacts=("table", "blue")), blue=block(y=0.1, contacts=("table", "red")))
+    assert task.success(side_by_side, scene(red=on_top, blue=blue))
+    assert not task.success(scene(red=on_top, blue=blue), scene(red=on_top, blue=blue))  # already stacked
     assert not task.success(start, scene(red=block(y=0.1, z=0.07, contacts=("blue", "gripper")), blue=blue))
     assert not task.success(start, scene(red=block(y=0.08, z=0.025, contacts=("blue", "table")), blue=blue))

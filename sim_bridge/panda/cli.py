@@ -101,10 +101,16 @@ def generate(args) -> int:
         print(exc)
         return 2
     start = time.perf_counter()
-    stats = write_all(args.out, tasks, args.episodes, args.seed, workers=args.workers)
+    try:
+        stats = write_all(args.out, tasks, args.episodes, args.seed, workers=args.workers,
+                          static_size=getattr(args, "static_size", 100), gripper_size=getattr(args, "gripper_size", 84))
+    except ValueError as exc:
+        print(exc)
+        return 2
     elapsed = time.perf_counter() - start
+    rate = stats["steps"] / elapsed if stats["written"] else 0.0
     print(f"wrote {stats['written']} episodes ({stats['successes']} successful, {stats['steps']} steps), "
-          f"skipped {stats['skipped']} already present, {elapsed:.1f} s -> {args.out}")
+          f"skipped {stats['skipped']} already present, {elapsed:.1f} s, {rate:.0f} steps/s -> {args.out}")
     return 0
 
 
@@ -135,4 +141,6 @@ def register(top, groups) -> None:
     p.add_argument("--seed", type=int, default=0, help="first episode seed")
     p.add_argument("--out", required=True, help="dataset directory")
     p.add_argument("--workers", type=int, default=2, help="parallel worker processes")
+    p.add_argument("--static-size", type=int, default=100, help="stored static camera side (rendered at 200)")
+    p.add_argument("--gripper-size", type=int, default=84, help="stored wrist camera side (rendered at 84)")
     p.set_defaults(func=generate)

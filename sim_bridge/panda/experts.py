@@ -34,6 +34,11 @@ class Move:
 
 
 @dataclass
+class Plan:
+    """Compute the task's own phases from the state reached after the prefix (a set-down moves blocks)."""
+
+
+@dataclass
 class Grip:
     grip: float
     steps: int = 12
@@ -72,7 +77,7 @@ class Expert:
     def reset(self, env):
         state = env.state()
         self._yaw = float(env.target_euler[2])
-        self.phases = self._prefix(state) + self.plan(state)
+        self.phases = self._prefix(state) + [Plan()]
         self._settle = 0
         self._grip_left = None
 
@@ -180,6 +185,9 @@ class Expert:
         action = np.zeros(C.ACTION_DIM)
         while self.phases:
             phase = self.phases[0]
+            if isinstance(phase, Plan):
+                self.phases = self.plan(env.state()) + self.phases[1:]
+                continue
             if isinstance(phase, Grip):
                 if self._grip_left is None:
                     self._grip_left = phase.steps
@@ -193,7 +201,9 @@ class Expert:
                 continue
             goal = np.clip(phase.pos, C.TARGET_LOW, C.TARGET_HIGH)  # where the env lets the target go
             delta = goal - env.target_pos
-            dyaw = wrap_angle(phase.yaw - env.target_euler[2])
+            # Unwrapped on purpose: phase yaws are absolute wrist angles chosen inside the joint range;
+            # the shortest way round could wind joint 7 past its limit.
+            dyaw = phase.yaw - env.target_euler[2]
             if np.abs(delta).max() > 1e-6 or abs(dyaw) > 1e-6:
                 action[:3] = np.clip(delta / C.POSITION_SCALE, -phase.speed, phase.speed)
                 action[5] = np.clip(dyaw / C.EULER_SCALE, -phase.speed, phase.speed)

@@ -171,11 +171,14 @@ class StackBlock(BlockTask):
     def effect(self, sym):
         return sym.released().with_block(self.block, f"on_{self.base}")
 
+    def _resting(self, state):
+        top, base = state.block(self.block), state.block(self.base)
+        return self.base in top.contacts and top.pos[2] > base.pos[2] + 0.01
+
     def success(self, start, now):
-        top, base = now.block(self.block), now.block(self.base)
-        resting = self.base in top.contacts and top.pos[2] > base.pos[2] + 0.01
-        alone = not ({"gripper", "table"} & top.contacts)
-        return bool(self.base not in start.block(self.block).contacts and resting and alone)
+        # Touching side by side at the start is fine; already stacked is not.
+        alone = not ({"gripper", "table"} & now.block(self.block).contacts)
+        return bool(not self._resting(start) and self._resting(now) and alone)
 
 
 class FixtureTask(Task):
