@@ -271,7 +271,11 @@ def test_lcb_launch_starts_separate_processes_and_ctrl_c_stops_all(tmp_path, tin
     try:
         up = probe.wait_for_nodes(["sim_bridge", "policy", "planner", "recorder"], STARTUP_S)
         assert up and launcher.poll() is None
-        assert probe.wait_episode_done(0, timeout=60.0) is not None  # the autostarted episode ran
+        # lcb.yaml autostarts an episode, possibly before this probe was discovered: start our own
+        with probe.lock:
+            next_episode = 1 + max([r.value.episode for r in probe.statuses], default=0)
+        probe.start_episode("point_to_block", 4)
+        assert probe.wait_episode_done(next_episode, timeout=60.0) is not None
         launcher.send_signal(signal.SIGINT)  # what Ctrl-C in a terminal sends
         out, _ = launcher.communicate(timeout=60)
     finally:
@@ -287,4 +291,5 @@ def test_lcb_launch_starts_separate_processes_and_ctrl_c_stops_all(tmp_path, tin
     assert not [m for m in marks if m in ps]
     for name in ("sim_bridge_node", "policy_node", "planner_node", "recorder_node"):
         assert f"{name} stopped (code 0)" in out, out
-    assert [b.name for b in bags.find_bags(tmp_path / "bags")] == ["ep_0000_block_to_block_seed0"]
+    names = [b.name for b in bags.find_bags(tmp_path / "bags")]
+    assert f"ep_{next_episode:04d}_point_to_block_seed4" in names, names

@@ -109,7 +109,7 @@ def run_demo(config: DemoConfig) -> int:
     t_start = time.monotonic()
     deadline = t_start + config.timeout_s
     episodes, error = [], None
-    probe = None
+    probe, startup_s = None, None
     with ForwardSignals() as signals:
         try:
             group.start()
@@ -123,7 +123,8 @@ def run_demo(config: DemoConfig) -> int:
             elif not up or len(group.running()) < len(specs):
                 error = f"nodes did not come up (running: {group.running()})"
             else:
-                print(f"lcb demo: all nodes up after {time.monotonic() - t_start:.1f} s", flush=True)
+                startup_s = time.monotonic() - t_start
+                print(f"lcb demo: all nodes up after {startup_s:.1f} s", flush=True)
             for i, family in enumerate(config.families if error is None else []):
                 t0 = time.monotonic()
                 probe.start_episode(family, config.seed + i)
@@ -161,6 +162,8 @@ def run_demo(config: DemoConfig) -> int:
         return 1
     summary = episode_report(run / "bags", episodes)
     summary["wall_s"] = time.monotonic() - t_start
+    summary["startup_s"] = startup_s
+    summary["run_dir"] = str(run)
     summary["exit_codes"] = codes
     summary["checkpoint"] = str(ckpt)
     gif_source = next((e for e in summary["episodes"] if e["success"]), summary["episodes"][0])

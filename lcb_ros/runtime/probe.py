@@ -48,18 +48,19 @@ class GraphProbe:
 
             return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=500, reliability=profile.reliability,
                               durability=profile.durability)
-        n.create_subscription(topics.DIAGNOSTICS.msg_class(), topics.DIAGNOSTICS.name, self._on_diag,
+        self._subs = []
+        self._sub(topics.DIAGNOSTICS.msg_class(), topics.DIAGNOSTICS.name, self._on_diag,
                               deep(qos.STATE))
-        n.create_subscription(topics.TASK_STATUS.msg_class(), topics.TASK_STATUS.name, self._on_status,
+        self._sub(topics.TASK_STATUS.msg_class(), topics.TASK_STATUS.name, self._on_status,
                               deep(topics.qos_for(topics.TASK_STATUS)))
         if watch_actions:
-            n.create_subscription(topics.ACTION.msg_class(), topics.ACTION.name, self._on_action,
+            self._sub(topics.ACTION.msg_class(), topics.ACTION.name, self._on_action,
                                   deep(topics.qos_for(topics.ACTION)))
         if watch_latents:
-            n.create_subscription(topics.LATENT.msg_class(), topics.LATENT.name, self._on_latent,
+            self._sub(topics.LATENT.msg_class(), topics.LATENT.name, self._on_latent,
                                   deep(qos.latent_qos(0.0)))
         if watch_clock:
-            n.create_subscription(topics.CLOCK.msg_class(), topics.CLOCK.name,
+            self._sub(topics.CLOCK.msg_class(), topics.CLOCK.name,
                                   lambda m: self._append(self.clock_stamps, codecs.stamp_to_ns(m.clock)),
                                   deep(topics.qos_for(topics.CLOCK)))
         self.start_pub = n.create_publisher(topics.TASK_START.msg_class(), topics.TASK_START.name,
@@ -69,6 +70,11 @@ class GraphProbe:
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._spin, name="probe_spin", daemon=True)
         self._thread.start()
+
+    def _sub(self, *args, **kwargs):
+        sub = self.node.create_subscription(*args, **kwargs)
+        self._subs.append(sub)
+        return sub
 
     # -- callbacks (spin thread) -----------------------------------------------------------------
     def _spin(self) -> None:
@@ -136,8 +142,14 @@ class GraphProbe:
 
     def start_episode(self, family: str, seed: int, timeout: float = 30.0) -> None:
         """Publish 'FAMILY SEED' on task/start once the sim bridge listens."""
-        if not self.wait_for(lambda: self.start_pub.get_subscription_count() > 0, timeout):
-            raise TimeoutError(f"no sim bridge subscribed to task/start after {timeout:.0f} s")
+        # discovery is not symmetric in time: also wait until every topic the probe watches has
+        # matched its publisher, or the episode's first statuses could be missed
+        ready = lambda: self.start_pub.get_subscription_count() > 0 and all(  # noqa: E731
+            sub.get_publisher_count() > 0 for sub in self._subs)
+        if not self.wait_for(ready, timeout):
+            missing = [sub.topic_name for sub in self._subs if sub.get_publisher_count() == 0]
+            raise TimeoutError(f"after {timeout:.0f} s: task/start has {self.start_pub.get_subscription_count()} "
+                               f"subscribers; no publisher yet on {missing}")
         self.start_pub.publish(self.start_pub.msg_type(data=f"{family} {seed}"))
 
     def episode_status(self, episode: int) -> list[Received]:
