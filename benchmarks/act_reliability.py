@@ -77,7 +77,10 @@ def evaluate(directory, steps, prompts, encoder, args) -> dict:
     templates = heldout_templates()
     unique = sorted({s[1] for s in steps})
     image_of = {s[1]: s[0] for s in steps}
-    requests = [(question(i, t), i) for t in templates for i in unique][: args.max_requests]
+    # every template with every instruction, interleaved so a cap keeps all templates
+    pairs = [(t, i) for k in range(len(unique)) for j, t in enumerate(templates)
+             for i in [unique[(k + j) % len(unique)]]]
+    requests = [(question(i, t), i) for t, i in pairs][: args.max_requests]
     short = [planner.plan(image_of[i], [{"role": "user", "content": q}], mode="short").z_act is not None
              for q, i in requests]
     full = [planner.plan(image_of[i], [{"role": "user", "content": q}], mode="full").z_act is not None
@@ -121,6 +124,7 @@ def main(argv=None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--json", default=None)
+    parser.add_argument("--name", default="act_reliability", help="results file stem under benchmarks/results")
     args = parser.parse_args(argv)
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     import torch
@@ -146,15 +150,15 @@ def main(argv=None) -> int:
                "data": args.data, **runs}
     RESULTS.mkdir(parents=True, exist_ok=True)
     text = json.dumps(payload, indent=1)
-    (RESULTS / "act_reliability.json").write_text(text)
+    (RESULTS / f"{args.name}.json").write_text(text)
     if args.json:
         Path(args.json).write_text(text)
     rows = "\n".join(
         f"| {n} | {r['act_rate_short']:.3f} | {r['act_rate_full']:.3f} | {r['general_act_rate']:.3f} | "
         f"{r['retention_cosine_mean']:.3f} | {r['action_like_answers']:.3f} | {r['z_top1']} |" for n, r in runs.items())
     cmd = "python benchmarks/act_reliability.py --data " + args.data + (f" --compare {args.compare}" if args.compare else "")
-    (RESULTS / "act_reliability.md").write_text(
-        f"# act_reliability\n\ncommit `{payload['commit']}` · `{cmd}`\n\n| planner | <ACT> held-out requests "
+    (RESULTS / f"{args.name}.md").write_text(
+        f"# {args.name}\n\ncommit `{payload['commit']}` · `{cmd}`\n\n| planner | <ACT> held-out requests "
         f"(short) | (full) | <ACT> general prompts | retention cosine | action-like chat answers | z_ACT top-1 "
         f"(group {args.group}) |\n|---|---|---|---|---|---|---|\n{rows}\n")
     return 0

@@ -89,6 +89,8 @@ def main(argv=None) -> int:
     parser.add_argument("--runs", type=int, default=20, help="timed calls per mode")
     parser.add_argument("--warmup", type=int, default=3)
     parser.add_argument("--threads", type=int, default=1, help="torch threads (1 is fastest on a busy 2-core box)")
+    parser.add_argument("--dtype", choices=("float32", "bfloat16"), default=None,
+                        help="override the checkpoint's inference_dtype")
     parser.add_argument("--json", default=None, help="also write the JSON here")
     args = parser.parse_args(argv)
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
@@ -97,7 +99,8 @@ def main(argv=None) -> int:
     from lcb_ros.planner.inference import DEFAULT_PLANNER_DIR, Planner
 
     torch.set_num_threads(args.threads)
-    planner = Planner.from_pretrained(args.checkpoint or DEFAULT_PLANNER_DIR)
+    overrides = {"inference_dtype": args.dtype} if args.dtype else {}
+    planner = Planner.from_pretrained(args.checkpoint or DEFAULT_PLANNER_DIR, **overrides)
     rng = np.random.default_rng(0)
     image = rng.integers(0, 255, (180, 320, 3), dtype=np.uint8)
     results, acted = {}, {}
@@ -118,6 +121,7 @@ def main(argv=None) -> int:
               f"<ACT> emitted {acted[name]:.2f}", flush=True)
     payload = {"benchmark": "planner_latency", "commit": git_commit(), "machine": machine_info(args.threads),
                "checkpoint": str(args.checkpoint or DEFAULT_PLANNER_DIR), "runs": args.runs,
+               "inference_dtype": planner.config.inference_dtype,
                "short_p50_ms": results["short"]["p50"], "short_p95_ms": results["short"]["p95"],
                "full_p50_ms": results["full"]["p50"], "full_p95_ms": results["full"]["p95"],
                "naive_p50_ms": results["naive"]["p50"], "naive_p95_ms": results["naive"]["p95"],
@@ -134,7 +138,7 @@ def main(argv=None) -> int:
     (RESULTS / "planner_latency.md").write_text(
         f"# planner_latency\n\ncommit `{payload['commit']}` · {m['cpu']} × {m['cores']} · torch threads "
         f"{m['torch_threads']} · load {m['load_avg_1m']:.1f}\n\n`python benchmarks/planner_latency.py "
-        f"--runs {args.runs} --threads {args.threads}`\n\n| mode | time-to-latent p50 ms | p95 ms | <ACT> rate |\n"
+        f"--runs {args.runs} --threads {args.threads}" + (f" --dtype {args.dtype}" if args.dtype else "") + "`\n\n| mode | time-to-latent p50 ms | p95 ms | <ACT> rate |\n"
         f"|---|---|---|---|\n{rows}\n\nnaive / short = {payload['naive_over_short']:.1f}×\n")
     return 0
 
