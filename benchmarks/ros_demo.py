@@ -3,7 +3,7 @@
 Runs the demo exactly as `lcb demo` does (separate processes, sim time, bags) and saves its
 summary plus wall-clock phases: node start-up, per-episode wall time, achieved real-time factor.
 
-    /work/venv/bin/python benchmarks/ros_demo.py [--checkpoint DIR] [--real-time-factor 4]
+    /work/venv/bin/python benchmarks/ros_demo.py [--checkpoint DIR] [--real-time-factor 2]
 """
 from __future__ import annotations
 
@@ -25,7 +25,7 @@ def main() -> int:
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--checkpoint", help="default: the shipped lcb_ros/checkpoints/default")
-    ap.add_argument("--real-time-factor", type=float, default=4.0)
+    ap.add_argument("--real-time-factor", type=float, default=2.0)
     ap.add_argument("--label", default="shipped checkpoint", help="what the checkpoint is, for the table")
     args = ap.parse_args()
     out = Path(tempfile.mkdtemp(prefix="lcb_bench_demo_"))

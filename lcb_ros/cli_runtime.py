@@ -44,8 +44,9 @@ def register(top, groups) -> None:
     p.add_argument("--families", nargs="+", metavar="FAMILY", help="default: the five LT families")
     p.add_argument("--seed", type=int, default=0, help="seed of the first episode (others: +1 each)")
     p.add_argument("--max-steps", type=int, default=None, help="step limit per episode (default: the bridge's)")
-    p.add_argument("--real-time-factor", type=float, default=4.0,
-                   help="sim time per wall time; > 1 runs faster than real time")
+    p.add_argument("--real-time-factor", type=float, default=2.0,
+                   help="sim time per wall time; > 1 runs faster than real time (the planner's latency "
+                        "grows with it in sim time); default 2")
     p.add_argument("--timeout", type=float, default=900.0, help="wall-clock limit for the whole demo, s")
     p.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: derived from the pid)")
     p.set_defaults(func=cmd_demo)

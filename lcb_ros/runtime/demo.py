@@ -37,8 +37,9 @@ class DemoConfig:
     seed: int = 0
     # episode step limit (None = the sim bridge's default, 200)
     max_steps: int | None = None
-    # sim seconds per wall second
-    real_time_factor: float = 4.0
+    # sim seconds per wall second. 2, not more: the planner's latency counts in sim time, so at
+    # factor f a 1 s (wall) plan costs f s of the 4 s re-plan period (measured: benchmarks/ros_demo.md)
+    real_time_factor: float = 2.0
     # wall-clock limit of the whole demo, seconds
     timeout_s: float = 900.0
     # ROS_DOMAIN_ID (None = derived from the pid)

@@ -2,7 +2,8 @@
 
 Per episode: success and steps (bag metadata), the policy's action rate and the planner's latent
 rate over the episode's sim-time span, and latent ages: for each action, its observation stamp
-minus the planning stamp of the newest latent the recorder had received by then.
+minus the planning stamp of the newest latent *of this episode* the recorder had received by then
+(actions before the episode's first latent count in `actions_without_latent`).
 """
 from __future__ import annotations
 
@@ -20,6 +21,8 @@ def _stamp(msg) -> int:
 def bag_measurements(path) -> dict:
     from lcb_msgs_py.latent import latent_from_msg
 
+    info = bags.read_bag_info(path)
+    episode = info.episode.episode_id if info.episode else None
     status_stamps, action_log, action_stamp, latents = [], [], [], []
     for topic, _, log_ns, msg in bags.iter_messages(path, ["task/status", "action", "planner/act_latent"]):
         if topic == "task/status":
@@ -28,7 +31,9 @@ def bag_measurements(path) -> dict:
             action_log.append(log_ns)
             action_stamp.append(_stamp(msg))
         else:
-            latents.append((log_ns, latent_from_msg(msg).stamp_ns))
+            lat = latent_from_msg(msg)
+            if lat.episode == episode:  # not the previous episode's latent carried into this bag
+                latents.append((log_ns, lat.stamp_ns))
     span_s = (max(status_stamps) - min(status_stamps)) * 1e-9 if len(status_stamps) > 1 else 0.0
     ages = []
     for log_ns, stamp in zip(action_log, action_stamp):
