@@ -73,7 +73,9 @@ def test_recorder_writes_every_message_and_closes_on_signal(ros, tmp_path, stop_
         rgb = np.zeros((18, 32, 3), np.uint8)
         for ep, n in ((0, 6), (1, 4)):
             for step in range(n):
-                t = (ep * 1000 + step + 10) * 10**8  # > 0: the malformed status (stamp 0) is outside
+                # stamps from the same (system) clock the recorder receives by, as under sim time
+                # all nodes share /clock: unstamped messages (the latent) route by receive time
+                t = node.get_clock().now().nanoseconds
                 pubs[topics.TASK_STATUS.name].publish(status.status_to_msg(task_status(ep, step, step == n - 1), t))
                 pubs[topics.IMAGE.name].publish(codecs.image_to_msg(rgb + step, t))
                 pubs[topics.ACTION.name].publish(codecs.action_to_msg([0.01 * step, 0.0], t))

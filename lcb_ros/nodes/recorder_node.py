@@ -79,7 +79,6 @@ def make_node(node_name: str = "recorder"):
 
     from lcb_msgs_py import qos as lq
     from lcb_msgs_py.codecs import MalformedMessage
-    from lcb_msgs_py.latent import latent_from_msg
     from lcb_msgs_py.status import diagnostic_array, diagnostic_status, status_from_msg
     from lcb_msgs_py.topics import BY_NAME, DIAGNOSTICS, TASK_START, TASK_STATUS
 
@@ -129,7 +128,6 @@ def make_node(node_name: str = "recorder"):
             self._make_diag = (diagnostic_array, diagnostic_status)
             self._status_from_msg, self._malformed_cls = status_from_msg, MalformedMessage
             self._deserialize = deserialize_message
-            self._latent_cls, self._latent_from_msg = BY_NAME["planner/act_latent"].msg_class(), latent_from_msg
             self.get_logger().info(f"recording {len(contract)} topics into {self.recorder.out_dir}")
 
         def _wall_s(self) -> float:
@@ -142,14 +140,11 @@ def make_node(node_name: str = "recorder"):
                 self.get_logger().info(f"closed {path}")
 
         def _route_ns(self, topic, data: bytes) -> int | None:
-            if topic.type_name in STAMPED_TYPES:
-                return header_stamp_ns(data)
-            if topic.qos == "LATENT":
-                try:  # route a latent by the stamp of the image it was planned from
-                    return self._latent_from_msg(self._deserialize(data, self._latent_cls)).stamp_ns
-                except (self._malformed_cls, ValueError):
-                    return None
-            return None
+            # Stamped messages route by their stamp (it is at most a step old when they arrive).
+            # Everything else, including the latent, by receive time: a latent's planning stamp
+            # can be seconds older than its arrival (planner latency, longer than the reorder
+            # window), and it belongs with the episode in which the policy received it.
+            return header_stamp_ns(data) if topic.type_name in STAMPED_TYPES else None
 
         def _on_raw(self, topic, qos_meta, data: bytes) -> None:
             t_ns = self.get_clock().now().nanoseconds
@@ -189,8 +184,11 @@ def make_node(node_name: str = "recorder"):
 
         def close(self) -> list[Path]:
             paths = self.recorder.close()
-            for path in paths:
-                print(f"[recorder] closed {path}", flush=True)  # the logger may be gone after shutdown
+            s = self.recorder.stats
+            for path in paths:  # print: the logger may be gone after shutdown
+                print(f"[recorder] closed {path}", flush=True)
+            print(f"[recorder] {s.bags_closed} bags, {s.messages_written} messages written; dropped: "
+                  f"{s.dropped_outside_episode} before the first episode, {s.dropped_late} late", flush=True)
             return paths
 
     return RecorderNode()

@@ -3,8 +3,9 @@
 DDS orders messages per topic, not across topics: the first image of episode N can arrive before
 the task status that announces N, and the last action of episode N-1 (it answers N-1's final
 observation) after it. So each message has a *route time* — its header stamp when it has one
-(images, poses, actions, status, /clock; the action's stamp is the observation it answers), the
-latent's planning stamp, else its receive time — and it belongs to the episode whose first status
+(images, poses, actions, status, /clock; the action's stamp is the observation it answers), else
+its receive time (strings, and the latent, whose planning stamp can be seconds older than its
+arrival) — and it belongs to the episode whose first status
 stamp is the latest one <= route time. Messages wait `reorder_window_s` of wall time before they are
 committed, so the status of a new episode has arrived by then.
 
