@@ -29,6 +29,8 @@ class TrainPolicyConfig:
     collect_seed: int = 500_000  # first seed of collected episodes (below eval_seed)
     dagger_rounds: int = 0  # DAgger rounds spread evenly over training
     dagger_episodes: int = 20  # policy-driven, expert-labelled episodes per family per round
+    dagger_max_steps: int = 60  # step cap of DAgger episodes (a weak policy's 200-step failures cost
+    # minutes per round on a loaded CPU, and the early states matter most)
     out: str = ""  # output checkpoint directory
     steps: int = 20_000  # optimiser steps
     batch_size: int = 64  # samples per step
@@ -62,7 +64,7 @@ class TrainPolicyConfig:
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)!r}")
         for name in ("warmup_steps", "eval_every", "eval_episodes", "collect_episodes", "dagger_rounds",
-                     "dagger_episodes"):
+                     "dagger_episodes", "dagger_max_steps"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
         if not self.lr > 0:
@@ -200,8 +202,9 @@ def train_policy(cfg: TrainPolicyConfig) -> dict:
             runner = PolicyRunner(model, PolicyRunnerConfig(num_threads=0))
             new = collect(CollectConfig(families=cfg.eval_families, episodes_per_family=cfg.dagger_episodes,
                                         seed=cfg.collect_seed + 10_000 * (len(dagger_episodes) + 1),
-                                        image_width=width, image_height=height),
-                          runner=runner, encoder=encoder, progress=False)
+                                        image_width=width, image_height=height,
+                                        max_steps=cfg.dagger_max_steps),
+                          runner=runner, encoder=encoder)
             dagger_episodes += new
             print(f"dagger at step {step}: +{len(new)} episodes, policy success "
                   f"{np.mean([e.success for e in new]):.2f}", flush=True)
