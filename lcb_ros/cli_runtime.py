@@ -85,6 +85,9 @@ def register(top, groups) -> None:
     p.add_argument("--out", required=True, help="dataset root (DIR/<family>/ep_<seed>/)")
     p.add_argument("--image-size", default="160x90", help="WxH of stored frames")
     p.add_argument("--only-success", action="store_true", help="skip failed episodes")
+    p.add_argument("--max-missing-frames", type=float, default=0.02, metavar="FRACTION",
+                   help="fill up to this fraction of lost (best-effort) camera frames with the previous "
+                        "frame; episodes losing more are skipped (default 0.02)")
     p.add_argument("--num-blocks", type=int, default=8, choices=(4, 8),
                    help="blocks on the board when recorded (bags do not hold it); default 8")
     p.set_defaults(func=cmd_from_bags)
@@ -181,7 +184,7 @@ def cmd_from_bags(args) -> int:
     try:
         size = parse_image_size(args.image_size)
         written = bags_to_dataset(args.bags, args.out, image_size=size, only_success=args.only_success,
-                                  num_blocks=args.num_blocks)
+                                  num_blocks=args.num_blocks, max_missing_frames=args.max_missing_frames)
     except ValueError as exc:
         print(f"lcb data from-bags: {exc}", file=sys.stderr)
         return 2

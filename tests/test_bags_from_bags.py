@@ -67,16 +67,27 @@ def test_bag_converts_to_the_dataset_format(tmp_path, capsys):
 
 def test_unfinished_or_lossy_bags_are_skipped_with_the_reason(tmp_path, capsys):
     write_bag(tmp_path / "bags" / "ep_unfinished", done=False, seed=1)
-    write_bag(tmp_path / "bags" / "ep_lossy", drop_image_at=(2,), seed=2)
+    write_bag(tmp_path / "bags" / "ep_lossy", drop_image_at=(1, 2), seed=2)
     write_bag(tmp_path / "bags" / "ep_good", seed=3, family="separate")
     assert main(["data", "from-bags", str(tmp_path / "bags"), "--out", str(tmp_path / "ds")]) == 0
     out = capsys.readouterr().out
     assert "ep_unfinished: episode not finished" in out
-    assert "ep_lossy: image missing for steps [2]" in out
+    assert "ep_lossy: image missing for 2 of 7 steps (first: [1, 2])" in out
     assert "1 episodes written" in out
     # a rerun skips what exists (resumable, never overwrites)
     assert main(["data", "from-bags", str(tmp_path / "bags"), "--out", str(tmp_path / "ds")]) == 0
     assert "0 episodes written" in capsys.readouterr().out
+
+
+def test_a_few_lost_frames_are_filled_and_listed(tmp_path):
+    from lcb_ros.runtime.bag_dataset import episode_record_from_bag
+
+    write_bag(tmp_path / "b", drop_image_at=(3,))
+    rec, extra = episode_record_from_bag(tmp_path / "b", max_missing_frames=0.2)
+    assert extra["frames_filled"] == [3]
+    assert rec.frames[3].mean() == pytest.approx(20)  # the frame of step 2
+    rec, reason = episode_record_from_bag(tmp_path / "b", max_missing_frames=0.1)
+    assert rec is None and "image missing for 1 of 7" in reason
 
 
 def test_bad_arguments_name_the_value(tmp_path, capsys):

@@ -8,8 +8,10 @@ the sim bridge stamped with the same sim time s_t (status.step == t). Its action
 message stamped s_t (the policy's answer to observation t; the last one if several). Where no
 action answers an observation (the bridge stepped with a missed or late action), the action the
 bridge actually applied is recovered from the commanded-target change s_t -> s_{t+1}; `meta.json`
-counts both kinds (`actions_from_messages`, `actions_from_target_delta`). Episodes that are not
-finished (`done` never seen) or miss an observation are skipped with the reason.
+counts both kinds (`actions_from_messages`, `actions_from_target_delta`). Camera frames travel
+best-effort and a few may be lost under load: up to `max_missing_frames` (fraction of steps) are
+filled with the previous frame and listed in `frames_filled`. Episodes that are not finished
+(`done` never seen), lose more frames, or miss a (reliable) pose or status are skipped with the reason.
 """
 from __future__ import annotations
 
@@ -32,7 +34,7 @@ def _stamp(msg) -> int:
     return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
 
 
-def episode_record_from_bag(path) -> tuple[object | None, dict | str]:
+def episode_record_from_bag(path, max_missing_frames: float = 0.02) -> tuple[object | None, dict | str]:
     """(EpisodeRecord, extra meta) of one bag, or (None, reason it cannot be converted)."""
     from lcb_msgs_py import codecs
     from lcb_msgs_py.status import status_from_msg
@@ -63,10 +65,19 @@ def episode_record_from_bag(path) -> tuple[object | None, dict | str]:
     if missing:
         return None, f"task status missing for steps {missing[:5]}"
     stamps = [statuses[t][0] for t in range(steps + 1)]
-    for name, table in (("image", images), ("ee_pose", poses), ("ee_target", targets)):
+    for name, table in (("ee_pose", poses), ("ee_target", targets)):  # reliable topics: never lost
         lost = [t for t, s in enumerate(stamps) if s not in table]
         if lost:
-            return None, f"{name} missing for steps {lost[:5]} (dropped in transport?)"
+            return None, f"{name} missing for steps {lost[:5]}"
+    # Camera frames are best-effort (sensor QoS) and can be lost in transport under load; a few
+    # are filled with the previous frame (10 Hz frames barely differ) and listed in meta.json.
+    lost = [t for t, s in enumerate(stamps) if s not in images]
+    if len(lost) > max_missing_frames * (steps + 1) or len(lost) == steps + 1:
+        return None, (f"image missing for {len(lost)} of {steps + 1} steps (first: {lost[:5]}); more than "
+                      f"{max_missing_frames:.0%} (dropped in transport?)")
+    for t in lost:
+        donor = next((stamps[u] for u in [*range(t - 1, -1, -1), *range(t + 1, steps + 1)] if stamps[u] in images))
+        images[stamps[t]] = images[donor]
     first = statuses[0][1]
     rec = EpisodeRecord(family=first.family, seed=first.seed, instruction=first.instruction,
                         success=final[0].success, steps=steps, task_goal={},
@@ -88,21 +99,24 @@ def episode_record_from_bag(path) -> tuple[object | None, dict | str]:
             rec.low_level_instructions_ordered.append(st.low_level_instruction)
     rec.final_frame = images[stamps[steps]]
     return rec, {"source_bag": str(path), "actions_from_messages": from_msgs,
-                 "actions_from_target_delta": steps - from_msgs}
+                 "actions_from_target_delta": steps - from_msgs, "frames_filled": lost}
 
 
-def bags_to_dataset(bag_root, out_dir, image_size=(160, 90), only_success=False, num_blocks=8) -> list[str]:
+def bags_to_dataset(bag_root, out_dir, image_size=(160, 90), only_success=False, num_blocks=8,
+                    max_missing_frames: float = 0.02) -> list[str]:
     """Convert every bag under bag_root; returns one line per bag saying what happened."""
     import json
 
     from sim_bridge.dataset import episode_dir, write_episode
 
+    if not 0.0 <= max_missing_frames < 1.0:
+        raise ValueError(f"max_missing_frames must be a fraction in [0, 1), got {max_missing_frames!r}")
     paths = bags.find_bags(bag_root)
     if not paths:
         raise ValueError(f"no bags (metadata.yaml) under {str(bag_root)!r}")
     lines = []
     for path in paths:
-        rec, extra = episode_record_from_bag(path)
+        rec, extra = episode_record_from_bag(path, max_missing_frames)
         if rec is None:
             lines.append(f"skipped {path}: {extra}")
             continue
@@ -122,5 +136,6 @@ def bags_to_dataset(bag_root, out_dir, image_size=(160, 90), only_success=False,
         tmp = meta_path.with_suffix(".json.tmp")
         tmp.write_text(json.dumps(meta, indent=1))
         tmp.replace(meta_path)  # atomic: a reader sees the old or the new meta, never half
-        lines.append(f"wrote {final}: {rec.steps} steps, success={rec.success}")
+        filled = f", {len(extra['frames_filled'])} lost frames filled" if extra["frames_filled"] else ""
+        lines.append(f"wrote {final}: {rec.steps} steps, success={rec.success}{filled}")
     return lines
