@@ -119,3 +119,32 @@ def test_children_die_with_a_killed_supervisor(tmp_path):
         assert wait_for(gone, timeout=10.0)
     finally:
         sup.kill()
+
+
+def test_launch_overrides_win_over_node_sections_of_the_shipped_params(tmp_path):
+    """rcl files `-p` under `/**`, which loses to `/**/policy:` in lcb.yaml: overrides go in a
+    later params file with the same node-specific key instead."""
+    import yaml
+
+    from lcb_ros.runtime.launch import parse_param_overrides, system_specs
+
+    config = tmp_path / "config"
+    config.mkdir()
+    (config / "lcb.yaml").write_text("/**/policy:\n  ros__parameters:\n    rate_hz: 10.0\n")
+    (config / "lcb_sync.yaml").write_text("/**/policy:\n  ros__parameters:\n    sync_every: 40\n")
+    params = parse_param_overrides(["policy_node:rate_hz:=5.0", "policy_node:checkpoint:=/a:b"])
+    specs = system_specs(["policy_node"], params=params, record_dir=tmp_path / "bags", config_dir=config,
+                         overrides_dir=tmp_path / "p")
+    assert [s.name for s in specs] == ["policy_node", "recorder_node"]
+    files = [a for s in specs[:1] for i, a in enumerate(s.argv) if s.argv[i - 1] == "--params-file"]
+    assert files[0] == str(config / "lcb.yaml") and len(files) == 2  # no sync file unless asked
+    override = yaml.safe_load(open(files[1]))["/**/policy"]["ros__parameters"]
+    assert override == {"use_sim_time": True, "rate_hz": 5.0, "checkpoint": "/a:b"}
+    rec = yaml.safe_load(open(tmp_path / "p" / "recorder_node.overrides.yaml"))["/**/recorder"]
+    assert rec["ros__parameters"]["out_dir"] == str((tmp_path / "bags").resolve())
+    sync = system_specs(["policy_node"], config_dir=config, overrides_dir=tmp_path / "q", sync=True)
+    assert str(config / "lcb_sync.yaml") in sync[0].argv
+    with pytest.raises(ValueError, match="'policy:rate_hz:=1'"):
+        parse_param_overrides(["policy:rate_hz:=1"])
+    with pytest.raises(ValueError, match="nowhere"):
+        system_specs(["policy_node"], config_dir=tmp_path / "nowhere")
