@@ -80,7 +80,7 @@ def evaluate(directory, steps, prompts, encoder, args) -> dict:
     # every template with every instruction, interleaved so a cap keeps all templates
     pairs = [(t, i) for k in range(len(unique)) for j, t in enumerate(templates)
              for i in [unique[(k + j) % len(unique)]]]
-    requests = [(question(i, t), i) for t, i in pairs][: args.max_requests]
+    requests = [] if args.chat_only else [(question(i, t), i) for t, i in pairs][: args.max_requests]
     short = [planner.plan(image_of[i], [{"role": "user", "content": q}], mode="short").z_act is not None
              for q, i in requests]
     full = [planner.plan(image_of[i], [{"role": "user", "content": q}], mode="full").z_act is not None
@@ -94,7 +94,7 @@ def evaluate(directory, steps, prompts, encoder, args) -> dict:
     rng = np.random.default_rng(args.seed)
     order = rng.permutation(len(steps))
     hits, groups = [], 0
-    for start in range(0, len(order) - args.group + 1, args.group):
+    for start in range(0, 0 if args.chat_only else len(order) - args.group + 1, args.group):
         group = [steps[j] for j in order[start:start + args.group]]
         texts = [g[1] for g in group]
         zs = [planner.plan(g[0], [{"role": "user", "content": question(g[1], "Can you {i}?")}], mode="short").z_act
@@ -107,7 +107,8 @@ def evaluate(directory, steps, prompts, encoder, args) -> dict:
         hits += [zs[k] is not None and texts[b] == texts[k] for k, b in enumerate(best)]
         groups += 1
     return {"checkpoint": str(directory), "actionable_requests": len(requests), "templates": len(templates),
-            "instructions": len(unique), "act_rate_short": float(np.mean(short)), "act_rate_full": float(np.mean(full)),
+            "instructions": len(unique), "act_rate_short": float(np.mean(short)) if short else float("nan"),
+            "act_rate_full": float(np.mean(full)) if full else float("nan"),
             "full_subset": len(full), "general_prompts": len(prompts), **chat,
             "z_top1": float(np.mean(hits)) if hits else None, "z_groups": groups, "z_group_size": args.group,
             "z_chance": 1.0 / args.group, "seconds": time.time() - t0}
@@ -122,6 +123,7 @@ def main(argv=None) -> int:
     parser.add_argument("--full-subset", type=int, default=24, help="requests also run in full mode")
     parser.add_argument("--group", type=int, default=8, help="instructions per retrieval group")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--chat-only", action="store_true", help="only the general-prompt (retention) part")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--json", default=None)
     parser.add_argument("--name", default="act_reliability", help="results file stem under benchmarks/results")

@@ -248,5 +248,6 @@ def run(cfg: TrainLCBConfig) -> dict:
             bar.write(f"stopping at step {step + 1}: max_minutes={cfg.max_minutes} reached")
             break
     save(step + 1)
-    metrics["trainable_checksum"] = float(sum(p.double().sum() for p in planner.trainable_parameters()))
+    with torch.no_grad():   # equal on every rank iff DDP kept the replicas in sync
+        metrics["trainable_checksum"] = float(sum(p.double().sum() for p in planner.trainable_parameters()))
     return metrics
