@@ -10,7 +10,8 @@ same episodes:
 - baseline `both_cameras_full_meshes`: pybullet_data's original ~100 k-triangle visual meshes (on the
   first --baseline-tasks tasks only: it is slow).
 The first render after each world rebuild is a warm-up and not timed (it loads the meshes).
-Also times each camera alone. Saves benchmarks/results/panda_speed.{json,md}.
+Also times each camera alone, and the static camera rendered in one pass (baseline for the
+composited render the env uses). Saves benchmarks/results/panda_speed.{json,md}.
 """
 from __future__ import annotations
 
@@ -41,6 +42,7 @@ def time_steps(config, tasks, steps_per_task: int) -> tuple[list, list, list, li
 
     env = PandaEnv(config)
     step_t, cpu_t, static_t, wrist_t = [], [], [], []
+    direct_t = []  # one-pass static render: the baseline for the composited one
     for i, task in enumerate(tasks):
         env.reset(seed=i, task=task)
         env.scene.render_static(config.static_size)  # warm-up: the first render after a rebuild loads meshes
@@ -58,11 +60,15 @@ def time_steps(config, tasks, steps_per_task: int) -> tuple[list, list, list, li
                 env.scene.render_static(config.static_size)
                 static_t.append(time.perf_counter() - t0)
                 t0 = time.perf_counter()
+                env.scene.render_static_direct(config.static_size)
+                direct_t.append(time.perf_counter() - t0)
+                t0 = time.perf_counter()
                 env.scene.render_gripper(config.gripper_size)
                 wrist_t.append(time.perf_counter() - t0)
             if done:
                 break
     env.close()
+    time_steps.direct = direct_t
     return step_t, cpu_t, static_t, wrist_t
 
 
@@ -85,16 +91,19 @@ def main(argv=None) -> int:
         if static_t:
             runs[name]["static_render"] = stats(static_t)
             runs[name]["wrist_render"] = stats(wrist_t)
+            runs[name]["static_render_one_pass"] = stats(time_steps.direct)
         print(f"{name:26s} step median {runs[name]['step']['median_ms']:.1f} ms", flush=True)
     target = 40.0
     headline = runs["both_cameras"]["step"]["median_ms"]
-    lines = ["| configuration | step median ms (wall) | step p90 ms (wall) | step median ms (CPU) | static render ms | wrist render ms | steps |",
-             "|---|---|---|---|---|---|---|"]
+    lines = ["| configuration | step median ms (wall) | step p90 ms (wall) | step median ms (CPU) | static render ms "
+             "(composited) | static render ms (one pass) | wrist render ms | steps |",
+             "|---|---|---|---|---|---|---|---|"]
     for name, r in runs.items():
         sr = f"{r['static_render']['median_ms']:.1f}" if "static_render" in r else "-"
         wr = f"{r['wrist_render']['median_ms']:.1f}" if "wrist_render" in r else "-"
+        dr = f"{r['static_render_one_pass']['median_ms']:.1f}" if "static_render_one_pass" in r else "-"
         lines.append(f"| {name} | {r['step']['median_ms']:.1f} | {r['step']['p90_ms']:.1f} | "
-                     f"{r['step_cpu']['median_ms']:.1f} | {sr} | {wr} | {r['step']['n']} |")
+                     f"{r['step_cpu']['median_ms']:.1f} | {sr} | {dr} | {wr} | {r['step']['n']} |")
     verdict = "meets" if headline <= target else "misses"
     cpu = runs["both_cameras"]["step_cpu"]["median_ms"]
     lines += ["", f"Target: control step with both cameras <= {target:.0f} ms median (wall clock): {verdict} "

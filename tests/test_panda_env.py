@@ -77,6 +77,16 @@ def test_cameras_have_the_spec_sizes():
     e.close()
 
 
+def test_composited_static_camera_equals_a_direct_render():
+    from sim_bridge.panda.oracle import play_expert
+
+    e = PandaEnv(PandaEnvConfig(render=True))
+    obs = e.reset(seed=2, task="turn_on_led")
+    play_expert(e, obs)  # arm moved, LED changed colour since the background was cached
+    np.testing.assert_array_equal(e.scene.render_static(), e.scene.render_static_direct())
+    e.close()
+
+
 def test_committed_desk_urdf_matches_generator():
     assert DESK_URDF.read_text() == desk_urdf()
 

@@ -89,6 +89,8 @@ class PandaScene:
         self._paint_lamps(force=True)
         for _ in range(C.SETTLE_STEPS):
             p.stepSimulation(physicsClientId=cid)
+        self._base_shapes = self._shapes(self.desk, only_link=-1)
+        self._background = {}  # static-camera size -> (rgb, depth) of the desk's fixed base alone
 
     def _hold_fixtures(self):
         # Velocity motors with a small force act as friction: parts stay where the robot leaves them.
@@ -151,12 +153,48 @@ class PandaScene:
             gripper_width=self.robot.gripper_width(), step=step)
 
     # --- cameras --------------------------------------------------------------------------
-    def _render(self, size, view, proj) -> np.ndarray:
+    def _shapes(self, body: int, only_link: int | None = None) -> list:
+        """[(link, shape index within the link, rgba)] of a body's visual shapes."""
+        out, counts = [], {}
+        for v in p.getVisualShapeData(body, physicsClientId=self.client):
+            link = v[1]
+            k = counts.get(link, 0)
+            counts[link] = k + 1
+            if only_link is None or link == only_link:
+                out.append((body, link, k, v[7]))
+        return out
+
+    def _show(self, shapes, visible: bool):
+        # TinyRenderer skips fully transparent shapes, so hiding costs nothing at render time.
+        for body, link, k, rgba in shapes:
+            p.changeVisualShape(body, link, shapeIndex=k, rgbaColor=rgba if visible else (1, 1, 1, 0),
+                                physicsClientId=self.client)
+
+    def _render(self, size, view, proj, depth: bool = False):
         img = p.getCameraImage(size, size, view, proj, renderer=p.ER_TINY_RENDERER,
                                flags=p.ER_NO_SEGMENTATION_MASK, physicsClientId=self.client)
-        return np.asarray(img[2], dtype=np.uint8).reshape(size, size, 4)[:, :, :3].copy()  # (S, S, 3)
+        rgb = np.asarray(img[2], dtype=np.uint8).reshape(size, size, 4)[:, :, :3].copy()  # (S, S, 3)
+        return (rgb, np.asarray(img[3], dtype=np.float32).reshape(size, size)) if depth else rgb
 
     def render_static(self, size: int = C.STATIC_SIZE) -> np.ndarray:
+        """The static camera. The desk's fixed base (most of the pixels) is rendered once per world
+        and composited by depth under a per-frame render of everything that can move: same image,
+        about half the cost."""
+        if size not in self._background:
+            moving = self._shapes(self.robot.body) + [s for b in self.blocks.values() for s in self._shapes(b)]
+            moving += [s for s in self._shapes(self.desk) if s[1] != -1]
+            self._show(moving, False)
+            self._background[size] = self._render(size, self.static_view, self.static_proj, depth=True)
+            self._show(moving, True)
+        bg_rgb, bg_depth = self._background[size]
+        self._show(self._base_shapes, False)
+        rgb, depth = self._render(size, self.static_view, self.static_proj, depth=True)
+        self._show(self._base_shapes, True)
+        nearer = depth < bg_depth  # (S, S): a moving part in front of the fixed desk
+        return np.where(nearer[:, :, None], rgb, bg_rgb)
+
+    def render_static_direct(self, size: int = C.STATIC_SIZE) -> np.ndarray:
+        """The static camera rendered in one pass (the reference the composite must match)."""
         return self._render(size, self.static_view, self.static_proj)
 
     def render_gripper(self, size: int = C.GRIPPER_SIZE) -> np.ndarray:
