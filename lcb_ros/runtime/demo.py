@@ -110,7 +110,7 @@ def run_demo(config: DemoConfig) -> int:
     t_start = time.monotonic()
     deadline = t_start + config.timeout_s
     episodes, error = [], None
-    probe, startup_s = None, None
+    probe, startup_s, node_diag = None, None, {}
     with ForwardSignals() as signals:
         try:
             group.start()
@@ -144,6 +144,8 @@ def run_demo(config: DemoConfig) -> int:
                       f"steps={done[0].value.step:<4} ({time.monotonic() - t0:.1f} s wall)", flush=True)
         finally:
             if probe is not None:
+                with probe.lock:  # the nodes' own last reports (latencies, drop counters)
+                    node_diag = {name: dict(e["values"]) for name, e in probe.diagnostics.items()}
                 probe.close()
             for name in ("planner_node", "policy_node", "sim_bridge_node"):
                 if name in group.procs:
@@ -167,6 +169,7 @@ def run_demo(config: DemoConfig) -> int:
     summary["run_dir"] = str(run)
     summary["exit_codes"] = codes
     summary["checkpoint"] = str(ckpt)
+    summary["node_diagnostics"] = node_diag
     gif_source = next((e for e in summary["episodes"] if e["success"]), summary["episodes"][0])
     summary["gif"] = str(write_gif(gif_source["bag"], run / f"demo_{gif_source['family']}.gif"))
     print_summary(summary)

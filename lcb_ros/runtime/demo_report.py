@@ -70,7 +70,8 @@ def episode_report(bag_dir, episodes: list[dict]) -> dict:
     wall = sum(r["wall_s"] for r in out)
     ages = [r["latent_age_s_mean"] for r in out if r.get("latent_age_s_mean") is not None]
     rates = {"sim_bridge": sum(r["steps"] for r in out) / sim if sim else 0.0,
-             "policy": sum(r.get("actions", 0) for r in out) / sim if sim else 0.0,
+             # sim-time-weighted mean of the per-episode action rates (intervals, not counts)
+             "policy": sum(r.get("policy_hz", 0.0) * r.get("sim_s", 0.0) for r in out) / sim if sim else 0.0,
              "planner": sum(r.get("latents", 0) for r in out) / sim if sim else 0.0}
     return {"episodes": out, "rates_hz": rates,
             "latent_age_s": {"mean": float(np.mean(ages)) if ages else None,
@@ -111,4 +112,9 @@ def print_summary(summary: dict) -> None:
     print(f"\nrates (ROS time): sim_bridge {rates['sim_bridge']:.2f} Hz, policy {rates['policy']:.2f} Hz, "
           f"planner {rates['planner']:.3f} Hz; success {summary['success_rate']:.0%}; "
           f"real-time factor achieved {summary['real_time_factor_achieved']:.2f}; wall {summary['wall_s']:.1f} s")
+    diag = summary.get("node_diagnostics", {})
+    plan = diag.get("lcb_ros/planner", {}).get("plan_ms_mean")
+    act = diag.get("lcb_ros/policy", {}).get("act_ms_mean")
+    if plan or act:
+        print(f"node self-reports (last /diagnostics, wall ms): planner plan {plan}, policy act {act}")
     print(f"GIF: {summary['gif']}")
