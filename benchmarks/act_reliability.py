@@ -158,7 +158,7 @@ def main(argv=None) -> int:
     rows = "\n".join(
         f"| {n} | {r['act_rate_short']:.3f} | {r['act_rate_full']:.3f} | {r['general_act_rate']:.3f} | "
         f"{r['retention_cosine_mean']:.3f} | {r['action_like_answers']:.3f} | {r['z_top1']} |" for n, r in runs.items())
-    cmd = "python benchmarks/act_reliability.py --data " + args.data + (f" --compare {args.compare}" if args.compare else "")
+    cmd = "python benchmarks/act_reliability.py " + " ".join(sys.argv[1:] if argv is None else argv)
     (RESULTS / f"{args.name}.md").write_text(
         f"# {args.name}\n\ncommit `{payload['commit']}` · `{cmd}`\n\n| planner | <ACT> held-out requests "
         f"(short) | (full) | <ACT> general prompts | retention cosine | action-like chat answers | z_ACT top-1 "
