@@ -32,7 +32,7 @@ class RecorderConfig:
     out_dir: str = "bags"
     # topics to record (relative names resolve in the node's namespace); empty = all of RECORDED
     topics: list[str] = field(default_factory=list)
-    # period of the /diagnostics report, seconds of node-clock time
+    # period of the /diagnostics report, wall seconds (steady clock)
     diagnostics_period_s: float = 1.0
     # wall seconds a message waits before it is routed to an episode (cross-topic reordering)
     reorder_window_s: float = 1.0
@@ -111,7 +111,8 @@ def make_node(node_name: str = "recorder"):
                 # the latent is subscribed without a deadline: an infinite requested deadline
                 # matches any offered one, and the recorder must never miss the planner
                 profile = lq.latent_qos(0.0) if topic.qos == "LATENT" else lq.by_name(topic.qos)
-                qos_meta = rosbags_qos(profile)  # what the publisher offers, for the bag's metadata
+                # what the publisher offers (the latent with its default deadline), for the bag's metadata
+                qos_meta = rosbags_qos(lq.latent_qos() if topic.qos == "LATENT" else profile)
                 # a deep reader history: a burst (image + poses + status + clock at each step)
                 # must not overwrite samples before this single-threaded executor takes them;
                 # depth does not affect QoS matching
@@ -124,7 +125,9 @@ def make_node(node_name: str = "recorder"):
             self._status_name = TASK_STATUS.name
             self._status_cls = TASK_STATUS.msg_class()
             self._diag_pub = self.create_publisher(DIAGNOSTICS.msg_class(), DIAGNOSTICS.name, lq.STATE)
-            self._diag_timer = self.create_timer(self.config.diagnostics_period_s, self._publish_diagnostics)
+            # steady clock like the other nodes' reports: a paused sim (lockstep) still hears from us
+            self._diag_timer = self.create_timer(self.config.diagnostics_period_s, self._publish_diagnostics,
+                                                 clock=self._steady)
             self._make_diag = (diagnostic_array, diagnostic_status)
             self._status_from_msg, self._malformed_cls = status_from_msg, MalformedMessage
             self._deserialize = deserialize_message
