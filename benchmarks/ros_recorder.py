@@ -140,11 +140,12 @@ def main() -> int:
         print(f"{rate:>5.0f} Hz target ({r['rate_hz_achieved']:.0f} achieved): min recorded {r['min_recorded_fraction']:.3f}, "
               f"recorder CPU {r['recorder_cpu_s_per_s']:.2f} core, {r['recorder_cpu_ms_per_step']:.2f} ms/step")
     payload = {"benchmark": "ros_recorder", "commit": commit(), "machine": machine(), "seconds": args.seconds,
-               "baseline_offline": base, "through_ros": rows, "command": "python benchmarks/ros_recorder.py"}
+               "baseline_offline": base, "through_ros": rows,
+               "command": " ".join(["python benchmarks/ros_recorder.py", *sys.argv[1:]])}
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / "ros_recorder.json").write_text(json.dumps(payload, indent=1))
     md = [f"# ros_recorder\n\ncommit `{payload['commit']}` · {payload['machine']['cpu']} × {payload['machine']['cores']}"
-          f" · load avg {payload['machine']['load_avg_1min']:.1f} · `python benchmarks/ros_recorder.py`\n",
+          f" · load avg {payload['machine']['load_avg_1min']:.1f} · `{payload['command']}`\n",
           "One step = 320x180 rgb8 image + 2 poses + status + action + /clock (6 messages, ~173 kB).\n",
           f"Baseline (rosbags MCAP writer, no ROS): {base['steps_per_s']:.0f} steps/s, {base['MB_per_s']:.0f} MB/s.\n",
           "| step rate (Hz) | achieved | min recorded fraction | recorder CPU (cores) | CPU ms/step |",
