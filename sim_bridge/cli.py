@@ -41,6 +41,9 @@ def format_table(results: dict) -> str:
 
 
 def cmd_oracle(args) -> int:
+    if args.robot == "panda":
+        from sim_bridge.panda.cli import oracle
+        return oracle(args)
     try:
         families = _families(args.family, args.num_blocks)
     except ValueError as exc:
@@ -61,6 +64,11 @@ def cmd_render(args) -> int:
     from sim_bridge.pushing_env import PushingEnv, PushingEnvConfig
     from sim_bridge.render import save_episode
 
+    if args.robot == "panda":
+        from sim_bridge.panda.cli import render
+        args.task = args.family
+        return render(args)
+
     try:
         (family,) = _families(args.family)
     except ValueError as exc:
@@ -75,6 +83,9 @@ def cmd_render(args) -> int:
 
 
 def cmd_generate(args) -> int:
+    if args.robot == "panda":
+        from sim_bridge.panda.cli import generate as generate_panda
+        return generate_panda(args)
     from sim_bridge.dataset import generate, parse_image_size
 
     try:
@@ -94,8 +105,12 @@ def cmd_generate(args) -> int:
 
 
 def _common(p: argparse.ArgumentParser, family_default=None) -> None:
-    p.add_argument("--family", required=family_default is None, default=family_default,
-                   help="task family or 'all' (block_to_block, ..., reasoning, sort)")
+    p.add_argument("--robot", choices=("pushing", "panda"), default="pushing",
+                   help="pushing: Language-Table tabletop (2-D); panda: 7-DoF arm, CALVIN convention")
+    p.add_argument("--family", "--task", dest="family", required=family_default is None,
+                   default=family_default,
+                   help="task family or 'all' (pushing: block_to_block, ..., sort; panda: a task name "
+                        "such as open_drawer, or a comma list)")
     p.add_argument("--seed", type=int, default=0, help="first episode seed")
     p.add_argument("--num-blocks", type=int, default=8, choices=(4, 8), help="block set")
 
@@ -118,7 +133,9 @@ def register(top, groups) -> None:
     p.add_argument("--episodes", type=int, required=True, help="episodes per family")
     p.add_argument("--out", required=True, help="dataset directory")
     p.add_argument("--workers", type=int, default=2, help="parallel worker processes")
-    p.add_argument("--image-size", default="160x90", help="stored image size WxH")
+    p.add_argument("--image-size", default="160x90", help="stored image size WxH (pushing)")
+    p.add_argument("--static-size", type=int, default=100, help="panda: stored static camera size (square)")
+    p.add_argument("--gripper-size", type=int, default=84, help="panda: stored gripper camera size (square)")
     p.add_argument("--action-noise", type=float, default=0.0,
                    help="std (m) of Gaussian noise added to executed expert actions; labels stay clean")
     p.set_defaults(func=cmd_generate)
