@@ -83,7 +83,8 @@ def register(top, groups) -> None:
                    help="async in-process: steps before a new latent reaches the policy")
     p.add_argument("--workers", type=int, default=2, help="worker processes (results do not depend on it)")
     p.add_argument("--instructions", choices=("templated", "paraphrase"), default="templated")
-    p.add_argument("--ros", action="store_true", help="run the episodes through the three ROS nodes")
+    p.add_argument("--ros", action="store_true",
+                   help="run the episodes through the three ROS nodes in sim time (method lcb)")
     p.add_argument("--checkpoint", default=str(DEFAULT_CHECKPOINT))
     p.add_argument("--json", help="write the results JSON here")
     p.set_defaults(func=cmd_eval)

@@ -46,6 +46,12 @@ class DemoConfig:
     domain_id: int | None = None
     # extra NAME:=VALUE parameters per executable (tests shrink the camera this way)
     params: dict[str, list[str]] = field(default_factory=dict)
+    # one seed per episode (None = seed, seed + 1, ...); `lcb eval --ros` passes its own
+    seeds: list[int] | None = None
+    # synchronous comparison mode (config/lcb_sync.yaml: lockstep sim, policy waits)
+    sync: bool = False
+    # write a GIF of one episode
+    gif: bool = True
 
     def __post_init__(self):
         from sim_bridge.constants import FAMILIES, LT5
@@ -56,6 +62,9 @@ class DemoConfig:
             raise ValueError(f"unknown families {bad}; valid: {', '.join(FAMILIES)}")
         if self.seed < 0:
             raise ValueError(f"seed must be >= 0, got {self.seed!r}")
+        if self.seeds is not None and len(self.seeds) != len(self.families):
+            raise ValueError(f"seeds must give one seed per family entry: {len(self.seeds)} seeds for "
+                             f"{len(self.families)} episodes")
         if self.max_steps is not None and self.max_steps < 1:
             raise ValueError(f"max_steps must be >= 1, got {self.max_steps!r}")
         if not (math.isfinite(self.real_time_factor) and self.real_time_factor > 0):
@@ -103,7 +112,8 @@ def run_demo(config: DemoConfig) -> int:
     for exe, extra in config.params.items():
         params.setdefault(exe, []).extend(extra)
     specs = system_specs(params=params, sim_time=True, record_dir=run / "bags", overrides_dir=run / "params",
-                         env={**env, "HF_HUB_OFFLINE": "1"})
+                         env={**env, "HF_HUB_OFFLINE": "1"}, sync=config.sync)
+    seeds = config.seeds if config.seeds is not None else [config.seed + i for i in range(len(config.families))]
     group = ProcessGroup(specs, log_dir=run / "logs")
     print(f"lcb demo: {len(config.families)} episodes, checkpoint {ckpt}, ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, "
           f"output {run}", flush=True)
@@ -128,7 +138,7 @@ def run_demo(config: DemoConfig) -> int:
                 print(f"lcb demo: all nodes up after {startup_s:.1f} s", flush=True)
             for i, family in enumerate(config.families if error is None else []):
                 t0 = time.monotonic()
-                probe.start_episode(family, config.seed + i)
+                probe.start_episode(family, seeds[i])
                 probe.wait_for(lambda: any(r.value.episode == i and r.value.done for r in probe.statuses)
                                or signals.requested or len(group.running()) < len(specs),
                                max(0.0, deadline - time.monotonic()))
@@ -137,7 +147,7 @@ def run_demo(config: DemoConfig) -> int:
                     error = ("interrupted" if signals.requested else
                              f"episode {i} ({family}) did not finish (running: {group.running()})")
                     break
-                episodes.append({"episode": i, "family": family, "seed": config.seed + i,
+                episodes.append({"episode": i, "family": family, "seed": seeds[i],
                                  "success": done[0].value.success, "steps": done[0].value.step,
                                  "wall_s": time.monotonic() - t0})
                 print(f"lcb demo: episode {i} {family:<28} success={done[0].value.success!s:<5} "
@@ -170,8 +180,9 @@ def run_demo(config: DemoConfig) -> int:
     summary["exit_codes"] = codes
     summary["checkpoint"] = str(ckpt)
     summary["node_diagnostics"] = node_diag
-    gif_source = next((e for e in summary["episodes"] if e["success"]), summary["episodes"][0])
-    summary["gif"] = str(write_gif(gif_source["bag"], run / f"demo_{gif_source['family']}.gif"))
+    if config.gif:
+        gif_source = next((e for e in summary["episodes"] if e["success"]), summary["episodes"][0])
+        summary["gif"] = str(write_gif(gif_source["bag"], run / f"demo_{gif_source['family']}.gif"))
     print_summary(summary)
     text = json.dumps(summary, indent=1)
     (run / "summary.json").write_text(text)

@@ -117,4 +117,5 @@ def print_summary(summary: dict) -> None:
     act = diag.get("lcb_ros/policy", {}).get("act_ms_mean")
     if plan or act:
         print(f"node self-reports (last /diagnostics, wall ms): planner plan {plan}, policy act {act}")
-    print(f"GIF: {summary['gif']}")
+    if summary.get("gif"):
+        print(f"GIF: {summary['gif']}")
