@@ -1,0 +1,122 @@
+"""Configuration of the 7-DoF Panda policy π_θ(o_t, z) (CALVIN convention; see modeling_panda_policy.py)."""
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+
+from lcb_ros.policy.configuration_policy import PolicyConfig
+
+CONFIG_NAME = "config.json"
+ROBOT = "panda"
+
+
+@dataclass
+class PandaPolicyConfig:
+    """Sizes and input layout of `PandaPolicyModel`. Saved as config.json next to the weights."""
+
+    # Side (pixels) of the static camera image the network sees. The dataset stores 100 px (the
+    # simulator renders 200); 50 is one 2x box-average of the stored frames.
+    static_size: int = 50
+    # Side (pixels) of the wrist camera image the network sees (the camera renders 84).
+    gripper_size: int = 42
+    # Size of the conditioning vector z: 384 = the TextEncoder space (instruction embedding or z_ACT).
+    latent_dim: int = 384
+    # Proprioception: sim_bridge.panda.constants.PROPRIO_FIELDS (tcp xyz, euler, width, 7 joints,
+    # last gripper command).
+    proprio_dim: int = 15
+    # Continuous action components: Δposition (3) and Δeuler (3), each in [-1, 1].
+    continuous_dim: int = 6
+    # Channels of each camera's conv stages; each stage halves the resolution (stride 2).
+    conv_channels: tuple[int, ...] = (16, 32, 64)
+    # Spatial-softmax keypoints per camera.
+    num_keypoints: int = 16
+    # Width of the MLP head and of the latent projection.
+    hidden_dim: int = 256
+    # Layers of the MLP head.
+    head_layers: int = 3
+    # Random image shift (pixels, each side) during training; 0 disables it.
+    shift_augment_px: int = 3
+    # Weight of the gripper's binary cross-entropy next to the continuous MSE.
+    gripper_loss_weight: float = 0.5
+    # Dropout on the latent before FiLM, so the policy tolerates z_ACT that is not an exact embedding.
+    latent_dropout: float = 0.0
+    # Gaussian noise (std, in standardised latent units) added to z during training, same reason.
+    latent_noise_std: float = 0.0
+    # Always "panda": lets a loader refuse a pushing checkpoint (and the reverse) by name.
+    robot: str = ROBOT
+    # Free-form notes on how the stats and weights were made (dataset path, seed).
+    notes: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        self.conv_channels = tuple(int(c) for c in self.conv_channels)
+        for name in ("static_size", "gripper_size", "latent_dim", "proprio_dim", "continuous_dim",
+                     "num_keypoints", "hidden_dim", "head_layers"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise ValueError(f"{name} must be a positive int, got {value!r}")
+        if self.continuous_dim != 6:
+            raise ValueError(f"continuous_dim must be 6 (Δpos xyz, Δeuler xyz), got {self.continuous_dim!r}")
+        if self.robot != ROBOT:
+            raise ValueError(f"robot must be {ROBOT!r} for a PandaPolicyConfig, got {self.robot!r}")
+        for name in ("shift_augment_px",):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
+        if not self.gripper_loss_weight >= 0:
+            raise ValueError(f"gripper_loss_weight must be >= 0, got {self.gripper_loss_weight!r}")
+        if not 0.0 <= self.latent_dropout < 1.0:
+            raise ValueError(f"latent_dropout must be in [0, 1), got {self.latent_dropout!r}")
+        if self.latent_noise_std < 0:
+            raise ValueError(f"latent_noise_std must be >= 0, got {self.latent_noise_std!r}")
+        # Both encoders must keep at least 2x2 feature maps (validated by PolicyConfig).
+        self.encoder_config(self.static_size)
+        self.encoder_config(self.gripper_size)
+
+    @property
+    def action_dim(self) -> int:
+        return self.continuous_dim + 1  # + gripper
+
+    def encoder_config(self, size: int) -> PolicyConfig:
+        """The pushing PolicyConfig that sizes one camera's FiLMEncoder (the shared building block)."""
+        return PolicyConfig(image_width=size, image_height=size, latent_dim=self.latent_dim,
+                            conv_channels=self.conv_channels, num_keypoints=self.num_keypoints,
+                            hidden_dim=self.hidden_dim, head_layers=self.head_layers)
+
+    @classmethod
+    def tiny(cls, **overrides) -> "PandaPolicyConfig":
+        """A few-thousand-parameter config for tests (still the real architecture)."""
+        base = dict(static_size=24, gripper_size=16, latent_dim=16, conv_channels=(4, 8), num_keypoints=4,
+                    hidden_dim=16, head_layers=2, shift_augment_px=1)
+        base.update(overrides)
+        return cls(**base)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["conv_channels"] = list(self.conv_channels)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "PandaPolicyConfig":
+        if d.get("robot") != ROBOT:
+            raise ValueError(f"not a panda policy config (robot={d.get('robot')!r}); "
+                             f"load pushing checkpoints with PolicyModel")
+        unknown = set(d) - {f.name for f in fields(cls)}
+        if unknown:
+            raise ValueError(f"unknown PandaPolicyConfig fields {sorted(unknown)}")
+        return cls(**d)
+
+    def save(self, directory: str | Path) -> None:
+        (Path(directory) / CONFIG_NAME).write_text(json.dumps(self.to_dict(), indent=2) + "\n")
+
+    @classmethod
+    def load(cls, directory: str | Path) -> "PandaPolicyConfig":
+        path = Path(directory) / CONFIG_NAME
+        if not path.exists():
+            raise FileNotFoundError(f"no {CONFIG_NAME} in {directory}")
+        return cls.from_dict(json.loads(path.read_text()))
+
+
+def is_panda_checkpoint(directory: str | Path) -> bool:
+    """True when `directory/config.json` is a panda policy config (used to pick the runner)."""
+    path = Path(directory) / CONFIG_NAME
+    return path.exists() and json.loads(path.read_text()).get("robot") == ROBOT
