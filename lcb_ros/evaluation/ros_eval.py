@@ -20,7 +20,9 @@ ROS_METHODS = ("lcb",)
 
 
 def evaluate_ros(cfg: EvalConfig, methods, checkpoint: Path, progress=print,
-                 real_time_factor: float = 2.0, out_dir: str = "runs/eval_ros") -> dict:
+                 real_time_factor: float = 2.0, out_dir: str = "runs/eval_ros",
+                 extra_params: dict[str, list[str]] | None = None, domain_id: int | None = None) -> dict:
+    """extra_params: executable -> ['NAME:=VALUE', ...] on top of the shipped YAML files."""
     from lcb_ros.evaluation.evaluate import check_checkpoint, git_commit
     from lcb_ros.runtime.demo import DemoConfig, run_demo
     from sim_bridge import constants as C
@@ -36,12 +38,15 @@ def evaluate_ros(cfg: EvalConfig, methods, checkpoint: Path, progress=print,
     params = {"planner_node": [f"replan_every:={cfg.replan_every}"]}
     if cfg.sync:
         params["policy_node"] = [f"sync_every:={cfg.replan_every}"]
+    for exe, values in (extra_params or {}).items():
+        params.setdefault(exe, []).extend(values)
     with tempfile.TemporaryDirectory(prefix="lcb_eval_ros_") as tmp:
         summary_path = Path(tmp) / "summary.json"
         demo = DemoConfig(checkpoint=str(checkpoint), out_dir=out_dir, json_path=str(summary_path),
                           families=[f for f, _ in specs], seeds=[s for _, s in specs],
                           max_steps=cfg.max_steps, real_time_factor=real_time_factor,
-                          timeout_s=max(900.0, 60.0 * len(specs)), params=params, sync=cfg.sync, gif=False)
+                          timeout_s=max(900.0, 60.0 * len(specs)), params=params, sync=cfg.sync, gif=False,
+                          domain_id=domain_id)
         t0 = time.perf_counter()
         code = run_demo(demo)
         wall = time.perf_counter() - t0
