@@ -33,11 +33,29 @@ def run_oracle(families, episodes: int, seed: int, num_blocks: int = 8) -> dict:
     return results
 
 
-def format_table(results: dict) -> str:
-    lines = ["| family | episodes | successes | success rate | mean steps |", "|---|---|---|---|---|"]
-    for family, r in results.items():
-        lines.append(f"| {family} | {r['episodes']} | {r['successes']} | {r['success_rate']:.2f} | {r['mean_steps']:.1f} |")
+def format_table(results: dict, key: str = "family") -> str:
+    lines = [f"| {key} | episodes | successes | success rate | mean steps |", "|---|---|---|---|---|"]
+    for name, r in results.items():
+        lines.append(f"| {name} | {r['episodes']} | {r['successes']} | {r['success_rate']:.2f} | {r['mean_steps']:.1f} |")
     return "\n".join(lines)
+
+
+def report_oracle(results: dict, seconds: float, json_path: str | None, key: str = "family") -> int:
+    """Print the oracle table (both robots) and write its JSON."""
+    print(format_table(results, key))
+    print(f"({seconds:.1f} s)")
+    if json_path:
+        with open(json_path, "w") as f:
+            json.dump(results, f, indent=1)
+    return 0
+
+
+def report_generate(stats: dict, seconds: float, out) -> int:
+    """Print what a dataset generation run wrote (both robots)."""
+    rate = stats["steps"] / seconds if stats["written"] else 0.0
+    print(f"wrote {stats['written']} episodes ({stats['successes']} successful, {stats['steps']} steps), "
+          f"skipped {stats['skipped']} already present, {seconds:.1f} s, {rate:.0f} steps/s -> {out}")
+    return 0
 
 
 def cmd_oracle(args) -> int:
@@ -51,12 +69,7 @@ def cmd_oracle(args) -> int:
         return 2
     start = time.perf_counter()
     results = run_oracle(families, args.episodes, args.seed, args.num_blocks)
-    print(format_table(results))
-    print(f"({time.perf_counter() - start:.1f} s)")
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(results, f, indent=1)
-    return 0
+    return report_oracle(results, time.perf_counter() - start, args.json)
 
 
 def cmd_render(args) -> int:
@@ -97,11 +110,7 @@ def cmd_generate(args) -> int:
     start = time.perf_counter()
     stats = generate(args.out, families, args.episodes, args.seed, workers=args.workers,
                      image_size=size, num_blocks=args.num_blocks, action_noise=args.action_noise)
-    elapsed = time.perf_counter() - start
-    rate = stats["steps"] / elapsed if stats["written"] else 0.0
-    print(f"wrote {stats['written']} episodes ({stats['successes']} successful, {stats['steps']} steps), "
-          f"skipped {stats['skipped']} already present, {elapsed:.1f} s, {rate:.0f} steps/s -> {args.out}")
-    return 0
+    return report_generate(stats, time.perf_counter() - start, args.out)
 
 
 def _common(p: argparse.ArgumentParser, family_default=None) -> None:

@@ -22,10 +22,9 @@ def _tasks(name: str) -> list:
 
 
 def format_table(results: dict) -> str:
-    lines = ["| task | episodes | successes | success rate | mean steps |", "|---|---|---|---|---|"]
-    for task, r in results.items():
-        lines.append(f"| {task} | {r['episodes']} | {r['successes']} | {r['success_rate']:.2f} | {r['mean_steps']:.1f} |")
-    return "\n".join(lines)
+    from sim_bridge.cli import format_table as table
+
+    return table(results, key="task")
 
 
 def oracle(args) -> int:
@@ -37,14 +36,11 @@ def oracle(args) -> int:
     except ValueError as exc:
         print(exc)
         return 2
+    from sim_bridge.cli import report_oracle
+
     start = time.perf_counter()
     results = run_oracle(tasks, args.episodes, args.seed)
-    print(format_table(results))
-    print(f"({time.perf_counter() - start:.1f} s)")
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(results, f, indent=1)
-    return 0
+    return report_oracle(results, time.perf_counter() - start, args.json, key="task")
 
 
 def chains(args) -> int:
@@ -107,11 +103,9 @@ def generate(args) -> int:
     except ValueError as exc:
         print(exc)
         return 2
-    elapsed = time.perf_counter() - start
-    rate = stats["steps"] / elapsed if stats["written"] else 0.0
-    print(f"wrote {stats['written']} episodes ({stats['successes']} successful, {stats['steps']} steps), "
-          f"skipped {stats['skipped']} already present, {elapsed:.1f} s, {rate:.0f} steps/s -> {args.out}")
-    return 0
+    from sim_bridge.cli import report_generate
+
+    return report_generate(stats, time.perf_counter() - start, args.out)
 
 
 def register(top, groups) -> None:
