@@ -33,20 +33,51 @@ def _methods(text: str) -> tuple[str, ...]:
     return methods
 
 
+def cmd_eval_panda(args) -> int:
+    """`lcb eval --robot panda --chains N`: the CALVIN long-horizon protocol (evaluation/chains.py)."""
+    from lcb_ros.evaluation.chains import PANDA_CHECKPOINT, ChainEvalConfig, evaluate_chains, markdown
+
+    if args.ros:
+        from lcb_ros.runtime.panda_demo import evaluate_chains_ros as runner
+    else:
+        runner = evaluate_chains
+    methods = tuple(m for m in args.methods if m != "all")
+    cfg = ChainEvalConfig(chains=args.chains or 100, seed=args.seed, max_steps=args.max_steps or 360,
+                          replan_every=args.replan_every, sync=args.sync,
+                          planner_delay_steps=args.planner_delay_steps, workers=args.workers,
+                          instructions=args.instructions)
+    try:
+        results = runner(cfg, methods, Path(args.checkpoint or PANDA_CHECKPOINT))
+    except (ValueError, FileNotFoundError) as exc:  # a missing checkpoint part or a wrong method
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    results["command"] = "lcb eval " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["eval"] else None
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(results, indent=1))
+        print(f"wrote {args.json}")
+    print(markdown(results))
+    return 0
+
+
 def cmd_eval(args) -> int:
-    from lcb_ros.evaluation.evaluate import evaluate
+    from lcb_ros.evaluation.evaluate import DEFAULT_CHECKPOINT, evaluate
     from lcb_ros.evaluation.loop import EvalConfig
 
+    if args.robot == "panda":
+        return cmd_eval_panda(args)
+    if args.chains:
+        raise SystemExit(f"--chains {args.chains} needs --robot panda (the pushing benchmark has no chains)")
     if args.ros:
         from lcb_ros.evaluation.ros_eval import evaluate_ros
         runner = evaluate_ros
     else:
         runner = evaluate
     cfg = EvalConfig(families=args.families, episodes=args.episodes, seed=args.seed,
-                     num_blocks=args.blocks, max_steps=args.max_steps, replan_every=args.replan_every,
+                     num_blocks=args.blocks, max_steps=args.max_steps or 200, replan_every=args.replan_every,
                      sync=args.sync, planner_delay_steps=args.planner_delay_steps, workers=args.workers,
                      instructions=args.instructions)
-    results = runner(cfg, args.methods, Path(args.checkpoint))
+    results = runner(cfg, args.methods, Path(args.checkpoint or DEFAULT_CHECKPOINT))
     results["command"] = "lcb eval " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["eval"] else None
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
@@ -76,7 +107,11 @@ def register(top, groups) -> None:
     p.add_argument("--episodes", type=int, default=50, help="episodes per family (default 50)")
     p.add_argument("--seed", type=int, default=0, help="base seed (episodes never overlap training seeds)")
     p.add_argument("--blocks", type=int, default=8, choices=(4, 8))
-    p.add_argument("--max-steps", type=int, default=200, help="steps per episode (sort uses its budget)")
+    p.add_argument("--robot", choices=("pushing", "panda"), default="pushing",
+                   help="pushing: Language-Table families; panda: CALVIN-style 5-task chains")
+    p.add_argument("--chains", type=int, default=0, help="panda: number of 5-task chains (default 100)")
+    p.add_argument("--max-steps", type=int, default=None,
+                   help="steps per episode (pushing: 200; sort uses its budget) or per subtask (panda: 360)")
     p.add_argument("--replan-every", type=int, default=40, help="LLM update period in env steps")
     p.add_argument("--sync", action="store_true", help="the policy waits for each new latent")
     p.add_argument("--planner-delay-steps", type=int, default=1,
@@ -85,7 +120,8 @@ def register(top, groups) -> None:
     p.add_argument("--instructions", choices=("templated", "paraphrase"), default="templated")
     p.add_argument("--ros", action="store_true",
                    help="run the episodes through the three ROS nodes in sim time (method lcb)")
-    p.add_argument("--checkpoint", default=str(DEFAULT_CHECKPOINT))
+    p.add_argument("--checkpoint", default=None, help=f"checkpoint directory with policy/ (and planner/); "
+                   f"default {DEFAULT_CHECKPOINT} (pushing) or lcb_ros/checkpoints/panda (panda)")
     p.add_argument("--json", help="write the results JSON here")
     p.set_defaults(func=cmd_eval)
     sub = p.add_subparsers(dest="subcommand", metavar="SUBCOMMAND")
