@@ -36,3 +36,15 @@ def test_shipped_planner_checkpoint_is_complete_and_small():
     assert (int(meta["act_id"]), int(meta["image_id"]), int(meta["base_vocab"])) == (act_id, image_id, base_vocab)
     adapter = json.loads((d / "adapter" / "adapter_config.json").read_text())
     assert adapter["trainable_token_indices"] in ([act_id], {"embed_tokens": [act_id]})
+
+
+def test_shipped_language_planner_is_the_text_baseline():
+    from safetensors import safe_open
+
+    from lcb_ros.planner import PlannerConfig
+    from lcb_ros.planner.inference import DEFAULT_PLANNER_DIR
+
+    d = DEFAULT_PLANNER_DIR / "language_planner"
+    assert PlannerConfig.load(d / "config.json").interface == "language"
+    with safe_open(str(d / "adapter" / "adapter_model.safetensors"), "pt") as f:
+        assert not any("embed_tokens.weight" in k for k in f.keys())
