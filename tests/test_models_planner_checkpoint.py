@@ -44,7 +44,7 @@ def test_shipped_language_planner_is_the_text_baseline():
     from lcb_ros.planner import PlannerConfig
     from lcb_ros.planner.inference import DEFAULT_PLANNER_DIR
 
-    d = DEFAULT_PLANNER_DIR / "language_planner"
+    d = DEFAULT_PLANNER_DIR.parent / "language_planner"  # a sibling: its own method in lcb eval
     assert PlannerConfig.load(d / "config.json").interface == "language"
     with safe_open(str(d / "adapter" / "adapter_model.safetensors"), "pt") as f:
         assert not any("embed_tokens.weight" in k for k in f.keys())
