@@ -16,6 +16,7 @@ serves the short and the full inference modes.
 from __future__ import annotations
 
 import random
+import re
 from dataclasses import dataclass, field
 from importlib import resources
 
@@ -116,6 +117,26 @@ def long_horizon_user_message(instruction: str, previous: str | None) -> str:
     if previous:
         text += f" The previous step was: {_check_text('previous', previous)}."
     return text
+
+
+def step_from_reply(reply: str | None) -> str | None:
+    """The sub-goal a detailed reply states ("... I will {i} <ACT>."), or None (short replies)."""
+    if not reply:
+        return None
+    m = re.search(r"I will (?:keep going: )?(.+?)\s*<ACT>", reply)
+    return m.group(1).strip().rstrip(".") if m else None
+
+
+def request_message(family: str | None, instruction: str, previous_reply: str | None = None,
+                    template: str = "Can you {i}?") -> str:
+    """The user turn the planner gets at inference, built the way the training data builds it.
+
+    planner_node and in-process evaluation both call this, so the two see identical prompts.
+    Long-horizon requests carry the previous step, read from the planner's own last reply.
+    """
+    if family in LONG_HORIZON_FAMILIES:
+        return long_horizon_user_message(instruction, step_from_reply(previous_reply))
+    return question(instruction, template)
 
 
 def actionable_sample(request: str, low_level: str, rng: random.Random, config: ChatDataConfig,

@@ -98,3 +98,18 @@ def test_bad_inputs_name_the_value():
         cd.long_horizon_sample("sort", "push x", "middle", None, rng, cfg)
     with pytest.raises(ValueError, match="1.5"):
         cd.ChatDataConfig(explain_first_prob=1.5)
+
+
+def test_inference_request_matches_the_training_forms():
+    from lcb_ros.chat_data import long_horizon_user_message, request_message, step_from_reply
+
+    assert request_message("block_to_block", "push the red moon to the blue cube") == \
+        "Can you push the red moon to the blue cube?"
+    assert step_from_reply("That step is done. Next, I will push the red moon to the top left corner <ACT>.") \
+        == "push the red moon to the top left corner"
+    assert step_from_reply("Sure, <ACT>.") is None
+    first = request_message("sort", "sort the blocks by color into corners")
+    assert first == long_horizon_user_message("sort the blocks by color into corners", None)
+    later = request_message("sort", "sort the blocks by color into corners",
+                            "I will keep going: push the blue cube to the top right corner <ACT>.")
+    assert later.endswith("The previous step was: push the blue cube to the top right corner.")

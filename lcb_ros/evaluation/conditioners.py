@@ -39,19 +39,27 @@ class OracleLanguage:
 
 
 class LCBConditioner:
-    """z_ACT from the planner's <ACT> token; no latent when the planner does not act."""
+    """z_ACT from the planner's <ACT> token; no latent when the planner does not act.
+
+    The user turn is built by `chat_data.request_message`, exactly as planner_node builds it.
+    """
 
     name = "lcb"
     every_step = False
 
     def __init__(self, planner, mode: str = "short"):
         self.planner, self.mode = planner, mode
+        self.family, self.previous_reply = None, None
 
     def reset(self, task_info, request: str, scene: str = "") -> None:
-        pass
+        self.family, self.previous_reply = task_info.family, None
 
     def plan(self, obs, request: str) -> Plan:
-        result = self.planner.plan(obs.rgb, [{"role": "user", "content": request}], mode=self.mode)
+        from lcb_ros.chat_data import request_message
+
+        content = request_message(self.family, request, self.previous_reply)
+        result = self.planner.plan(obs.rgb, [{"role": "user", "content": content}], mode=self.mode)
+        self.previous_reply = result.text
         return Plan(result.z_act, result.text)
 
 

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from rclpy.node import Node
 
 from lcb_msgs_py import codecs, latent, qos, status, topics
+from lcb_ros.chat_data import request_message
 from lcb_ros.nodes import common
 
 
@@ -66,6 +67,8 @@ class PlannerNode(Node):
         self.instruction = c.instruction.strip() or None
         self.image = None             # (stamp_ns, (H, W, 3) uint8)
         self.episode = -1
+        self.family: str | None = None
+        self.previous_reply: str | None = None  # this episode's last reply (long-horizon context)
         self.planned_step = None      # status step of the last request in this episode
         self.request_ns = 0 if self.instruction else None   # plan from an image at least this new
         self.stopping = False
@@ -121,6 +124,7 @@ class PlannerNode(Node):
         with self.cv:
             if st.episode != self.episode:
                 self.episode, self.planned_step = st.episode, None
+                self.family, self.previous_reply = st.family, None
             if st.done:
                 return
             n = self.config.replan_every
@@ -152,7 +156,10 @@ class PlannerNode(Node):
                     self.busy = False
 
     def plan_once(self, stamp: int, rgb, instruction: str, episode: int) -> None:
-        conversation = [{"role": "user", "content": self.config.prompt_template.format(instruction=instruction)}]
+        # The parameter spells the slot {instruction} for users; chat_data's templates spell it {i}.
+        template = self.config.prompt_template.replace("{instruction}", "{i}")
+        content = request_message(self.family, instruction, self.previous_reply, template)
+        conversation = [{"role": "user", "content": content}]
         t0 = common.steady_ns()
         try:
             result = self.planner.plan(rgb, conversation, mode=self.config.mode)
@@ -164,6 +171,8 @@ class PlannerNode(Node):
         self.counts["plans"] += 1
         self.rate.tick(common.now_ns(self))
         self.last_reply = result.text
+        if episode == self.episode:
+            self.previous_reply = result.text
         self.pub_reply.publish(topics.REPLY.msg_class()(data=result.text))
         if result.z_act is None:
             self.counts["not_actionable"] += 1
