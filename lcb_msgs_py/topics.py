@@ -60,7 +60,20 @@ ALL = (CLOCK, IMAGE, CAMERA_INFO, EE_POSE, EE_TARGET, TASK_STATUS, TASK_START, I
        LATENT, REPLY, DIAGNOSTICS)
 # What an episode bag holds: everything an episode is made of (diagnostics are about the runtime).
 RECORDED = tuple(t for t in ALL if t is not DIAGNOSTICS)
-BY_NAME = {t.name: t for t in ALL}
+GRIPPER_IMAGE = Topic("gripper_camera/image_raw", "sensor_msgs/msg/Image", "SENSOR", "sim_bridge_node (panda)",
+                      "policy_node, recorder", "30 Hz sim", "rgb8 wrist camera frame, stamped with its sim time")
+JOINT_STATES = Topic("joint_states", "sensor_msgs/msg/JointState", "STATE", "sim_bridge_node (panda)",
+                     "policy_node, recorder", "30 Hz sim", "7 arm joint angles + 2 finger joints (rad, m)")
+GRIPPER_STATE = Topic("gripper/state", "sensor_msgs/msg/JointState", "STATE", "sim_bridge_node (panda)",
+                      "policy_node, recorder", "30 Hz sim", "name [width, command]: finger gap (m), last command ±1")
+ARM_ACTION = Topic("arm_action", "std_msgs/msg/Float32MultiArray", "STATE", "policy_node (panda)",
+                   "sim_bridge_node (panda)", "30 Hz", "7-D action, labelled layout with the observation stamp")
+# The 7-DoF arm (robot:=panda) adds these; the shared ones (camera/image_raw = static camera,
+# ee_pose, ee_target, task/*, instruction, planner/*) keep their names. Codecs: lcb_msgs_py.panda.
+PANDA = (GRIPPER_IMAGE, JOINT_STATES, GRIPPER_STATE, ARM_ACTION)
+# What a panda episode bag holds (pass as the recorder's `topics`); `action` is the pushing one.
+PANDA_RECORDED = tuple(x for x in ALL if x not in (DIAGNOSTICS, ACTION)) + PANDA
+BY_NAME = {t.name: t for t in ALL + PANDA}
 
 
 def qos_for(topic: Topic, latent_deadline_s: float | None = None):

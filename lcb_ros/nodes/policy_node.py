@@ -10,6 +10,10 @@ Sync mode (`sync_every` = k > 0, with the sim bridge in lockstep): the policy ac
 observation as it arrives; at every k-th step it waits until a latent planned from that very
 observation (stamp >= the observation's) arrives. The sim waits for the action, so the planner
 is effectively run synchronously every k steps: the fair-comparison setting of the paper.
+
+`robot:=panda`: the 7-DoF policy (PandaPolicyRunner) on both cameras + joint_states, ee_pose and
+gripper/state (lcb_ros/nodes/panda_observation.py), publishing `arm_action` (lcb_msgs_py.panda).
+A hold is zero motion with the gripper's last command. The planner side is unchanged.
 """
 from __future__ import annotations
 
@@ -29,7 +33,9 @@ HOLD_REASONS = ("no_latent", "stale_latent", "other_instruction", "non_finite_la
 class PolicyNodeConfig:
     """Parameters of policy_node."""
 
-    checkpoint: str = field(default="", metadata={"doc": "policy checkpoint dir; '' = the shipped default"})
+    robot: str = field(default="pushing", metadata={"doc": "pushing (2-D action) or panda (7-DoF arm_action)"})
+    checkpoint: str = field(default="", metadata={"doc": "policy checkpoint dir; '' = the shipped default "
+                                                         "(panda: lcb_ros/checkpoints/panda/policy)"})
     rate_hz: float = field(default=10.0, metadata={"doc": "control rate in ROS time (async mode)"})
     latent_timeout: float = field(default=10.0, metadata={
         "doc": "ROS seconds after which a latent is stale and the policy holds"})
@@ -43,6 +49,7 @@ class PolicyNodeConfig:
     diagnostics_period: float = field(default=1.0, metadata={"doc": "wall seconds between /diagnostics"})
 
     def __post_init__(self):
+        common.require(self.robot in ("pushing", "panda"), f"robot must be 'pushing' or 'panda', got {self.robot!r}")
         for name in ("rate_hz", "latent_timeout", "diagnostics_period"):
             common.positive_finite(name, getattr(self, name))
         common.require(self.sync_every >= 0, f"sync_every must be >= 0, got {self.sync_every!r}")
@@ -55,6 +62,13 @@ class PolicyNodeConfig:
 def load_runner(config: PolicyNodeConfig):
     from lcb_ros.policy import DEFAULT_CHECKPOINT, PolicyRunner
 
+    if config.robot == "panda":
+        from lcb_ros.evaluation.chains import PANDA_CHECKPOINT
+        from lcb_ros.policy.panda_runner import load_runner as load_panda
+
+        return load_panda(config.checkpoint or PANDA_CHECKPOINT / "policy",
+                          latent_timeout=config.latent_timeout, num_threads=config.num_threads)
+
     return PolicyRunner.from_pretrained(config.checkpoint or DEFAULT_CHECKPOINT,
                                         latent_timeout=config.latent_timeout, num_threads=config.num_threads)
 
@@ -65,8 +79,13 @@ class PolicyNode(Node):
         self.config = c = common.declare_config(self, PolicyNodeConfig)
         self.runner = runner or load_runner(c)
         self.drops = common.DropCounter(self.get_logger())
-        self.obs = common.ObservationAssembler(("rgb", "effector_xy", "effector_target_xy", "step")
-                                               if c.sync_every else common.ObservationAssembler.PARTS)
+        self.panda = c.robot == "panda"
+        if self.panda:
+            from lcb_ros.nodes import panda_observation
+            self.obs = panda_observation.make_assembler(with_step=bool(c.sync_every))
+        else:
+            self.obs = common.ObservationAssembler(("rgb", "effector_xy", "effector_target_xy", "step")
+                                                   if c.sync_every else common.ObservationAssembler.PARTS)
         self.latent = None            # newest valid lcb_msgs_py.latent.Latent
         self.instruction_id = None    # id of the newest instruction
         self.episode = None
@@ -78,11 +97,15 @@ class PolicyNode(Node):
         self.latency = common.LatencyMeter()
         self.latent_age_s = float("nan")
 
-        self.pub_action = self.create_publisher(topics.ACTION.msg_class(), topics.ACTION.name,
-                                                topics.qos_for(topics.ACTION))
+        action_topic = topics.ARM_ACTION if self.panda else topics.ACTION
+        self.pub_action = self.create_publisher(action_topic.msg_class(), action_topic.name,
+                                                topics.qos_for(action_topic))
         on_obs = self.try_act if c.sync_every else None
-        common.subscribe_observation(self, self.obs, self.drops, on_complete=on_obs,
-                                     expected_hw=(c.image_height, c.image_width))
+        if self.panda:
+            panda_observation.subscribe(self, self.obs, self.drops, on_complete=on_obs)
+        else:
+            common.subscribe_observation(self, self.obs, self.drops, on_complete=on_obs,
+                                         expected_hw=(c.image_height, c.image_width))
         events = SubscriptionEventCallbacks(deadline=self.on_deadline_missed)
         self.create_subscription(topics.LATENT.msg_class(), topics.LATENT.name, self.on_latent,
                                  topics.qos_for(topics.LATENT, c.latent_deadline), event_callbacks=events)
@@ -129,6 +152,9 @@ class PolicyNode(Node):
         if self.obs.latest is None or self.obs.latest[0] == self.last_acted_ns:
             return  # one action per observation; nothing new to answer
         stamp, obs = self.obs.latest
+        if self.panda:
+            from lcb_ros.nodes.panda_observation import observation
+            obs = observation(obs)
         wait, z, age, forced_hold = self.choose_latent(stamp, obs)
         if wait:
             self.last_reason = "sync_wait"
@@ -144,7 +170,11 @@ class PolicyNode(Node):
         self.last_reason = forced_hold or (result.reason if result.held else "ok")
         if result.held:
             self.holds[self.last_reason] = self.holds.get(self.last_reason, 0) + 1
-        self.pub_action.publish(codecs.action_to_msg(result.action, stamp))
+        if self.panda:
+            from lcb_msgs_py.panda import arm_action_to_msg
+            self.pub_action.publish(arm_action_to_msg(result.action, stamp))
+        else:
+            self.pub_action.publish(codecs.action_to_msg(result.action, stamp))
         self.last_acted_ns = stamp
         self.counts["actions"] += 1
         self.rate.tick(common.now_ns(self))
