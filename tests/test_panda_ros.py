@@ -35,13 +35,19 @@ class Probe:
         panda_observation.subscribe(self.node, self.assembler, self.drops, on_complete=self.on_obs)
         self.actions, self.statuses, self.instructions = [], [], []
         sub = lambda t, cb: self.node.create_subscription(t.msg_class(), t.name, cb, topics.qos_for(t))  # noqa
-        sub(topics.ARM_ACTION, lambda m: self.actions.append(panda.arm_action_from_msg(m)))
+        sub(topics.ARM_ACTION, self.on_action)
         sub(topics.TASK_STATUS, lambda m: self.statuses.append(status.status_from_msg(m)))
         sub(topics.INSTRUCTION, lambda m: self.instructions.append(m.data))
         self.pub_action = self.node.create_publisher(topics.ARM_ACTION.msg_class(), topics.ARM_ACTION.name,
                                                      topics.qos_for(topics.ARM_ACTION))
         self.pub_latent = self.node.create_publisher(topics.LATENT.msg_class(), topics.LATENT.name,
                                                      topics.qos_for(topics.LATENT))
+
+    def on_action(self, msg):
+        try:
+            self.actions.append(panda.arm_action_from_msg(msg))
+        except codecs.MalformedMessage:
+            pass  # the malformed-message test publishes some on purpose
 
     def on_obs(self):
         stamp, parts = self.assembler.latest
@@ -150,3 +156,39 @@ def test_bad_panda_parameters_name_the_value(graph):
         graph.add(SimBridgeNode, overrides=ns.params(robot="humanoid"))
     with pytest.raises(ValueError, match="400"):
         graph.add(SimBridgeNode, overrides=ns.params(robot="panda", subtask_steps=400))
+
+
+def test_malformed_panda_messages_are_dropped_counted_and_survived(graph):
+    probe = Probe(graph)
+    policy = graph.add(PolicyNode, tiny_panda_runner(), overrides=ns.params(use_sim_time=True, robot="panda",
+                                                                            rate_hz=30.0))
+    sim = graph.add(SimBridgeNode, overrides=sim_params(family="turn_on_led", seed=0))
+    assert graph.spin_until(lambda: probe.observations, timeout=20)
+    stamp = probe.observations[-1][0]
+    pub = lambda t: probe.node.create_publisher(t.msg_class(), t.name, topics.qos_for(t))  # noqa: E731
+    joints, pose, wrist = pub(topics.JOINT_STATES), pub(topics.EE_POSE), pub(topics.GRIPPER_IMAGE)
+    gripper = pub(topics.GRIPPER_STATE)
+    bad_action = panda.arm_action_to_msg(np.zeros(7), stamp)
+    bad_action.layout.dim = bad_action.layout.dim[:1]
+    nan_action = panda.arm_action_to_msg(np.zeros(7), stamp)
+    nan_action.data[0] = float("nan")
+    bad_pose = panda.pose6_to_msg([0.4, 0, 0.2], [3.1, 0, 0], stamp + 1)
+    bad_pose.pose.orientation.w = 5.0
+    bad_joints = panda.joint_states_to_msg(np.zeros(7), [0, 0], stamp + 1)
+    bad_joints.name = bad_joints.name[1:]
+    graph.spin_for(0.3)  # let the new publishers match
+    probe.pub_action.publish(bad_action)
+    probe.pub_action.publish(nan_action)
+    pose.publish(bad_pose)
+    joints.publish(bad_joints)
+    gripper.publish(panda._joint_msg(("width",), [0.01], stamp + 1))
+    wrist.publish(codecs.image_to_msg(np.zeros((10, 10, 3), np.uint8), stamp + 1))
+    expected_sim = {"arm_action:arm_action_layout", "arm_action:arm_action_not_finite"}
+    expected_policy = {"ee_pose:pose_quaternion", "joint_states:joint_states", "gripper/state:gripper_state",
+                       "gripper_camera/image_raw:image_size"}
+    assert graph.spin_until(lambda: expected_sim <= set(sim.drops.counts)
+                            and expected_policy <= set(policy.drops.counts), timeout=10), \
+        (sim.drops.counts, policy.drops.counts)
+    # both nodes live on: the policy keeps answering observations and the sim keeps stepping
+    steps = sim.counts["steps"]
+    assert graph.spin_until(lambda: sim.counts["steps"] >= steps + 3, timeout=10)
