@@ -81,3 +81,19 @@ def test_bad_config_is_named(tmp_path):
         TrainPandaPolicyConfig(data=(str(tmp_path),), out=str(tmp_path), steps=-1)
     with pytest.raises(ValueError, match="out"):
         TrainPandaPolicyConfig(data=(str(tmp_path),))
+
+
+def test_chain_demos_record_each_subtask_from_where_the_last_one_left_off(tmp_path):
+    from lcb_ros.training.panda_chain_demos import generate_chain_demos
+    from sim_bridge.panda.chains import sample_chain
+
+    stats = generate_chain_demos(tmp_path, chains=1, seed=3, static_size=50, gripper_size=42)
+    _, tasks = sample_chain(3)
+    ds = PandaEpisodeDataset(tmp_path, successful_only=False)
+    eps = sorted((ds[i] for i in range(len(ds))), key=lambda e: e.seed)
+    assert [e.family for e in eps] == tasks[:len(eps)] and [e.seed for e in eps] == list(range(30, 30 + len(eps)))
+    assert stats["episodes"] == len(eps) >= 2 and eps[0].rgb_static.shape[1:] == (50, 50, 3)
+    # the second subtask starts where the first ended, not at the home pose
+    assert np.abs(eps[1].proprio[0, :3] - eps[0].proprio[-1, :3]).max() < 0.03
+    assert np.abs(eps[1].proprio[0, :3] - eps[0].proprio[0, :3]).max() > 0.03
+    assert generate_chain_demos(tmp_path, chains=1, seed=3)["skipped_chains"] == 1
