@@ -3,7 +3,7 @@
 Runs the demo exactly as `lcb demo` does (separate processes, sim time, bags) and saves its
 summary plus wall-clock phases: node start-up, per-episode wall time, achieved real-time factor.
 
-    /work/venv/bin/python benchmarks/ros_demo.py [--checkpoint DIR] [--real-time-factor 2]
+    python benchmarks/ros_demo.py [--checkpoint DIR] [--real-time-factor 2]
 """
 from __future__ import annotations
 

@@ -7,7 +7,7 @@ SIGINT and compares the bag's counts with what was published. R = 10 is real tim
 runs at real_time_factor 4 (40 Hz). Baseline in the same run: writing the same messages straight
 into an MCAP bag with rosbags, no ROS (the recorder's upper bound).
 
-    /work/venv/bin/python benchmarks/ros_recorder.py [--rates 10 40 100 200] [--seconds 5]
+    python benchmarks/ros_recorder.py [--rates 10 40 100 200] [--seconds 5]
 """
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """Every number of the tabletop pushing benchmark (Language-Table convention).
 
-Source: /work/shared/docs/benchmarks_spec.md. Distances in metres on block base positions in the
+Source: the published Language-Table benchmark numbers. Distances in metres on block base positions in the
 table plane. Directions: up = -x, down = +x, left = -y, right = +y.
 """
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Every number of the 7-DoF Panda tabletop (CALVIN convention).
 
-Source: /work/shared/docs/benchmarks_spec.md (7-DoF section); the layout numbers are this stand-in's
+Source: the published CALVIN conventions (7-DoF Panda); the layout numbers are this stand-in's
 own (CALVIN's desk is not installable here) and are documented in docs/panda.md.
 
 World frame: the robot base is at the origin on the table top (z = 0), facing +x.
