@@ -1,7 +1,8 @@
 """In-process evaluation of the oracle-language policy: ground-truth instruction -> TextEncoder -> policy.
 
-The loop is the same one the ROS runtime runs, minus the transport: PushingEnv renders the
-320x180 camera, PolicyRunner resizes it to the network's input, acts, and the env steps. The
+The episode loop is `lcb eval`'s (lcb_ros.evaluation.loop) with the oracle-language method, so
+a number seen during training and one from `lcb eval --methods oracle-language` mean the same
+thing; this module only keeps the training-time bookkeeping (seeds start at `seed`, one env). The
 latent is the text embedding of the current low-level instruction (the "policy alone" row of the
 paper's Table I). Evaluation seeds start at `seed` and never overlap the demonstration seeds when
 `seed` is chosen above them (the default 10**6 is).
@@ -46,24 +47,15 @@ class PolicyEvalConfig:
 
 
 def run_episode(env, runner, encoder, seed: int, family: str) -> dict:
-    """One episode; the latent is re-encoded whenever the low-level instruction changes."""
-    obs = env.reset(seed=seed, family=family)
-    runner.reset()
-    instruction, latent = None, None
-    success, steps, held = False, 0, 0
-    for _ in range(env.max_steps):
-        if obs.low_level_instruction != instruction:
-            instruction = obs.low_level_instruction
-            latent = encoder.encode_one(instruction)
-        result = runner.act(obs, latent, 0.0)
-        held += int(result.held)
-        obs, _, done, info = env.step(result.action)
-        steps += 1
-        success = bool(info["success"])
-        if done or success:
-            break
-    return {"seed": seed, "family": family, "instruction": env.task_info.instruction,
-            "success": success, "steps": steps, "held": held, "clip_count": int(info.get("clip_count", 0))}
+    """One oracle-language episode through the shared evaluation loop (lcb_ros.evaluation.loop)."""
+    from lcb_ros.evaluation.conditioners import OracleLanguage
+    from lcb_ros.evaluation.loop import EvalConfig
+    from lcb_ros.evaluation.loop import run_episode as run_shared
+
+    cfg = EvalConfig(families=(family,), episodes=1, max_steps=env.config.max_steps)
+    out = run_shared(env, OracleLanguage(encoder), runner, family, seed, cfg)
+    return {"seed": seed, "family": family, "instruction": out.instruction, "success": out.success,
+            "steps": out.steps, "held": out.held_steps}
 
 
 def evaluate_policy(runner, encoder, config: PolicyEvalConfig | None = None) -> dict:
