@@ -113,7 +113,9 @@ class PlannerNode(Node):
         with self.cv:
             if text != self.instruction:
                 self.instruction = text
-                self._request(self.image[0] if self.image else 0)
+                # Plan from the first frame *after* the change: at an episode switch the bridge
+                # publishes the new instruction before the new episode's first observation.
+                self._request(self.image[0] + 1 if self.image else 0)
 
     def on_status(self, msg) -> None:
         try:
