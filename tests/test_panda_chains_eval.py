@@ -130,8 +130,11 @@ def test_lcb_replans_at_each_subtask_start_and_every_period_from_the_static_came
     assert len(planner.calls) == sum(per_subtask)
     assert all(shape == (200, 200, 3) for shape, _ in planner.calls)
     requests = [c for _, c in planner.calls]
-    assert requests[0] == chain["subtasks"][0]["instruction"]
-    assert set(requests) == {s["instruction"] for s in chain["subtasks"]}
+    # the planner hears each subtask's instruction as planner_node would send it
+    from lcb_ros.chat_data import request_message
+    asked = [request_message(None, s["instruction"]) for s in chain["subtasks"]]
+    assert requests[0] == asked[0]
+    assert set(requests) == set(asked)
     # async: the first latent of every subtask arrives planner_delay_steps late
     assert runner.latents[0] is None and runner.latents[1] is None and runner.latents[2] is not None
 
