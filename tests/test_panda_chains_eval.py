@@ -184,3 +184,13 @@ def test_json_workers_give_the_same_chains_as_one_process(tmp_path):
                           progress=lambda s: None)
     assert json.dumps(one["chains_detail"]) == json.dumps(two["chains_detail"])
     assert one["oracle-language"]["chains"] == 2 and one["config"]["max_steps"] == 3
+
+
+def test_cli_routes_panda_chains_and_names_what_is_missing(tmp_path, capsys):
+    from lcb_ros.cli import main
+
+    assert main(["eval", "--robot", "panda", "--chains", "2", "--methods", "oracle-language",
+                 "--checkpoint", str(tmp_path)]) == 2
+    assert f"{tmp_path}/policy/config.json" in capsys.readouterr().err
+    with pytest.raises(SystemExit, match="--chains 3 needs --robot panda"):
+        main(["eval", "--chains", "3"])
