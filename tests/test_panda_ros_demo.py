@@ -1,0 +1,25 @@
+"""`lcb demo --robot panda` end to end: separate node processes, one chain, one bag holding both
+cameras, the 7-D actions and the latents; the summary is the CALVIN one (tiny untrained policy)."""
+import torch
+
+from lcb_ros import bags
+from lcb_ros.policy.configuration_panda_policy import PandaPolicyConfig
+from lcb_ros.policy.modeling_panda_policy import PandaPolicyModel
+from lcb_ros.runtime.panda_demo import PandaDemoConfig, run_panda_demo
+
+
+def test_one_chain_through_the_nodes_with_a_bag(tmp_path):
+    torch.manual_seed(0)
+    PandaPolicyModel(PandaPolicyConfig.tiny(latent_dim=384)).save_pretrained(tmp_path / "ckpt" / "policy")
+    summary = run_panda_demo(PandaDemoConfig(checkpoint=str(tmp_path / "ckpt"), seeds=[4], subtask_steps=12,
+                                             out_dir=str(tmp_path / "runs"), timeout_s=300))
+    assert summary["chains"] == 1 and set(summary["exit_codes"].values()) == {0}
+    chain = summary["chains_detail"][0]
+    assert chain["seed"] == 4 and len(chain["tasks"]) == 5 and chain["completed"] == 0
+    assert summary["average_length"] == 0.0 and summary["success_in_a_row"]["1"] == 0.0
+    # 12 steps of the first subtask (+ the reset observation), every one answered by the policy
+    assert chain["statuses"] == 13 and 10 <= chain["actions"] <= 13 and chain["latents"] >= 1
+    counts = {name: t["count"] for name, t in bags.read_bag_info(chain["bag"]).topics.items()}
+    for name in ("camera/image_raw", "gripper_camera/image_raw", "joint_states", "gripper/state", "arm_action",
+                 "planner/act_latent", "task/status", "ee_pose"):
+        assert counts.get(name, 0) >= 1, (name, counts)
