@@ -127,3 +127,5 @@ def register(top, groups) -> None:
             raise
         return
     planner_cli.register_commands(train)
+    # The 7-DoF arm's policy: `lcb train panda-policy`.
+    importlib.import_module("lcb_ros.training.train_panda_policy").register_commands(train)
