@@ -49,6 +49,11 @@ def register(top, groups) -> None:
                         "grows with it in sim time); default 2")
     p.add_argument("--timeout", type=float, default=900.0, help="wall-clock limit for the whole demo, s")
     p.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: derived from the pid)")
+    p.add_argument("--robot", choices=("pushing", "panda"), default="pushing",
+                   help="panda: 5-task chains on the 7-DoF arm (docs/panda.md) instead of the pushing table")
+    p.add_argument("--chains", type=int, default=1, help="panda: chains to run (seeds --seed, --seed+1, ...)")
+    p.add_argument("--method", choices=("oracle-language", "lcb"), default="oracle-language",
+                   help="panda: what conditions the policy")
     p.set_defaults(func=cmd_demo)
 
     t = groups["topic"]
@@ -114,6 +119,19 @@ def cmd_launch(args) -> int:
 
 def cmd_demo(args) -> int:
     from lcb_ros.runtime.demo import DemoConfig, run_demo
+
+    if args.robot == "panda":
+        from lcb_ros.runtime.panda_demo import main as panda_demo
+
+        argv = ["--method", args.method, "--chains", str(args.chains), "--seed", str(args.seed),
+                "--out-dir", args.out, "--timeout", str(args.timeout)]
+        if args.checkpoint:
+            argv += ["--checkpoint", args.checkpoint]
+        if args.json:
+            argv += ["--json", args.json]
+        if args.real_time_factor != 2.0:  # the pushing default; the arm's demo runs at 1x unless asked
+            argv += ["--real-time-factor", str(args.real_time_factor)]
+        return panda_demo(argv)
 
     config = DemoConfig(checkpoint=args.checkpoint, out_dir=args.out, json_path=args.json,
                         families=args.families, seed=args.seed, max_steps=args.max_steps,

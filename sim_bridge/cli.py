@@ -7,14 +7,22 @@ import time
 
 
 def _families(name: str, num_blocks: int = 8) -> list[str]:
-    from sim_bridge.constants import FAMILIES
+    """'all', 'lt5' (the paper's five), one family, or a comma list of those."""
+    from sim_bridge.constants import FAMILIES, LT5
 
-    if name == "all":
-        # reasoning needs a partner of the same colour or shape: the 8-block set only
-        return [f for f in FAMILIES if num_blocks == 8 or f != "reasoning"]
-    if name not in FAMILIES:
-        raise ValueError(f"unknown family {name!r}; valid: all, {', '.join(FAMILIES)}")
-    return [name]
+    out: list[str] = []
+    for part in name.split(","):
+        part = part.strip()
+        if part == "all":
+            # reasoning needs a partner of the same colour or shape: the 8-block set only
+            out += [f for f in FAMILIES if num_blocks == 8 or f != "reasoning"]
+        elif part == "lt5":
+            out += list(LT5)
+        elif part in FAMILIES:
+            out.append(part)
+        else:
+            raise ValueError(f"unknown family {part!r}; valid: all, lt5, {', '.join(FAMILIES)}")
+    return list(dict.fromkeys(out))
 
 
 def run_oracle(families, episodes: int, seed: int, num_blocks: int = 8) -> dict:
@@ -118,8 +126,8 @@ def _common(p: argparse.ArgumentParser, family_default=None) -> None:
                    help="pushing: Language-Table tabletop (2-D); panda: 7-DoF arm, CALVIN convention")
     p.add_argument("--family", "--task", dest="family", required=family_default is None,
                    default=family_default,
-                   help="task family or 'all' (pushing: block_to_block, ..., sort; panda: a task name "
-                        "such as open_drawer, or a comma list)")
+                   help="task family, 'all', or a comma list (pushing: block_to_block, ..., sort, or "
+                        "'lt5' for the paper's five; panda: a task name such as open_drawer)")
     p.add_argument("--seed", type=int, default=0, help="first episode seed")
     p.add_argument("--num-blocks", type=int, default=8, choices=(4, 8), help="block set")
 

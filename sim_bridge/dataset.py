@@ -1,6 +1,6 @@
 """Demonstration datasets: parallel, resumable writer and a memory-mapped reader.
 
-Format (version 1), one directory per episode:
+Format (version 2), one directory per episode:
 
     DIR/<family>/ep_<seed:06d>/
         rgb.npy                 (T, h, w, 3) uint8   camera frame each action answered, resized
@@ -8,6 +8,8 @@ Format (version 1), one directory per episode:
         actions.npy             (T, 2) float32       Δxy in metres (the expert's command)
         effector_xy.npy         (T, 2) float32       measured effector position
         effector_target_xy.npy  (T, 2) float32       commanded target before the action
+        goal_xy.npy             (T, 4) float32       xy of the block the expert moves and of its
+                                                     goal (NaN when none); version 2 on, optional
         meta.json               family, seed, instruction, success, steps, num_blocks,
                                 image_size [w, h], low_level_instructions (T str), stages (T str),
                                 subgoals (ordered sub-goal list), goal (task goal), clip_count,
@@ -30,8 +32,9 @@ from pathlib import Path
 
 import numpy as np
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 ARRAYS = ("rgb", "actions", "effector_xy", "effector_target_xy")
+OPTIONAL_ARRAYS = ("goal_xy",)  # absent from version-1 datasets
 
 
 def parse_image_size(text: str) -> tuple[int, int]:
@@ -65,6 +68,8 @@ def write_episode(root, record, image_size: tuple[int, int], num_blocks: int,
     np.save(tmp / "actions.npy", np.stack(record.actions).astype(np.float32))
     np.save(tmp / "effector_xy.npy", np.stack(record.effector_xy).astype(np.float32))
     np.save(tmp / "effector_target_xy.npy", np.stack(record.effector_target_xy).astype(np.float32))
+    if record.goal_xy:
+        np.save(tmp / "goal_xy.npy", np.stack(record.goal_xy).astype(np.float32))
     meta = {
         "format_version": FORMAT_VERSION, "family": record.family, "seed": record.seed,
         "instruction": record.instruction, "success": bool(record.success), "steps": record.steps,
@@ -93,6 +98,7 @@ class Episode:
     seed: int
     success: bool
     meta: dict
+    goal_xy: np.ndarray | None = None  # (T, 4) float32, or None in version-1 datasets
 
     def __len__(self) -> int:
         return len(self.actions)
@@ -127,6 +133,9 @@ class EpisodeDataset:
             raise IndexError(f"episode index {i} out of range for {len(self)} episodes")
         d, meta = self.dirs[i], self.metas[i]
         arrays = {name: np.load(d / f"{name}.npy", mmap_mode="r") for name in ARRAYS}
+        for name in OPTIONAL_ARRAYS:
+            if (d / f"{name}.npy").exists():
+                arrays[name] = np.load(d / f"{name}.npy", mmap_mode="r")
         return Episode(**arrays, instruction=meta["instruction"],
                        low_level_instructions=meta["low_level_instructions"], stages=meta["stages"],
                        family=meta["family"], seed=meta["seed"], success=meta["success"], meta=meta)

@@ -198,6 +198,19 @@ class SortExpert(PushExpert):
         return centre + SLOT_INWARD * inward + sign * SLOT_OFFSET * side
 
 
+def goal_points(expert: PushExpert, env) -> np.ndarray:
+    """(4,) float32: table xy of the block the expert is moving and of where it is taking it, the
+    policy's auxiliary goal target. NaN when there is none (pointing; a finished sort)."""
+    if isinstance(expert, PointExpert):
+        state = env.state()
+        return np.concatenate([state.xy(env.task.block), state.xy(env.task.block)]).astype(np.float32)
+    state = env.state()
+    block, goal = expert.goal(env, state)
+    if block is None:
+        return np.full(4, np.nan, np.float32)
+    return np.concatenate([state.xy(block), np.asarray(goal, float)]).astype(np.float32)
+
+
 EXPERTS = {cls.family: cls for cls in (
     BlockToBlockExpert, AbsoluteExpert, RelativeExpert, NextToExpert, SeparateExpert, PointExpert,
     ReasoningExpert, SortExpert)}

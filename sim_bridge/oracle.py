@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sim_bridge import constants as C
-from sim_bridge.experts import make_expert
+from sim_bridge.experts import goal_points, make_expert
 
 
 @dataclass
@@ -24,6 +24,7 @@ class EpisodeRecord:
     actions: list[np.ndarray] = field(default_factory=list)  # (2,) float32
     effector_xy: list[np.ndarray] = field(default_factory=list)
     effector_target_xy: list[np.ndarray] = field(default_factory=list)
+    goal_xy: list[np.ndarray] = field(default_factory=list)  # (4,) moved block xy + its goal xy
     low_level_instructions: list[str] = field(default_factory=list)
     stages: list[str] = field(default_factory=list)
     clip_count: int = 0
@@ -57,6 +58,7 @@ def run_expert_episode(env, family: str, seed: int, record: bool = False,
             rec.actions.append(action)
             rec.effector_xy.append(obs.effector_xy)
             rec.effector_target_xy.append(obs.effector_target_xy)
+            rec.goal_xy.append(goal_points(expert, env))
             rec.low_level_instructions.append(obs.low_level_instruction)
             rec.stages.append(obs.stage)
         executed = action

@@ -48,9 +48,9 @@ def test_integer_multiple_frames_are_box_averaged(cfg):
     batch = make_batch(cfg, b=2)
     big = torch.randint(0, 256, (2, 2 * cfg.image_height, 2 * cfg.image_width, 3), dtype=torch.uint8)
     small = torch.from_numpy(np.stack([resize_rgb(x.numpy(), cfg.image_width, cfg.image_height) for x in big]))
-    a = model.head(model._features(dict(batch, rgb=big)))  # normalised output: no clipping
-    b = model.head(model._features(dict(batch, rgb=small)))
-    other = model.head(model._features(dict(batch, rgb=small.flip(1))))
+    a = model._heads(dict(batch, rgb=big))[0]  # normalised output: no clipping
+    b = model._heads(dict(batch, rgb=small))[0]
+    other = model._heads(dict(batch, rgb=small.flip(1)))[0]
     assert torch.allclose(a, b, atol=1e-3) and not torch.allclose(a, other, atol=1e-3)
     with pytest.raises(ValueError, match=r"\(2, 48, 60, 3\)"):
         model(dict(batch, rgb=torch.zeros(2, 48, 60, 3, dtype=torch.uint8)))
@@ -139,7 +139,11 @@ def test_bad_inputs_name_the_value(cfg):
     with pytest.raises(ValueError, match="1.5"):
         PolicyConfig(latent_dropout=1.5)
     with pytest.raises(ValueError, match="below 2x2"):
-        PolicyConfig(image_width=16, image_height=16, conv_channels=(4, 4, 4, 4))
+        PolicyConfig(image_width=16, image_height=16, conv_channels=(4, 4, 4, 4), conv_strides=(2, 2, 2, 2))
+    with pytest.raises(ValueError, match=r"\(2, 3\)"):
+        PolicyConfig(conv_channels=(4, 4), conv_strides=(2, 3))
+    with pytest.raises(ValueError, match="aux_dim.*3"):
+        PolicyConfig(aux_dim=3)
     with pytest.raises(ValueError, match="bogus"):
         PolicyConfig.from_dict({"bogus": 1})
     with pytest.raises(ValueError, match="-1"):

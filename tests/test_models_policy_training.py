@@ -75,15 +75,17 @@ def test_train_policy_end_to_end_writes_a_loadable_checkpoint(tmp_path):
     out = tmp_path / "policy"
     cfg = TrainPolicyConfig(out=str(out), collect_episodes=2, eval_families=("separate",), steps=6, eval_max_steps=5,
                             batch_size=4, warmup_steps=2, log_every=2, save_every=3, eval_episodes=1,
-                            policy={"conv_channels": [4, 8], "hidden_dim": 16, "num_keypoints": 4,
-                                    "image_width": 32, "image_height": 24})
+                            policy={"conv_channels": [4, 8], "conv_strides": [2, 1], "hidden_dim": 16,
+                                    "num_keypoints": 4, "image_width": 32, "image_height": 24})
     summary = train_policy(cfg)
     assert summary["steps"] == 6 and summary["evals"][0]["per_family"].keys() == {"separate"}
     runner = PolicyRunner.from_pretrained(out, num_threads=0)
     assert runner.policy_config.image_width == 32 and runner.latent_dim == 384
     assert torch.any(runner.model.latent_mean != 0)  # normalisation stats were saved
+    assert torch.any(runner.model.aux_mean != 0)  # the goal head's stats came from the experts' goals
     log = [json.loads(line) for line in (out / "train_log.jsonl").read_text().splitlines()]
     assert [r["step"] for r in log] == [2, 4, 6]
+    assert all("block_err_cm" in r and "goal_err_cm" in r for r in log)  # the goal head was supervised
     # resume: continues from the saved step, not from scratch
     cfg.steps, cfg.resume, cfg.eval_episodes = 8, True, 0
     assert train_policy(cfg)["steps"] == 8

@@ -23,3 +23,11 @@ def test_one_chain_through_the_nodes_with_a_bag(tmp_path):
     for name in ("camera/image_raw", "gripper_camera/image_raw", "joint_states", "gripper/state", "arm_action",
                  "planner/act_latent", "task/status", "ee_pose"):
         assert counts.get(name, 0) >= 1, (name, counts)
+
+
+def test_lcb_demo_robot_panda_dispatches_and_names_a_missing_checkpoint(tmp_path, capsys):
+    from lcb_ros.cli import main
+
+    missing = tmp_path / "no_such_checkpoint"
+    assert main(["demo", "--robot", "panda", "--checkpoint", str(missing), "--out", str(tmp_path / "runs")]) == 2
+    assert str(missing) in capsys.readouterr().out

@@ -79,7 +79,8 @@ class PandaPolicyConfig:
     def encoder_config(self, size: int) -> PolicyConfig:
         """The pushing PolicyConfig that sizes one camera's FiLMEncoder (the shared building block)."""
         return PolicyConfig(image_width=size, image_height=size, latent_dim=self.latent_dim,
-                            conv_channels=self.conv_channels, num_keypoints=self.num_keypoints,
+                            conv_channels=self.conv_channels, conv_strides=(2,) * len(self.conv_channels),
+                            coord_channels=False, aux_dim=0, num_keypoints=self.num_keypoints,
                             hidden_dim=self.hidden_dim, head_layers=self.head_layers)
 
     @classmethod

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
@@ -24,11 +25,24 @@ class PolicyConfig:
     state_dim: int = 4
     # Past effector positions fed as displacements (a cheap stand-in for frame history); 0 = none.
     history_length: int = 4
-    # Channels of the convolution stages; each stage halves the resolution (stride 2).
-    # (16, 32, 64) measured 1.2 ms vs 2.1 ms for (32, 64, 64) per batch-1 forward (benchmarks/policy_latency.py).
+    # Channels of the convolution stages.
     conv_channels: tuple[int, ...] = (16, 32, 64)
+    # Stride of each convolution stage (1 or 2). (2, 2, 1) keeps a 40x23 map at 160x90 for the
+    # spatial softmax: a block is then 2-3 cells wide, where the all-stride-2 10x6 map of an 80x45
+    # input could not place a block to the 4-5 cm the tasks require.
+    conv_strides: tuple[int, ...] = (2, 2, 1)
+    # Append two pixel-coordinate channels (x, y in [-1, 1]) to the image (CoordConv): where a
+    # block is matters as much as what it is.
+    coord_channels: bool = True
     # Spatial-softmax keypoints read from the last feature map (x, y per keypoint).
     num_keypoints: int = 32
+    # Auxiliary goal head: predicts, from the image and z, the table xy of the block the instruction
+    # names and of where it must go (4 values), supervised by the expert's own goal during
+    # training and fed to the action head. 0 disables it. Behaviour cloning alone has to discover
+    # from the action error which of 8 blocks z refers to; this says it directly.
+    aux_dim: int = 4  # 0 or 4
+    # Weight of the auxiliary goal loss (normalised MSE) against the action MSE.
+    aux_weight: float = 1.0
     # Width of the MLP head and of the latent projection.
     hidden_dim: int = 256
     # Layers of the MLP head.
@@ -46,6 +60,7 @@ class PolicyConfig:
 
     def __post_init__(self):
         self.conv_channels = tuple(int(c) for c in self.conv_channels)
+        self.conv_strides = tuple(int(c) for c in self.conv_strides)
         for name in ("image_width", "image_height", "latent_dim", "action_dim", "num_keypoints",
                      "hidden_dim", "head_layers"):
             value = getattr(self, name)
@@ -59,10 +74,17 @@ class PolicyConfig:
             raise ValueError(f"history_length must be >= 0, got {self.history_length}")
         if not self.conv_channels or min(self.conv_channels) < 1:
             raise ValueError(f"conv_channels must be positive ints, got {self.conv_channels}")
-        stride = 2 ** len(self.conv_channels)
+        if len(self.conv_strides) != len(self.conv_channels) or not set(self.conv_strides) <= {1, 2}:
+            raise ValueError(f"conv_strides must be one 1 or 2 per conv stage ({len(self.conv_channels)}), "
+                             f"got {self.conv_strides}")
+        stride = math.prod(self.conv_strides)
         if self.image_width // stride < 2 or self.image_height // stride < 2:
-            raise ValueError(f"{len(self.conv_channels)} conv stages shrink {self.image_width}x"
+            raise ValueError(f"conv stages of strides {self.conv_strides} shrink {self.image_width}x"
                              f"{self.image_height} below 2x2; use fewer stages or a larger image")
+        if self.aux_dim not in (0, 4):
+            raise ValueError(f"aux_dim must be 0 (no goal head) or 4 (block xy + goal xy), got {self.aux_dim!r}")
+        if not self.aux_weight >= 0:
+            raise ValueError(f"aux_weight must be >= 0, got {self.aux_weight!r}")
         if self.shift_augment_px < 0:
             raise ValueError(f"shift_augment_px must be >= 0, got {self.shift_augment_px}")
         if not self.action_clip > 0:
@@ -76,7 +98,7 @@ class PolicyConfig:
     def tiny(cls, **overrides) -> "PolicyConfig":
         """A few-thousand-parameter config for tests (still the real architecture)."""
         base = dict(image_width=32, image_height=24, latent_dim=16, history_length=2,
-                    conv_channels=(4, 8), num_keypoints=4, hidden_dim=16, head_layers=2,
+                    conv_channels=(4, 8), conv_strides=(2, 2), num_keypoints=4, hidden_dim=16, head_layers=2,
                     shift_augment_px=1)
         base.update(overrides)
         return cls(**base)
@@ -84,6 +106,7 @@ class PolicyConfig:
     def to_dict(self) -> dict:
         d = asdict(self)
         d["conv_channels"] = list(self.conv_channels)
+        d["conv_strides"] = list(self.conv_strides)
         return d
 
     @classmethod
@@ -92,6 +115,11 @@ class PolicyConfig:
         unknown = set(d) - known
         if unknown:
             raise ValueError(f"unknown PolicyConfig fields {sorted(unknown)}")
+        if "conv_strides" not in d:
+            # Saved before strides were configurable: every stage was stride 2, no coordinate
+            # channels, no goal head. Load it as what it was, not as today's defaults.
+            d = {**d, "conv_strides": [2] * len(d.get("conv_channels", cls.conv_channels)),
+                 "coord_channels": False, "aux_dim": 0}
         return cls(**d)
 
     def save(self, directory: str | Path) -> None:

@@ -1,10 +1,14 @@
 """The language-conditioned policy π_θ(o_t, z): image + proprioception + conditioning latent -> action.
 
 Design (sized for 2 CPU cores, in the spirit of Language-Table's LAVA but much smaller):
-- image encoder trained from scratch: strided 3x3/5x5 convs with GroupNorm; after every stage the
-  latent modulates the features (FiLM), so *which* block matters is decided inside the encoder;
+- image encoder trained from scratch: 3x3/5x5 convs (stride per stage, config.conv_strides) with
+  GroupNorm over the image plus two pixel-coordinate channels; after every stage the latent
+  modulates the features (FiLM), so *which* block matters is decided inside the encoder;
 - a spatial softmax turns the last feature maps into keypoint coordinates (pushing is about
   where things are), plus a global average pool for appearance;
+- a goal head predicts the table xy of the named block and of its goal (config.aux_dim = 4),
+  supervised with the expert's goal when the batch carries one; its output, and the displacements
+  effector -> block -> goal it implies, feed the action head;
 - proprioception: effector xy and target xy (normalised with dataset stats), and the displacement
   of the effector over the last `history_length` steps (cheap frame history: it carries velocity);
 - an MLP head regresses the action in dataset-normalised units; `predict` undoes the
@@ -18,6 +22,8 @@ Batch layout (dict of tensors, B = batch):
     effector_history   (B, history_length, 2) float32, effector_xy at t-1 .. t-k (clamped at 0)
     latent             (B, latent_dim) float32  z: text embedding or z_ACT (gradients flow into it)
     action             (B, action_dim) float32  expert action in metres (only for forward/loss)
+    aux_target         (B, aux_dim) float32     optional, forward only: block xy + goal xy (m);
+                                                 rows with NaN are left out of the goal loss
 """
 from __future__ import annotations
 
@@ -30,6 +36,9 @@ import torch.nn.functional as F
 from lcb_ros.policy.configuration_policy import PolicyConfig
 
 WEIGHTS_NAME = "model.safetensors"
+# Displacements effector -> block -> goal are fed to the head in units of this many metres (the
+# board is 0.45 x 0.61 m; a push is 0.05-0.25 m).
+DISPLACEMENT_SCALE = 0.1
 
 
 class SpatialSoftmax(nn.Module):
@@ -46,16 +55,17 @@ class SpatialSoftmax(nn.Module):
 
 
 class FiLMEncoder(nn.Module):
-    """Strided conv stages, each followed by FiLM(z); returns keypoints and pooled features."""
+    """Conv stages, each followed by FiLM(z); returns keypoints and pooled features."""
 
     def __init__(self, config: PolicyConfig):
         super().__init__()
         self.convs = nn.ModuleList()
         self.norms = nn.ModuleList()
-        in_ch = 3
-        for i, ch in enumerate(config.conv_channels):
+        self.coord_channels = config.coord_channels
+        in_ch = 5 if config.coord_channels else 3
+        for i, (ch, stride) in enumerate(zip(config.conv_channels, config.conv_strides)):
             k = 5 if i == 0 else 3
-            self.convs.append(nn.Conv2d(in_ch, ch, k, stride=2, padding=k // 2))
+            self.convs.append(nn.Conv2d(in_ch, ch, k, stride=stride, padding=k // 2))
             self.norms.append(nn.GroupNorm(min(8, ch), ch))
             in_ch = ch
         self.channels = list(config.conv_channels)
@@ -70,9 +80,15 @@ class FiLMEncoder(nn.Module):
     def forward(self, image: torch.Tensor, latent: torch.Tensor) -> torch.Tensor:
         film = self.film(latent).split([c for c in self.channels for _ in (0, 1)], dim=-1)
         x = image                                                          # (B, 3, H, W)
+        if self.coord_channels:
+            b, _, h, w = image.shape
+            ys = torch.linspace(-1.0, 1.0, h, device=image.device, dtype=image.dtype)
+            xs = torch.linspace(-1.0, 1.0, w, device=image.device, dtype=image.dtype)
+            grid = torch.stack(torch.meshgrid(xs, ys, indexing="xy"))        # (2, H, W)
+            x = torch.cat([image, grid.expand(b, 2, h, w)], dim=1)          # (B, 5, H, W)
         for i, (conv, norm) in enumerate(zip(self.convs, self.norms)):
             gamma, beta = film[2 * i], film[2 * i + 1]                     # (B, C_i) each
-            x = norm(conv(x))                                              # (B, C_i, H/2^i, W/2^i)
+            x = norm(conv(x))                                              # (B, C_i, h_i, w_i)
             x = F.relu(x * (1 + gamma[:, :, None, None]) + beta[:, :, None, None])
         keypoints = self.spatial_softmax(self.keypoint_conv(x))            # (B, 2K)
         pooled = x.mean(dim=(2, 3))                                        # (B, C_last)
@@ -101,7 +117,14 @@ class PolicyModel(nn.Module):
         c = config
         self.encoder = FiLMEncoder(c)
         self.latent_proj = nn.Sequential(nn.Linear(c.latent_dim, c.hidden_dim), nn.ReLU())
-        in_dim = self.encoder.out_dim + c.state_dim + 2 * c.history_length + c.hidden_dim
+        feat_dim = self.encoder.out_dim + c.state_dim + 2 * c.history_length + c.hidden_dim
+        self.aux_head = None
+        if c.aux_dim:
+            self.aux_head = nn.Sequential(nn.Linear(feat_dim, c.hidden_dim), nn.ReLU(),
+                                          nn.Linear(c.hidden_dim, c.aux_dim))
+        # The head sees the goal prediction and, when proprioception is there, the displacements
+        # effector -> block and block -> goal it implies.
+        in_dim = feat_dim + c.aux_dim + (4 if c.aux_dim and c.state_dim else 0)
         layers: list[nn.Module] = []
         for _ in range(c.head_layers - 1):
             layers += [nn.Linear(in_dim, c.hidden_dim), nn.ReLU()]
@@ -119,14 +142,16 @@ class PolicyModel(nn.Module):
         # turns those differences into O(1) inputs for FiLM.
         self.register_buffer("latent_mean", torch.zeros(c.latent_dim))
         self.register_buffer("latent_std", torch.ones(c.latent_dim))
+        self.register_buffer("aux_mean", torch.zeros(c.aux_dim))
+        self.register_buffer("aux_std", torch.ones(c.aux_dim))
 
     # ----- normalisation -------------------------------------------------------------------
     def set_normalization(self, stats: dict) -> None:
         """stats: action_mean/action_std (action_dim,), state_mean/state_std (state_dim,), history_std (2,),
-        optionally latent_mean/latent_std (latent_dim,)."""
+        optionally latent_mean/latent_std (latent_dim,) and aux_mean/aux_std (aux_dim,)."""
         for name in ("action_mean", "action_std", "state_mean", "state_std", "history_std",
-                     "latent_mean", "latent_std"):
-            if name.startswith("latent") and name not in stats:
+                     "latent_mean", "latent_std", "aux_mean", "aux_std"):
+            if name.startswith(("latent", "aux")) and name not in stats:
                 continue
             value = torch.as_tensor(stats[name], dtype=torch.float32)
             buf = getattr(self, name)
@@ -172,22 +197,61 @@ class PolicyModel(nn.Module):
         parts.append(self.latent_proj(latent))                             # (B, hidden)
         return torch.cat(parts, dim=1)
 
+    def _heads(self, batch: dict) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """(normalised action (B, action_dim), normalised goal prediction (B, aux_dim) or None)."""
+        features = self._features(batch)                                   # (B, feat_dim)
+        if self.aux_head is None:
+            return self.head(features), None
+        aux = self.aux_head(features)                                      # (B, aux_dim) normalised
+        parts = [features, aux]
+        if self.config.state_dim:
+            goal_m = aux * self.aux_std + self.aux_mean                    # (B, 4): block xy, goal xy
+            ee = batch["effector_xy"].float()                              # (B, 2)
+            disp = torch.cat([goal_m[:, :2] - ee, goal_m[:, 2:] - goal_m[:, :2]], 1)  # (B, 4)
+            parts.append(disp / DISPLACEMENT_SCALE)
+        return self.head(torch.cat(parts, dim=1)), aux
+
     def forward(self, batch: dict) -> tuple[torch.Tensor, dict]:
-        """Behaviour-cloning loss: MSE between predicted and expert action, in normalised units.
+        """Behaviour-cloning loss: MSE between predicted and expert action, in normalised units,
+        plus aux_weight x the goal head's MSE (normalised) when the batch has aux_target.
 
         Differentiable w.r.t. batch["latent"]: the LCB trainer calls this on a frozen policy
         (policy.eval(); requires_grad_(False)) with latent = z_ACT to get λ1·L_policy.
         """
-        pred = self.head(self._features(batch))                            # (B, action_dim) normalised
+        pred, aux = self._heads(batch)                                     # (B, action_dim), (B, aux_dim)
         target = (batch["action"].float() - self.action_mean) / self.action_std  # (B, action_dim)
         mse = F.mse_loss(pred, target)
         with torch.no_grad():
             l1_m = (pred * self.action_std - target * self.action_std).abs().mean()
-        return mse, {"mse": mse.detach().item(), "l1_m": l1_m.item()}
+        logs = {"mse": mse.detach().item(), "l1_m": l1_m.item()}
+        loss = mse
+        if aux is not None and "aux_target" in batch:
+            goal = batch["aux_target"].float()                             # (B, aux_dim) metres
+            if goal.shape != aux.shape:
+                raise ValueError(f"aux_target batch has shape {tuple(goal.shape)}, expected {tuple(aux.shape)}")
+            known = torch.isfinite(goal).all(1)                            # (B,)
+            if known.any():
+                goal_n = (goal[known] - self.aux_mean) / self.aux_std       # (b, aux_dim)
+                aux_mse = F.mse_loss(aux[known], goal_n)
+                loss = loss + self.config.aux_weight * aux_mse
+                with torch.no_grad():
+                    err = (aux[known] - goal_n) * self.aux_std              # (b, aux_dim) metres
+                    err_cm = 100 * err.view(len(err), -1, 2).norm(dim=-1).mean(0)  # (aux_dim/2,)
+                logs["aux_mse"] = aux_mse.detach().item()
+                logs["block_err_cm"] = err_cm[0].item()
+                if len(err_cm) > 1:
+                    logs["goal_err_cm"] = err_cm[1].item()
+        return loss, logs
+
+    @torch.no_grad()
+    def predict_goal(self, batch: dict) -> torch.Tensor | None:
+        """(B, aux_dim) the goal head's block xy + goal xy in metres, or None without a goal head."""
+        _, aux = self._heads(batch)
+        return None if aux is None else aux * self.aux_std + self.aux_mean
 
     def predict(self, batch: dict) -> torch.Tensor:
         """(B, action_dim) actions in metres: un-normalised, clipped to ±config.action_clip."""
-        pred = self.head(self._features(batch))                            # (B, action_dim)
+        pred, _ = self._heads(batch)                                       # (B, action_dim)
         action = pred * self.action_std + self.action_mean
         return action.clamp(-self.config.action_clip, self.config.action_clip)
 

@@ -241,7 +241,7 @@ def evaluate_chains_ros(cfg, methods, checkpoint: Path, progress=print) -> dict:
 
 
 def main(argv=None) -> int:
-    """`lcb demo --robot panda` (for the lead's hook): python -m lcb_ros.runtime.panda_demo [--chains N] ..."""
+    """`lcb demo --robot panda [--chains N] ...` (also: python -m lcb_ros.runtime.panda_demo)."""
     import argparse
 
     p = argparse.ArgumentParser(prog="lcb demo --robot panda", description=__doc__.splitlines()[0])

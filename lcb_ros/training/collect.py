@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from lcb_ros.image_ops import resize_rgb
+from sim_bridge.experts import goal_points
 
 
 @dataclass
@@ -64,6 +65,7 @@ class MemoryEpisode:
     # Every action is the expert's label for the visited state, so the steps are valid training
     # data even when the executing (noisy or learner) policy failed: StepDataset keeps them.
     expert_labelled: bool = True
+    goal_xy: np.ndarray | None = None  # (T, 4) float32: moved block xy + its goal xy (expert's)
 
 
 def collect_episode(env, expert, seed, family, cfg: CollectConfig, rng, runner=None, encoder=None,
@@ -72,11 +74,12 @@ def collect_episode(env, expert, seed, family, cfg: CollectConfig, rng, runner=N
     expert.reset(env)
     if runner is not None:
         runner.reset()
-    frames, acts, ees, tgts, instr, stages = [], [], [], [], [], []
+    frames, acts, ees, tgts, goals, instr, stages = [], [], [], [], [], [], []
     latent, current = None, None
     success = False
     for _ in range(env.max_steps):
         label = np.asarray(expert.act(env), np.float32)
+        goals.append(goal_points(expert, env))
         frames.append(resize_rgb(obs.rgb, cfg.image_width, cfg.image_height))
         acts.append(label)
         ees.append(np.asarray(obs.effector_xy, np.float32))
@@ -96,7 +99,8 @@ def collect_episode(env, expert, seed, family, cfg: CollectConfig, rng, runner=N
         if done or success:
             break
     return MemoryEpisode(np.stack(frames), np.stack(acts), np.stack(ees), np.stack(tgts),
-                         env.task_info.instruction, instr, stages, family, seed, success)
+                         env.task_info.instruction, instr, stages, family, seed, success,
+                         goal_xy=np.stack(goals))
 
 
 def collect(cfg: CollectConfig, runner=None, encoder=None, progress: bool = True) -> list[MemoryEpisode]:

@@ -9,6 +9,7 @@ planner, CLIP target = the same embedding) can use it.
     steps = StepDataset(EpisodeDataset(dir), history_length=4, encoder=TextEncoder.load())
     item = steps[i]   # rgb (H,W,3) uint8, effector_xy (2,), effector_target_xy (2,),
                       # effector_history (k,2), action (2,), latent (384,) if an encoder was given,
+                      # aux_target (4,) if every episode has goal_xy (NaN rows = no goal),
                       # instruction str, episode int, t int
     loader = torch.utils.data.DataLoader(steps, batch_size=64, shuffle=True)  # default collate works
 
@@ -76,6 +77,10 @@ class StepDataset(torch.utils.data.Dataset):
         self.effector_target_xy = torch.from_numpy(
             np.concatenate([np.asarray(ep.effector_target_xy, np.float32) for ep in self._eps]))
         self.actions = torch.from_numpy(np.concatenate([np.asarray(ep.actions, np.float32) for ep in self._eps]))
+        # The policy's goal-head target; only when every episode has it (older datasets do not).
+        self.goal_xy = None
+        if all(getattr(ep, "goal_xy", None) is not None for ep in self._eps):
+            self.goal_xy = torch.from_numpy(np.concatenate([np.asarray(ep.goal_xy, np.float32) for ep in self._eps]))
         self.instructions = [s for ep in self._eps for s in ep.low_level_instructions]  # (N,) str
         self.unique_instructions = sorted(set(self.instructions))
         lookup = {s: i for i, s in enumerate(self.unique_instructions)}
@@ -126,6 +131,8 @@ class StepDataset(torch.utils.data.Dataset):
         }
         if self.instruction_embeddings is not None:
             batch["latent"] = self.instruction_embeddings[self.instruction_ids[r]]  # (B, D)
+        if self.goal_xy is not None:
+            batch["aux_target"] = self.goal_xy[r]                                # (B, 4)
         return batch
 
     def __getitem__(self, i: int) -> dict:
@@ -150,4 +157,8 @@ class StepDataset(torch.utils.data.Dataset):
             std = emb.std(0) if len(emb) > 1 else torch.ones(emb.shape[1])
             stats["latent_mean"] = emb.mean(0)
             stats["latent_std"] = std.clamp(min=0.1 * float(std.median()) + 1e-6)
+        if self.goal_xy is not None:
+            known = self.goal_xy[torch.isfinite(self.goal_xy).all(1)]             # (n, 4)
+            if len(known) > 1:
+                stats["aux_mean"], stats["aux_std"] = known.mean(0), known.std(0)
         return stats

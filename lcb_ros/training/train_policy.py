@@ -223,7 +223,10 @@ def train_policy(cfg: TrainPolicyConfig) -> dict:
             rec = {"step": step + 1, "lr": lr_at(step, cfg, fraction), "seconds": round(time.perf_counter() - t0, 1), **logs}
             log.write(json.dumps(rec) + "\n")
             log.flush()
-            bar.set_postfix(mse=f"{logs['mse']:.4f}", l1_mm=f"{1000 * logs['l1_m']:.2f}")
+            post = {"mse": f"{logs['mse']:.4f}", "l1_mm": f"{1000 * logs['l1_m']:.2f}"}
+            if "block_err_cm" in logs:
+                post["block_cm"] = f"{logs['block_err_cm']:.1f}"
+            bar.set_postfix(post)
         if (step + 1) % cfg.save_every == 0 or done:
             model.save_pretrained(out)
             save_train_state(out / "train_state", optimizer, step + 1, {"seed": cfg.seed})
