@@ -68,7 +68,7 @@ def write_episode(root, record, image_size: tuple[int, int], num_blocks: int,
     np.save(tmp / "actions.npy", np.stack(record.actions).astype(np.float32))
     np.save(tmp / "effector_xy.npy", np.stack(record.effector_xy).astype(np.float32))
     np.save(tmp / "effector_target_xy.npy", np.stack(record.effector_target_xy).astype(np.float32))
-    if record.goal_xy:
+    if getattr(record, "goal_xy", None):  # records built by hand (tests, converters) may lack it
         np.save(tmp / "goal_xy.npy", np.stack(record.goal_xy).astype(np.float32))
     meta = {
         "format_version": FORMAT_VERSION, "family": record.family, "seed": record.seed,

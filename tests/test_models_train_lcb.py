@@ -92,7 +92,7 @@ def test_each_loss_term_decreases_on_a_fixed_batch(workdir):
     policy, planner, sampler = _setup(workdir)
     batch = sampler.sample(0, 6)
     assert batch["acts"].all() and len(set(batch["target_ids"].tolist())) >= 2
-    pb = {k: batch["policy"][k] for k in POLICY_KEYS}
+    pb = {k: batch["policy"][k] for k in POLICY_KEYS if k in batch["policy"]}
     before = {n: p.detach().clone() for n, p in policy.named_parameters()}
 
     def term(name):

@@ -43,6 +43,11 @@ class PolicyConfig:
     aux_dim: int = 4  # 0 or 4
     # Weight of the auxiliary goal loss (normalised MSE) against the action MSE.
     aux_weight: float = 1.0
+    # Goal memory: the action head also sees the goal head's prediction made on the frame where
+    # the current instruction began (needs aux_dim = 4). "Push the red moon slightly left" names
+    # a point relative to where the block *was*; from the current frame alone that point moves
+    # with the block and the push never ends.
+    goal_memory: bool = True
     # Width of the MLP head and of the latent projection.
     hidden_dim: int = 256
     # Layers of the MLP head.
@@ -83,6 +88,8 @@ class PolicyConfig:
                              f"{self.image_height} below 2x2; use fewer stages or a larger image")
         if self.aux_dim not in (0, 4):
             raise ValueError(f"aux_dim must be 0 (no goal head) or 4 (block xy + goal xy), got {self.aux_dim!r}")
+        if self.goal_memory and self.aux_dim != 4:
+            raise ValueError(f"goal_memory needs the goal head (aux_dim=4), got aux_dim={self.aux_dim!r}")
         if not self.aux_weight >= 0:
             raise ValueError(f"aux_weight must be >= 0, got {self.aux_weight!r}")
         if self.shift_augment_px < 0:
@@ -119,7 +126,7 @@ class PolicyConfig:
             # Saved before strides were configurable: every stage was stride 2, no coordinate
             # channels, no goal head. Load it as what it was, not as today's defaults.
             d = {**d, "conv_strides": [2] * len(d.get("conv_channels", cls.conv_channels)),
-                 "coord_channels": False, "aux_dim": 0}
+                 "coord_channels": False, "aux_dim": 0, "goal_memory": False}
         return cls(**d)
 
     def save(self, directory: str | Path) -> None:

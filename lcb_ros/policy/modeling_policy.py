@@ -9,6 +9,8 @@ Design (sized for 2 CPU cores, in the spirit of Language-Table's LAVA but much s
 - a goal head predicts the table xy of the named block and of its goal (config.aux_dim = 4),
   supervised with the expert's goal when the batch carries one; its output, and the displacements
   effector -> block -> goal it implies, feed the action head;
+- goal memory (config.goal_memory): the same head's prediction on the frame where the current
+  instruction began also feeds the action head (relative goals are relative to the start);
 - proprioception: effector xy and target xy (normalised with dataset stats), and the displacement
   of the effector over the last `history_length` steps (cheap frame history: it carries velocity);
 - an MLP head regresses the action in dataset-normalised units; `predict` undoes the
@@ -24,6 +26,13 @@ Batch layout (dict of tensors, B = batch):
     action             (B, action_dim) float32  expert action in metres (only for forward/loss)
     aux_target         (B, aux_dim) float32     optional, forward only: block xy + goal xy (m);
                                                  rows with NaN are left out of the goal loss
+    goal memory, optional (goal_memory models): either
+      goal_memory      (B, 4) float32           the goal head's output (m) at the instruction's
+                                                 first frame (what PolicyRunner keeps), or
+      anchor_rgb, anchor_effector_xy, anchor_effector_target_xy, anchor_effector_history
+                                                 that first step's inputs (training: the memory is
+                                                 computed from them without gradient);
+      neither: the current frame is the first one (memory = this step's prediction)
 """
 from __future__ import annotations
 
@@ -123,8 +132,10 @@ class PolicyModel(nn.Module):
             self.aux_head = nn.Sequential(nn.Linear(feat_dim, c.hidden_dim), nn.ReLU(),
                                           nn.Linear(c.hidden_dim, c.aux_dim))
         # The head sees the goal prediction and, when proprioception is there, the displacements
-        # effector -> block and block -> goal it implies.
+        # effector -> block and block -> goal it implies; with goal memory, also the remembered
+        # prediction and the displacements effector -> remembered goal, block -> remembered goal.
         in_dim = feat_dim + c.aux_dim + (4 if c.aux_dim and c.state_dim else 0)
+        in_dim += (4 + 4) if c.goal_memory else 0
         layers: list[nn.Module] = []
         for _ in range(c.head_layers - 1):
             layers += [nn.Linear(in_dim, c.hidden_dim), nn.ReLU()]
@@ -174,7 +185,7 @@ class PolicyModel(nn.Module):
         latent = batch["latent"].float()
         if latent.ndim != 2 or latent.shape[1] != c.latent_dim:
             raise ValueError(f"latent batch has shape {tuple(latent.shape)}, expected (B, {c.latent_dim})")
-        latent = (latent - self.latent_mean) / self.latent_std              # (B, latent_dim)
+        latent = self.standardize_latent(latent)                           # (B, latent_dim)
         image = rgb.permute(0, 3, 1, 2).float().div(255.0).sub(0.5)      # (B, 3, fH, fW)
         if factor > 1:
             # Frames stored at a multiple of the input size (e.g. a 160x90 dataset for an 80x45
@@ -204,12 +215,31 @@ class PolicyModel(nn.Module):
             return self.head(features), None
         aux = self.aux_head(features)                                      # (B, aux_dim) normalised
         parts = [features, aux]
-        if self.config.state_dim:
-            goal_m = aux * self.aux_std + self.aux_mean                    # (B, 4): block xy, goal xy
-            ee = batch["effector_xy"].float()                              # (B, 2)
+        goal_m = aux * self.aux_std + self.aux_mean                        # (B, 4): block xy, goal xy
+        ee = batch["effector_xy"].float() if self.config.state_dim else None  # (B, 2)
+        if ee is not None:
             disp = torch.cat([goal_m[:, :2] - ee, goal_m[:, 2:] - goal_m[:, :2]], 1)  # (B, 4)
             parts.append(disp / DISPLACEMENT_SCALE)
+        if self.config.goal_memory:
+            memory = self._goal_memory(batch, goal_m)                      # (B, 4) metres, no gradient
+            ref = ee if ee is not None else goal_m[:, :2]
+            parts.append((memory - self.aux_mean) / self.aux_std)
+            parts.append(torch.cat([memory[:, 2:] - ref, memory[:, 2:] - goal_m[:, :2]], 1) / DISPLACEMENT_SCALE)
         return self.head(torch.cat(parts, dim=1)), aux
+
+    def _goal_memory(self, batch: dict, current_m: torch.Tensor) -> torch.Tensor:
+        """The remembered goal (B, 4) in metres: given, computed from the anchor step, or this step's."""
+        if "goal_memory" in batch:
+            memory = batch["goal_memory"].float()
+            if memory.shape != current_m.shape:
+                raise ValueError(f"goal_memory batch has shape {tuple(memory.shape)}, expected {tuple(current_m.shape)}")
+            return memory
+        if "anchor_rgb" in batch:
+            anchor = {k[len("anchor_"):]: v for k, v in batch.items() if k.startswith("anchor_")}
+            anchor["latent"] = batch["latent"].detach()
+            with torch.no_grad():
+                return self.aux_head(self._features(anchor)) * self.aux_std + self.aux_mean
+        return current_m.detach()
 
     def forward(self, batch: dict) -> tuple[torch.Tensor, dict]:
         """Behaviour-cloning loss: MSE between predicted and expert action, in normalised units,
@@ -243,6 +273,12 @@ class PolicyModel(nn.Module):
                     logs["goal_err_cm"] = err_cm[1].item()
         return loss, logs
 
+    def predict_with_goal(self, batch: dict) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """(actions (B, action_dim) as predict(), goal head output (B, aux_dim) in metres or None)."""
+        pred, aux = self._heads(batch)
+        action = (pred * self.action_std + self.action_mean).clamp(-self.config.action_clip, self.config.action_clip)
+        return action, None if aux is None else aux * self.aux_std + self.aux_mean
+
     @torch.no_grad()
     def predict_goal(self, batch: dict) -> torch.Tensor | None:
         """(B, aux_dim) the goal head's block xy + goal xy in metres, or None without a goal head."""
@@ -256,14 +292,19 @@ class PolicyModel(nn.Module):
         return action.clamp(-self.config.action_clip, self.config.action_clip)
 
     @torch.inference_mode()
-    def select_action(self, batch: dict) -> torch.Tensor:
-        """predict() in eval mode without gradients (what the runner calls)."""
+    def select_action(self, batch: dict, return_goal: bool = False):
+        """predict() in eval mode without gradients (what the runner calls); with return_goal,
+        (actions, goal head output in metres or None) from the same forward pass."""
         was_training = self.training
         self.eval()
         try:
-            return self.predict(batch)
+            return self.predict_with_goal(batch) if return_goal else self.predict(batch)
         finally:
             self.train(was_training)
+
+    def standardize_latent(self, latent: torch.Tensor) -> torch.Tensor:
+        """z in the units FiLM sees (per-dimension standardised over the training instructions)."""
+        return (latent.float() - self.latent_mean) / self.latent_std
 
     # ----- checkpoints ---------------------------------------------------------------------
     def save_pretrained(self, directory: str | Path) -> None:

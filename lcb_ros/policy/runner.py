@@ -1,8 +1,9 @@
 """PolicyRunner: one observation + the newest latent -> one safe action, at control rate.
 
 The runner is what the policy node (and in-process evaluation) calls every control step. It owns
-the pieces of state a single forward pass cannot: the effector history and the decision to *hold*
-(zero motion) when the latent is missing, stale, or not finite. Holding instead of acting on an old
+the pieces of state a single forward pass cannot: the effector history, the goal memory (the goal
+head's prediction on the first frame of the current instruction, for policies trained with it),
+and the decision to *hold* (zero motion) when the latent is missing, stale, or not finite. Holding instead of acting on an old
 goal is the safety rule of the two-rate design: the planner may be slow, the policy never guesses.
 """
 from __future__ import annotations
@@ -32,6 +33,10 @@ class PolicyRunnerConfig:
     # fastest at batch 1 for this small network and leaves the other core to the simulator.
     # Note torch.set_num_threads is process-wide: pass 0 when the runner shares a training process.
     num_threads: int = 1
+    # Goal memory: a latent whose cosine to the one the memory was taken with (both standardised
+    # as the policy sees them) is below this counts as a new instruction, and the memory is taken
+    # again on the current frame. The same instruction re-planned on a new frame stays above it.
+    reanchor_cosine: float = 0.9
 
     def __post_init__(self):
         if not (self.latent_timeout > 0 and math.isfinite(self.latent_timeout)):
@@ -39,6 +44,8 @@ class PolicyRunnerConfig:
                              f"got {self.latent_timeout!r}")
         if self.num_threads < 0:
             raise ValueError(f"num_threads must be >= 0, got {self.num_threads}")
+        if not -1.0 <= self.reanchor_cosine <= 1.0:
+            raise ValueError(f"reanchor_cosine must be in [-1, 1], got {self.reanchor_cosine!r}")
 
 
 @dataclass
@@ -70,6 +77,8 @@ class PolicyRunner:
         self.model = model.to(self.config.device).eval()
         self.policy_config: PolicyConfig = model.config
         self._history: deque = deque(maxlen=max(1, self.policy_config.history_length))
+        self._memory: torch.Tensor | None = None  # (1, 4) goal head output at the anchor frame
+        self._memory_latent: torch.Tensor | None = None  # (latent_dim,) standardised latent then
 
     @classmethod
     def from_pretrained(cls, directory: str | Path, **runner_kwargs) -> "PolicyRunner":
@@ -85,8 +94,21 @@ class PolicyRunner:
         return self.policy_config.action_dim
 
     def reset(self) -> None:
-        """Forget the effector history (call at every episode start)."""
+        """Forget the effector history and the goal memory (call at every episode start)."""
         self._history.clear()
+        self._memory = self._memory_latent = None
+
+    @property
+    def goal_memory(self) -> np.ndarray | None:
+        """(4,) remembered block xy + goal xy (m) of the current instruction, or None."""
+        return None if self._memory is None else self._memory[0].cpu().numpy().copy()
+
+    def _same_instruction(self, z: torch.Tensor) -> bool:
+        if self._memory is None:
+            return False
+        zs = self.model.standardize_latent(z)[0]
+        return float(torch.nn.functional.cosine_similarity(zs, self._memory_latent, dim=0)) >= \
+            self.config.reanchor_cosine
 
     def _hold(self, reason: str) -> ActResult:
         return ActResult(np.zeros(self.action_dim, np.float32), True, reason)
@@ -141,5 +163,13 @@ class PolicyRunner:
         if not np.all(np.isfinite(z)):
             return self._hold("non_finite_latent")
         batch["latent"] = torch.from_numpy(z)[None].to(self.config.device)       # (1, latent_dim)
-        action = self.model.select_action(batch)[0].cpu().numpy().astype(np.float32)
-        return ActResult(action, False, "ok")
+        if not self.policy_config.goal_memory:
+            action = self.model.select_action(batch)[0].cpu().numpy().astype(np.float32)
+            return ActResult(action, False, "ok")
+        if self._same_instruction(batch["latent"]):
+            batch["goal_memory"] = self._memory
+        actions, goal = self.model.select_action(batch, return_goal=True)
+        if "goal_memory" not in batch:  # a new instruction: this frame is its first
+            self._memory = goal
+            self._memory_latent = self.model.standardize_latent(batch["latent"])[0]
+        return ActResult(actions[0].cpu().numpy().astype(np.float32), False, "ok")

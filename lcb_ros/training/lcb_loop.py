@@ -13,7 +13,9 @@ import torch
 from lcb_ros.training.losses import clip_loss, policy_loss, retrieval_top1
 from lcb_ros.training.train_lcb import TrainLCBConfig, _lr_factor
 
-POLICY_KEYS = ("rgb", "effector_xy", "effector_target_xy", "effector_history", "action", "latent")
+POLICY_KEYS = ("rgb", "effector_xy", "effector_target_xy", "effector_history", "action", "latent",
+               "aux_target", "anchor_rgb", "anchor_effector_xy", "anchor_effector_target_xy",
+               "anchor_effector_history")
 
 
 def _device(cfg: TrainLCBConfig) -> torch.device:
@@ -154,7 +156,8 @@ def run(cfg: TrainLCBConfig) -> dict:
         history = policy.config.history_length
         if encoder.dim != policy.config.latent_dim:
             raise ValueError(f"policy latent_dim {policy.config.latent_dim} != text encoder dim {encoder.dim}")
-    data_cfg = StepDatasetConfig(history_length=history, preload=True)
+    data_cfg = StepDatasetConfig(history_length=history, preload=True,
+                                 anchors=bool(policy is not None and policy.config.goal_memory))
     steps_ds = [StepDataset(EpisodeDataset(d), data_cfg, encoder=encoder) for d in cfg.data]
 
     planner = _build(cfg, encoder.dim, dtype, out)
@@ -220,6 +223,8 @@ def run(cfg: TrainLCBConfig) -> dict:
         pb = {k: v[batch["acts"]].to(device) for k, v in batch["policy"].items() if k in POLICY_KEYS}
         if policy is not None:
             pb["rgb"] = _policy_frames(pb["rgb"], policy.config)
+            if "anchor_rgb" in pb:
+                pb["anchor_rgb"] = _policy_frames(pb["anchor_rgb"], policy.config)
         zero = torch.zeros((), device=device)
         with autocast():
             result = model(ids, mask, batch["images"].to(device), labels)

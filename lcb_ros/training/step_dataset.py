@@ -37,6 +37,9 @@ class StepDatasetConfig:
     families: tuple[str, ...] | None = None
     # Copy all frames into RAM (fast batches); False reads the memory maps per item.
     preload: bool = False
+    # Also return the inputs of each step's anchor -- the first step of its episode under the same
+    # instruction -- as anchor_rgb, anchor_effector_xy, ... (for policies with goal memory).
+    anchors: bool = False
 
     def __post_init__(self):
         if self.history_length < 0:
@@ -94,6 +97,12 @@ class StepDataset(torch.utils.data.Dataset):
         start = torch.from_numpy(self._start[self.index[:, 0]])
         offsets = torch.arange(1, k + 1)
         self._history_rows = (start[:, None] + (t[:, None] - offsets[None]).clamp(min=0))  # (N, k)
+        # Anchor: first row of the run of equal instructions this step belongs to, in its episode.
+        rows = np.arange(len(self.index))
+        new_run = np.ones(len(rows), bool)
+        new_run[1:] = (self.index[1:, 0] != self.index[:-1, 0]) | \
+            np.array([a != b for a, b in zip(self.instructions[1:], self.instructions[:-1])], bool)
+        self.anchor_rows = torch.from_numpy(np.maximum.accumulate(np.where(new_run, rows, 0)))  # (N,)
         self.frames = None
         if self.config.preload:
             self.frames = torch.from_numpy(np.concatenate([np.asarray(ep.rgb) for ep in self._eps]))  # (N, H, W, 3)
@@ -133,6 +142,12 @@ class StepDataset(torch.utils.data.Dataset):
             batch["latent"] = self.instruction_embeddings[self.instruction_ids[r]]  # (B, D)
         if self.goal_xy is not None:
             batch["aux_target"] = self.goal_xy[r]                                # (B, 4)
+        if self.config.anchors:
+            a = self.anchor_rows[r]
+            batch["anchor_rgb"] = self._rgb(a.numpy())                            # (B, H, W, 3) uint8
+            batch["anchor_effector_xy"] = self.effector_xy[a]                     # (B, 2)
+            batch["anchor_effector_target_xy"] = self.effector_target_xy[a]       # (B, 2)
+            batch["anchor_effector_history"] = self.effector_xy[self._history_rows[a]]  # (B, k, 2)
         return batch
 
     def __getitem__(self, i: int) -> dict:

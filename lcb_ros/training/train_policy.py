@@ -154,7 +154,8 @@ def train_policy(cfg: TrainPolicyConfig) -> dict:
         episodes += collect(CollectConfig(families=cfg.eval_families, episodes_per_family=cfg.collect_episodes,
                                           seed=cfg.collect_seed, noise_std=cfg.collect_noise_std,
                                           image_width=image_w, image_height=image_h))
-    step_cfg = StepDatasetConfig(history_length=history, preload=True)
+    step_cfg = StepDatasetConfig(history_length=history, preload=True,
+                                 anchors=overrides.get("goal_memory", PolicyConfig.goal_memory))
     steps_ds = StepDataset(episodes, step_cfg, encoder=encoder)
     width, height = steps_ds.image_size
     policy_cfg = PolicyConfig(image_width=width, image_height=height, latent_dim=encoder.dim,
