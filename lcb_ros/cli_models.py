@@ -43,7 +43,7 @@ def cmd_train_policy(args) -> int:
         data=tuple(args.data), out=args.out, collect_episodes=args.collect_episodes,
         collect_noise_std=args.collect_noise_std, collect_seed=args.collect_seed,
         dagger_rounds=args.dagger_rounds, dagger_episodes=args.dagger_episodes,
-        dagger_max_steps=args.dagger_max_steps, steps=args.steps, batch_size=args.batch_size, lr=args.lr,
+        dagger_max_steps=args.dagger_max_steps, expert_routes=args.expert_routes, steps=args.steps, batch_size=args.batch_size, lr=args.lr,
         weight_decay=args.weight_decay, warmup_steps=args.warmup_steps, seed=args.seed, threads=args.threads,
         log_every=args.log_every, save_every=args.save_every, eval_every=args.eval_every,
         eval_episodes=args.eval_episodes, eval_families=_families(args.eval_families),
@@ -87,6 +87,8 @@ def register(top, groups) -> None:
     p.add_argument("--dagger-rounds", type=int, default=0, help="DAgger rounds spread over training")
     p.add_argument("--dagger-episodes", type=int, default=20, help="per family per DAgger round")
     p.add_argument("--dagger-max-steps", type=int, default=60, help="step cap of DAgger episodes")
+    p.add_argument("--expert-routes", choices=("all", "named"), default="named",
+                   help="expert of collected and DAgger episodes (must match the datasets')")
     p.add_argument("--out", required=True, help="output checkpoint directory")
     p.add_argument("--steps", type=int, default=20_000)
     p.add_argument("--batch-size", type=int, default=64)

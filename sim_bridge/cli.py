@@ -25,7 +25,7 @@ def _families(name: str, num_blocks: int = 8) -> list[str]:
     return list(dict.fromkeys(out))
 
 
-def run_oracle(families, episodes: int, seed: int, num_blocks: int = 8) -> dict:
+def run_oracle(families, episodes: int, seed: int, num_blocks: int = 8, routes: str = "all") -> dict:
     """Expert success per family: {family: {episodes, successes, success_rate, mean_steps}}."""
     from sim_bridge.oracle import run_expert_episode
     from sim_bridge.pushing_env import PushingEnv, PushingEnvConfig
@@ -33,7 +33,7 @@ def run_oracle(families, episodes: int, seed: int, num_blocks: int = 8) -> dict:
     env = PushingEnv(PushingEnvConfig(num_blocks=num_blocks, render=False))
     results = {}
     for family in families:
-        recs = [run_expert_episode(env, family, s) for s in range(seed, seed + episodes)]
+        recs = [run_expert_episode(env, family, s, routes=routes) for s in range(seed, seed + episodes)]
         k = sum(r.success for r in recs)
         results[family] = {"episodes": episodes, "successes": k, "success_rate": k / episodes,
                            "mean_steps": sum(r.steps for r in recs) / episodes}
@@ -76,7 +76,7 @@ def cmd_oracle(args) -> int:
         print(exc)
         return 2
     start = time.perf_counter()
-    results = run_oracle(families, args.episodes, args.seed, args.num_blocks)
+    results = run_oracle(families, args.episodes, args.seed, args.num_blocks, args.expert_routes)
     return report_oracle(results, time.perf_counter() - start, args.json)
 
 
@@ -96,7 +96,7 @@ def cmd_render(args) -> int:
         print(exc if args.family != "all" else "render takes one family, not 'all'")
         return 2
     env = PushingEnv(PushingEnvConfig(num_blocks=args.num_blocks))
-    record = run_expert_episode(env, family, args.seed, record=True)
+    record = run_expert_episode(env, family, args.seed, record=True, routes=args.expert_routes)
     out = save_episode(record, args.out)
     print(f"{family} seed {args.seed}: {record.instruction!r} -> "
           f"{'success' if record.success else 'failure'} in {record.steps} steps; wrote {out}")
@@ -117,11 +117,12 @@ def cmd_generate(args) -> int:
         return 2
     start = time.perf_counter()
     stats = generate(args.out, families, args.episodes, args.seed, workers=args.workers,
-                     image_size=size, num_blocks=args.num_blocks, action_noise=args.action_noise)
+                     image_size=size, num_blocks=args.num_blocks, action_noise=args.action_noise,
+                     routes=args.expert_routes)
     return report_generate(stats, time.perf_counter() - start, args.out)
 
 
-def _common(p: argparse.ArgumentParser, family_default=None) -> None:
+def _common(p: argparse.ArgumentParser, family_default=None, routes_default: str = "all") -> None:
     p.add_argument("--robot", choices=("pushing", "panda"), default="pushing",
                    help="pushing: Language-Table tabletop (2-D); panda: 7-DoF arm, CALVIN convention")
     p.add_argument("--family", "--task", dest="family", required=family_default is None,
@@ -130,6 +131,10 @@ def _common(p: argparse.ArgumentParser, family_default=None) -> None:
                         "'lt5' for the paper's five; panda: a task name such as open_drawer)")
     p.add_argument("--seed", type=int, default=0, help="first episode seed")
     p.add_argument("--num-blocks", type=int, default=8, choices=(4, 8), help="block set")
+    p.add_argument("--expert-routes", choices=("all", "named"), default=routes_default,
+                   help="pushing experts plan routes around every block ('all', the oracle benchmark) or "
+                        "only the blocks the task names ('named', what the policy imitates); "
+                        f"default {routes_default}")
 
 
 def register(top, groups) -> None:
@@ -146,7 +151,7 @@ def register(top, groups) -> None:
     p.set_defaults(func=cmd_render)
 
     p = data.add_parser("generate", help="write expert demonstration episodes (parallel, resumable)")
-    _common(p)
+    _common(p, routes_default="named")
     p.add_argument("--episodes", type=int, required=True, help="episodes per family")
     p.add_argument("--out", required=True, help="dataset directory")
     p.add_argument("--workers", type=int, default=2, help="parallel worker processes")

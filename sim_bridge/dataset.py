@@ -13,7 +13,7 @@ Format (version 2), one directory per episode:
         meta.json               family, seed, instruction, success, steps, num_blocks,
                                 image_size [w, h], low_level_instructions (T str), stages (T str),
                                 subgoals (ordered sub-goal list), goal (task goal), clip_count,
-                                action_noise, format_version
+                                action_noise, expert_routes, format_version
 
 `actions` are the expert's labels; with action_noise > 0 the executed action was label + Gaussian
 noise of that std (so effector_target_xy[t+1] - effector_target_xy[t] differs from actions[t]).
@@ -53,7 +53,7 @@ def episode_dir(root, family: str, seed: int) -> Path:
 
 
 def write_episode(root, record, image_size: tuple[int, int], num_blocks: int,
-                  action_noise: float = 0.0) -> Path:
+                  action_noise: float = 0.0, routes: str = "all") -> Path:
     """Write one expert EpisodeRecord (recorded) atomically; returns its directory."""
     from lcb_ros.image_ops import resize_rgb
 
@@ -76,7 +76,7 @@ def write_episode(root, record, image_size: tuple[int, int], num_blocks: int,
         "num_blocks": num_blocks, "image_size": [w, h], "clip_count": record.clip_count,
         "low_level_instructions": record.low_level_instructions, "stages": record.stages,
         "subgoals": record.low_level_instructions_ordered, "goal": record.task_goal,
-        "action_noise": float(action_noise),
+        "action_noise": float(action_noise), "expert_routes": routes,
     }
     (tmp / "meta.json").write_text(json.dumps(meta, indent=1))
     os.replace(tmp, final)
@@ -152,9 +152,9 @@ class EpisodeDataset:
 
 def generate(root, families, episodes: int, seed: int, workers: int = 2,
              image_size: tuple[int, int] = (160, 90), num_blocks: int = 8, progress: bool = True,
-             action_noise: float = 0.0) -> dict:
+             action_noise: float = 0.0, routes: str = "all") -> dict:
     """Write expert episodes in parallel worker processes; see sim_bridge.dataset_gen.generate."""
     from sim_bridge.dataset_gen import generate as _generate
 
     return _generate(root, families, episodes, seed, workers=workers, image_size=image_size,
-                     num_blocks=num_blocks, progress=progress, action_noise=action_noise)
+                     num_blocks=num_blocks, progress=progress, action_noise=action_noise, routes=routes)

@@ -26,8 +26,10 @@ def _run_jobs(spec: dict, report) -> None:
 
     env = PushingEnv(PushingEnvConfig(num_blocks=spec["num_blocks"]))
     for family, seed in spec["jobs"]:
-        rec = run_expert_episode(env, family, int(seed), record=True, action_noise=spec["action_noise"])
-        write_episode(spec["root"], rec, tuple(spec["image_size"]), spec["num_blocks"], spec["action_noise"])
+        rec = run_expert_episode(env, family, int(seed), record=True, action_noise=spec["action_noise"],
+                                 routes=spec["routes"])
+        write_episode(spec["root"], rec, tuple(spec["image_size"]), spec["num_blocks"], spec["action_noise"],
+                      spec["routes"])
         report({"family": family, "seed": int(seed), "success": bool(rec.success), "steps": rec.steps})
     env.close()
 
@@ -41,7 +43,7 @@ def _pump(stream, out: queue.Queue) -> None:
 
 def generate(root, families, episodes: int, seed: int, workers: int = 2,
              image_size: tuple[int, int] = (160, 90), num_blocks: int = 8, progress: bool = True,
-             action_noise: float = 0.0) -> dict:
+             action_noise: float = 0.0, routes: str = "all") -> dict:
     """Write `episodes` expert episodes per family (seeds seed..seed+episodes-1), skipping
     episodes already on disk. Returns counts: written, skipped, successes, steps."""
     from tqdm import tqdm
@@ -52,6 +54,10 @@ def generate(root, families, episodes: int, seed: int, workers: int = 2,
         raise ValueError(f"workers must be positive, got {workers!r}")
     if not (action_noise >= 0.0 and np.isfinite(action_noise)):
         raise ValueError(f"action_noise must be a finite value >= 0, got {action_noise!r}")
+    from sim_bridge.experts import ROUTES
+
+    if routes not in ROUTES:
+        raise ValueError(f"routes must be one of {ROUTES}, got {routes!r}")
     root = Path(root)
     for stale in root.glob("*/.tmp_ep_*"):  # left by a killed run; the episode is redone below
         shutil.rmtree(stale, ignore_errors=True)
@@ -66,7 +72,7 @@ def generate(root, families, episodes: int, seed: int, workers: int = 2,
     if not jobs:
         return stats
     base = {"root": str(root), "image_size": list(image_size), "num_blocks": num_blocks,
-            "action_noise": float(action_noise)}
+            "action_noise": float(action_noise), "routes": routes}
     bar = tqdm(total=len(jobs), desc="episodes", unit="ep", disable=not progress)
 
     def count(r: dict) -> None:

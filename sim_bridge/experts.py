@@ -8,12 +8,21 @@ Push: the effector aims just past the block's rear contact point, along the push
 the block is driven forward and lateral drift is corrected. The block's own route is planned
 with A* around the other blocks, so blocks go around obstacles rather than through them; the
 push direction is towards the next waypoint of that route.
+
+Routes (`make_expert(family, routes=...)`): "all" plans around every block on the table (the
+oracle numbers of docs/simulator.md); "named" plans only around the blocks the task names (the
+one pushed, its target or neighbours), so the action depends on what the instruction is about
+and not on the six bystanders. That is the expert the policy imitates: with "all", a policy that
+sees the named block and goal perfectly still cannot predict the detours (normalised BC error
+0.22 vs 0.016 with the three nearest bystanders as extra input, in a point-input probe); with
+"named" the experts still succeed on >= 0.975 of LT5 episodes (benchmarks/results/sim_oracle*.md).
 """
 from __future__ import annotations
 
 import numpy as np
 
 from sim_bridge import constants as C
+from sim_bridge.env_types import SceneState
 from sim_bridge.planning import plan_path, segment_clear
 from sim_bridge.tasks.higher import corner_center
 
@@ -47,11 +56,26 @@ def _reachable(xy, slack: float = 0.015) -> bool:
     return (C.X_MIN - slack < xy[0] < C.X_MAX + slack) and (C.Y_MIN - slack < xy[1] < C.Y_MAX + slack)
 
 
+ROUTES = ("all", "named")
+
+
+def named_blocks(task) -> set[str]:
+    """Blocks a task's instruction is about: the pushed one, its target or the ones to leave."""
+    names = {task.block, getattr(task, "other", None), *getattr(task, "fixed", ()), *getattr(task, "avoid", ())}
+    return {n for n in names if n is not None}
+
+
 class PushExpert:
     """Pushes one block towards a goal point; subclasses say which block, where, and how gently."""
 
     family = ""
     gentle = False  # slow down near the goal (families that fail on overshoot)
+    named_only = True  # routes="named" applies (sort names every block: it keeps "all")
+
+    def __init__(self, routes: str = "all"):
+        if routes not in ROUTES:
+            raise ValueError(f"routes must be one of {ROUTES}, got {routes!r}")
+        self.routes = routes
 
     def reset(self, env) -> None:
         self.pushing = False
@@ -65,9 +89,18 @@ class PushExpert:
         block, goal = self.goal(env, state)
         if block is None:
             return np.zeros(2, np.float32)
-        target = self.push_target(state, block, np.asarray(goal, float), env)
+        target = self.push_target(self.route_state(env, state), block, np.asarray(goal, float), env)
         action = np.clip(target - state.effector_target_xy, -C.MAX_DELTA, C.MAX_DELTA)
         return action.astype(np.float32)
+
+    def route_state(self, env, state):
+        """The state routes are planned in: every block, or only the named ones."""
+        if self.routes == "all" or not self.named_only:
+            return state
+        keep = named_blocks(env.task)
+        return SceneState(blocks={n: xy for n, xy in state.blocks.items() if n in keep},
+                          effector_xy=state.effector_xy, effector_target_xy=state.effector_target_xy,
+                          step=state.step)
 
     def push_target(self, state, block, goal, env) -> np.ndarray:
         b, e = state.xy(block), state.effector_xy
@@ -159,7 +192,7 @@ class PointExpert(PushExpert):
     family = "point_to_block"
 
     def act(self, env) -> np.ndarray:
-        state = env.state()
+        state = self.route_state(env, env.state())
         block = env.task.block
         b, e = state.xy(block), state.effector_xy
         stop = b - _unit(b - e) * 0.035  # just short of the block: pointing, not pushing
@@ -173,6 +206,7 @@ class PointExpert(PushExpert):
 
 class SortExpert(PushExpert):
     family = "sort"
+    named_only = False
 
     def goal(self, env, state):
         task = env.task
@@ -216,7 +250,7 @@ EXPERTS = {cls.family: cls for cls in (
     ReasoningExpert, SortExpert)}
 
 
-def make_expert(family: str) -> PushExpert:
+def make_expert(family: str, routes: str = "all") -> PushExpert:
     if family not in EXPERTS:
         raise ValueError(f"unknown family {family!r}; valid: {', '.join(C.FAMILIES)}")
-    return EXPERTS[family]()
+    return EXPERTS[family](routes)

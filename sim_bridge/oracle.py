@@ -32,12 +32,13 @@ class EpisodeRecord:
 
 
 def run_expert_episode(env, family: str, seed: int, record: bool = False,
-                       action_noise: float = 0.0) -> EpisodeRecord:
+                       action_noise: float = 0.0, routes: str = "all") -> EpisodeRecord:
     """Reset `env` to (seed, family), let the family's expert act until done.
 
     action_noise > 0 executes expert action + N(0, action_noise^2) per axis (DART-style: the
     recorded action stays the expert's clean label, the states visited drift off the expert's
-    path so a policy sees corrections). The noise is seeded by the episode seed.
+    path so a policy sees corrections). The noise is seeded by the episode seed. routes: the
+    expert's route planning (sim_bridge.experts: "all" blocks, or only the "named" ones).
     """
     if family not in C.FAMILIES:
         raise ValueError(f"unknown family {family!r}; valid: {', '.join(C.FAMILIES)}")
@@ -45,7 +46,7 @@ def run_expert_episode(env, family: str, seed: int, record: bool = False,
         raise ValueError(f"action_noise must be a finite value >= 0, got {action_noise!r}")
     noise_rng = np.random.default_rng([int(seed), 0x5EED])
     obs = env.reset(seed=seed, family=family)
-    expert = make_expert(family)
+    expert = make_expert(family, routes)
     expert.reset(env)
     info = env.task_info
     rec = EpisodeRecord(family=family, seed=seed, instruction=info.instruction, success=False, steps=0,

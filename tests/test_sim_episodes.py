@@ -174,3 +174,37 @@ def test_expert_pushes_around_a_block_in_the_way():
     with pytest.raises(ValueError, match="exactly"):
         env.reset_scene({"red moon": (0.3, 0.0)}, (0.4, 0.0), "block_to_block")
     env.close()
+
+
+def test_named_routes_ignore_bystanders_and_all_routes_do_not():
+    """routes="named" (what the policy imitates) plans around the blocks the task names only."""
+    from sim_bridge.experts import make_expert
+
+    env = PushingEnv(PushingEnvConfig(render=False))
+    base = {"red moon": (0.38, -0.15), "blue cube": (0.38, 0.15), "green cube": (0.38, 0.0),
+            "red pentagon": (0.20, -0.27), "blue moon": (0.20, 0.27), "green star": (0.58, -0.27),
+            "yellow star": (0.58, 0.27), "yellow pentagon": (0.20, 0.0)}
+    moved = dict(base, **{"green cube": (0.56, 0.0)})  # the bystander out of the way
+
+    def first_actions(blocks):
+        for seed in range(300):
+            env.reset_scene(blocks, (0.47, -0.05), "block_to_block", seed=seed)
+            if (env.task.block, env.task.other) == ("red moon", "blue cube"):
+                break
+        out = {}
+        for routes in ("all", "named"):
+            expert = make_expert("block_to_block", routes)
+            expert.reset(env)
+            out[routes] = [expert.act(env)]
+            for _ in range(3):  # a few steps along the same (executed "named") path
+                env.step(out[routes][-1] if routes == "named" else np.zeros(2, np.float32))
+                out[routes].append(expert.act(env))
+            env.reset_scene(blocks, (0.47, -0.05), "block_to_block", seed=seed)
+        return out
+
+    a, b = first_actions(base), first_actions(moved)
+    np.testing.assert_allclose(np.stack(a["named"]), np.stack(b["named"]), atol=1e-6)
+    assert not np.allclose(np.stack(a["all"]), np.stack(b["all"]), atol=1e-4)
+    with pytest.raises(ValueError, match="bogus"):
+        make_expert("block_to_block", "bogus")
+    env.close()

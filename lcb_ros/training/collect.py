@@ -33,6 +33,7 @@ class CollectConfig:
     image_height: int = 90  # stored frame height
     num_blocks: int = 8  # blocks on the table
     max_steps: int = 200  # step limit
+    expert_routes: str = "named"  # the expert's route planning (sim_bridge.experts.ROUTES)
 
     def __post_init__(self):
         from sim_bridge import constants as C
@@ -119,7 +120,8 @@ def collect(cfg: CollectConfig, runner=None, encoder=None, progress: bool = True
     try:
         for fam, seed in tqdm(jobs, desc="collect", disable=not progress, mininterval=5):
             noisy = cfg.noise_std > 0 and rng.random() < cfg.noise_fraction
-            episodes.append(collect_episode(env, make_expert(fam), seed, fam, cfg, rng, runner, encoder, noisy))
+            episodes.append(collect_episode(env, make_expert(fam, cfg.expert_routes), seed, fam, cfg, rng,
+                                            runner, encoder, noisy))
     finally:
         env.close()
     return episodes

@@ -29,6 +29,7 @@ class TrainPolicyConfig:
     collect_seed: int = 500_000  # first seed of collected episodes (below eval_seed)
     dagger_rounds: int = 0  # DAgger rounds spread evenly over training
     dagger_episodes: int = 20  # policy-driven, expert-labelled episodes per family per round
+    expert_routes: str = "named"  # expert of collected / DAgger episodes; must match the datasets'
     dagger_max_steps: int = 60  # step cap of DAgger episodes (a weak policy's 200-step failures cost
     # minutes per round on a loaded CPU, and the early states matter most)
     out: str = ""  # output checkpoint directory
@@ -69,6 +70,8 @@ class TrainPolicyConfig:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
         if not self.lr > 0:
             raise ValueError(f"lr must be > 0, got {self.lr!r}")
+        if self.expert_routes not in ("all", "named"):
+            raise ValueError(f"expert_routes must be 'all' or 'named', got {self.expert_routes!r}")
         if self.max_minutes < 0:
             raise ValueError(f"max_minutes must be >= 0, got {self.max_minutes!r}")
 
@@ -149,11 +152,16 @@ def train_policy(cfg: TrainPolicyConfig) -> dict:
     episodes = []
     for d in cfg.data:
         ds = EpisodeDataset(d)
+        routes = {m.get("expert_routes", "all") for m in ds.metas}
+        if routes - {cfg.expert_routes}:
+            raise ValueError(f"dataset {d!r} was made with expert routes {sorted(routes)} but expert_routes is "
+                             f"{cfg.expert_routes!r}: DAgger labels would come from another expert")
         episodes += [ds[i] for i in range(len(ds))]
     if cfg.collect_episodes:
         episodes += collect(CollectConfig(families=cfg.eval_families, episodes_per_family=cfg.collect_episodes,
                                           seed=cfg.collect_seed, noise_std=cfg.collect_noise_std,
-                                          image_width=image_w, image_height=image_h))
+                                          image_width=image_w, image_height=image_h,
+                                          expert_routes=cfg.expert_routes))
     step_cfg = StepDatasetConfig(history_length=history, preload=True,
                                  anchors=overrides.get("goal_memory", PolicyConfig.goal_memory))
     steps_ds = StepDataset(episodes, step_cfg, encoder=encoder)
@@ -204,7 +212,7 @@ def train_policy(cfg: TrainPolicyConfig) -> dict:
             new = collect(CollectConfig(families=cfg.eval_families, episodes_per_family=cfg.dagger_episodes,
                                         seed=cfg.collect_seed + 10_000 * (len(dagger_episodes) + 1),
                                         image_width=width, image_height=height,
-                                        max_steps=cfg.dagger_max_steps),
+                                        max_steps=cfg.dagger_max_steps, expert_routes=cfg.expert_routes),
                           runner=runner, encoder=encoder)
             dagger_episodes += new
             print(f"dagger at step {step}: +{len(new)} episodes, policy success "

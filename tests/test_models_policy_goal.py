@@ -1,0 +1,128 @@
+"""The policy's goal head and goal memory: supervision, the anchor convention shared by the trainer
+and the runner, re-anchoring on a new instruction, and loading checkpoints saved before them."""
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from lcb_ros.policy import PolicyConfig, PolicyModel, PolicyRunner, PolicyRunnerConfig
+from lcb_ros.training.collect import MemoryEpisode
+from lcb_ros.training.step_dataset import StepDataset
+
+
+def make_batch(cfg, b=4, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    return {
+        "rgb": torch.randint(0, 256, (b, cfg.image_height, cfg.image_width, 3), generator=g, dtype=torch.uint8),
+        "effector_xy": torch.rand(b, 2, generator=g),
+        "effector_target_xy": torch.rand(b, 2, generator=g),
+        "effector_history": torch.rand(b, cfg.history_length, 2, generator=g),
+        "latent": torch.randn(b, cfg.latent_dim, generator=g),
+        "action": 0.05 * torch.randn(b, cfg.action_dim, generator=g),
+        "aux_target": 0.3 * torch.rand(b, 4, generator=g),
+    }
+
+
+def obs(cfg, value):
+    return {"rgb": np.full((cfg.image_height, cfg.image_width, 3), value, np.uint8),
+            "effector_xy": np.array([0.3, 0.0], np.float32), "effector_target_xy": np.array([0.3, 0.0], np.float32)}
+
+
+def test_goal_loss_is_added_and_unknown_goals_are_left_out():
+    torch.manual_seed(0)
+    model = PolicyModel(PolicyConfig.tiny(aux_weight=2.0)).eval()  # no random shift between calls
+    batch = make_batch(model.config)
+    loss, logs = model(batch)
+    plain, plain_logs = model({k: v for k, v in batch.items() if k != "aux_target"})
+    assert "aux_mse" not in plain_logs and torch.isclose(loss, plain + 2.0 * logs["aux_mse"])
+    assert logs["block_err_cm"] > 0 and logs["goal_err_cm"] > 0
+    batch["aux_target"][1:] = float("nan")  # only the first row has a goal
+    _, one = model(batch)
+    assert np.isfinite(one["aux_mse"]) and one["aux_mse"] != logs["aux_mse"]
+    with pytest.raises(ValueError, match=r"\(4, 3\)"):
+        model(dict(batch, aux_target=torch.zeros(4, 3)))
+
+
+def test_goal_memory_changes_the_action_and_the_anchor_path_matches_it():
+    torch.manual_seed(0)
+    model = PolicyModel(PolicyConfig.tiny()).eval()
+    batch = make_batch(model.config)
+    anchor = make_batch(model.config, seed=1)
+    remembered = model.predict_goal({**anchor, "latent": batch["latent"]})
+    via_memory = model.predict({**batch, "goal_memory": remembered})
+    via_anchor = model.predict({**batch, **{f"anchor_{k}": anchor[k] for k in
+                                            ("rgb", "effector_xy", "effector_target_xy", "effector_history")}})
+    assert torch.allclose(via_memory, via_anchor, atol=1e-6)
+    assert not torch.allclose(model.predict({**batch, "goal_memory": remembered + 0.2}), via_memory)
+    # No memory given: the current frame is the instruction's first.
+    assert torch.allclose(model.predict(batch), model.predict({**batch, "goal_memory": model.predict_goal(batch)}))
+
+
+def test_runner_keeps_the_memory_for_one_instruction_and_retakes_it_for_another():
+    torch.manual_seed(0)
+    cfg = PolicyConfig.tiny()
+    model = PolicyModel(cfg)
+    runner = PolicyRunner(model, PolicyRunnerConfig(num_threads=0, reanchor_cosine=0.9))
+    z_a = np.ones(cfg.latent_dim, np.float32)
+    z_b = -z_a
+    runner.act(obs(cfg, 40), z_a)
+    first = runner.goal_memory
+    runner.act(obs(cfg, 200), z_a * 1.01)  # the same instruction re-planned on another frame
+    assert np.array_equal(runner.goal_memory, first)
+    runner.act(obs(cfg, 200), z_b)  # a new instruction: its first frame is this one
+    retaken = runner.goal_memory
+    expected = model.predict_goal({"rgb": torch.from_numpy(obs(cfg, 200)["rgb"])[None],
+                                   "effector_xy": torch.tensor([[0.3, 0.0]]), "effector_target_xy": torch.tensor([[0.3, 0.0]]),
+                                   "effector_history": torch.tensor([[[0.3, 0.0]] * cfg.history_length]),
+                                   "latent": torch.from_numpy(z_b)[None]})[0].numpy()
+    assert not np.array_equal(retaken, first) and np.allclose(retaken, expected, atol=1e-6)
+    runner.reset()
+    assert runner.goal_memory is None
+    with pytest.raises(ValueError, match="1.5"):
+        PolicyRunnerConfig(reanchor_cosine=1.5)
+    with pytest.raises(ValueError, match="aux_dim=0"):
+        PolicyConfig.tiny(aux_dim=0)  # goal memory needs the goal head
+
+
+def test_anchor_rows_are_the_first_step_of_each_instruction_run():
+    def episode(instructions):
+        t = len(instructions)
+        return MemoryEpisode(rgb=np.arange(t, dtype=np.uint8)[:, None, None, None].repeat(24, 1).repeat(32, 2).repeat(3, 3),
+                             actions=np.zeros((t, 2), np.float32), effector_xy=np.arange(2 * t, dtype=np.float32).reshape(t, 2),
+                             effector_target_xy=np.zeros((t, 2), np.float32), instruction="x",
+                             low_level_instructions=instructions, stages=["regular"] * t, family="sort", seed=0,
+                             success=True, goal_xy=np.zeros((t, 4), np.float32))
+
+    ds = StepDataset([episode(["a", "a", "b", "b", "b"]), episode(["b", "b"])], anchors=True, history_length=2)
+    assert ds.anchor_rows.tolist() == [0, 0, 2, 2, 2, 5, 5]
+    batch = ds.get_batch([4, 6])
+    assert batch["anchor_rgb"][:, 0, 0, 0].tolist() == [2, 0]  # frame index 2 of episode 0, 0 of episode 1
+    assert torch.equal(batch["anchor_effector_xy"], ds.effector_xy[[2, 5]])
+    assert "aux_target" in batch and "anchor_rgb" not in StepDataset([episode(["a"])]).get_batch([0])
+
+
+def test_a_checkpoint_saved_before_the_goal_head_loads_as_it_was(tmp_path):
+    old = PolicyConfig.tiny(conv_strides=(2, 2), coord_channels=False, aux_dim=0, goal_memory=False).to_dict()
+    for key in ("conv_strides", "coord_channels", "aux_dim", "aux_weight", "goal_memory"):
+        old.pop(key)
+    (tmp_path / "config.json").write_text(json.dumps(old))
+    loaded = PolicyConfig.load(tmp_path)
+    assert loaded.conv_strides == (2, 2) and not loaded.coord_channels and loaded.aux_dim == 0
+    assert PolicyModel(loaded).aux_head is None
+
+
+def test_expert_goal_points_name_the_moved_block_and_its_goal():
+    from sim_bridge.experts import goal_points, make_expert
+    from sim_bridge.pushing_env import PushingEnv, PushingEnvConfig
+
+    env = PushingEnv(PushingEnvConfig(num_blocks=4))
+    try:
+        env.reset(seed=3, family="block_to_block")
+        expert = make_expert("block_to_block")
+        expert.reset(env)
+        g = goal_points(expert, env)
+        state = env.state()
+        assert np.allclose(g[:2], state.xy(env.task.block)) and np.allclose(g[2:], env.task.target_xy(state))
+    finally:
+        env.close()
