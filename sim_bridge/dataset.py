@@ -10,6 +10,8 @@ Format (version 2), one directory per episode:
         effector_target_xy.npy  (T, 2) float32       commanded target before the action
         goal_xy.npy             (T, 4) float32       xy of the block the expert moves and of its
                                                      goal (NaN when none); version 2 on, optional
+        blocks_xy.npy           (T, 8, 2) float32    xy of every block of constants.BLOCKS_8 (NaN
+                                                     when not on the table); version 2 on, optional
         meta.json               family, seed, instruction, success, steps, num_blocks,
                                 image_size [w, h], low_level_instructions (T str), stages (T str),
                                 subgoals (ordered sub-goal list), goal (task goal), clip_count,
@@ -34,7 +36,7 @@ import numpy as np
 
 FORMAT_VERSION = 2
 ARRAYS = ("rgb", "actions", "effector_xy", "effector_target_xy")
-OPTIONAL_ARRAYS = ("goal_xy",)  # absent from version-1 datasets
+OPTIONAL_ARRAYS = ("goal_xy", "blocks_xy")  # absent from version-1 datasets
 
 
 def parse_image_size(text: str) -> tuple[int, int]:
@@ -68,8 +70,9 @@ def write_episode(root, record, image_size: tuple[int, int], num_blocks: int,
     np.save(tmp / "actions.npy", np.stack(record.actions).astype(np.float32))
     np.save(tmp / "effector_xy.npy", np.stack(record.effector_xy).astype(np.float32))
     np.save(tmp / "effector_target_xy.npy", np.stack(record.effector_target_xy).astype(np.float32))
-    if getattr(record, "goal_xy", None):  # records built by hand (tests, converters) may lack it
-        np.save(tmp / "goal_xy.npy", np.stack(record.goal_xy).astype(np.float32))
+    for name in OPTIONAL_ARRAYS:  # records built by hand (tests, converters) may lack them
+        if getattr(record, name, None):
+            np.save(tmp / f"{name}.npy", np.stack(getattr(record, name)).astype(np.float32))
     meta = {
         "format_version": FORMAT_VERSION, "family": record.family, "seed": record.seed,
         "instruction": record.instruction, "success": bool(record.success), "steps": record.steps,
@@ -99,6 +102,7 @@ class Episode:
     success: bool
     meta: dict
     goal_xy: np.ndarray | None = None  # (T, 4) float32, or None in version-1 datasets
+    blocks_xy: np.ndarray | None = None  # (T, 8, 2) float32, or None in version-1 datasets
 
     def __len__(self) -> int:
         return len(self.actions)

@@ -25,6 +25,7 @@ class EpisodeRecord:
     effector_xy: list[np.ndarray] = field(default_factory=list)
     effector_target_xy: list[np.ndarray] = field(default_factory=list)
     goal_xy: list[np.ndarray] = field(default_factory=list)  # (4,) moved block xy + its goal xy
+    blocks_xy: list[np.ndarray] = field(default_factory=list)  # (8, 2) every block, BLOCKS_8 order
     low_level_instructions: list[str] = field(default_factory=list)
     stages: list[str] = field(default_factory=list)
     clip_count: int = 0
@@ -60,6 +61,7 @@ def run_expert_episode(env, family: str, seed: int, record: bool = False,
             rec.effector_xy.append(obs.effector_xy)
             rec.effector_target_xy.append(obs.effector_target_xy)
             rec.goal_xy.append(goal_points(expert, env))
+            rec.blocks_xy.append(env.block_slots())
             rec.low_level_instructions.append(obs.low_level_instruction)
             rec.stages.append(obs.stage)
         executed = action

@@ -203,6 +203,15 @@ class PushingEnv:
     def block_positions_array(self) -> dict[str, np.ndarray]:
         return {name: self.scene.block_xy(name) for name in self.block_names}
 
+    def block_slots(self) -> np.ndarray:
+        """(8, 2) float32: xy of each block of the 8-block set in constants.BLOCKS_8 order, NaN for
+        blocks not on the table (the policy's per-block detection target)."""
+        out = np.full((len(C.BLOCKS_8), 2), np.nan, np.float32)
+        for i, name in enumerate(C.BLOCKS_8):
+            if name in self.block_names:
+                out[i] = self.scene.block_xy(name)
+        return out
+
     def block_positions(self) -> dict[str, tuple[float, float]]:
         """Block name -> (x, y) in metres."""
         return {name: (float(xy[0]), float(xy[1])) for name, xy in self.block_positions_array().items()}

@@ -50,13 +50,14 @@ def test_goal_memory_changes_the_action_and_the_anchor_path_matches_it():
     batch = make_batch(model.config)
     anchor = make_batch(model.config, seed=1)
     remembered = model.predict_goal({**anchor, "latent": batch["latent"]})
-    via_memory = model.predict({**batch, "goal_memory": remembered})
-    via_anchor = model.predict({**batch, **{f"anchor_{k}": anchor[k] for k in
-                                            ("rgb", "effector_xy", "effector_target_xy", "effector_history")}})
+    act = lambda b: model._heads(b)[0]  # normalised actions: an untrained model would only hit the clip
+    via_memory = act({**batch, "goal_memory": remembered})
+    via_anchor = act({**batch, **{f"anchor_{k}": anchor[k] for k in
+                                  ("rgb", "effector_xy", "effector_target_xy", "effector_history")}})
     assert torch.allclose(via_memory, via_anchor, atol=1e-6)
-    assert not torch.allclose(model.predict({**batch, "goal_memory": remembered + 0.2}), via_memory)
+    assert not torch.allclose(act({**batch, "goal_memory": remembered + 0.2}), via_memory)
     # No memory given: the current frame is the instruction's first.
-    assert torch.allclose(model.predict(batch), model.predict({**batch, "goal_memory": model.predict_goal(batch)}))
+    assert torch.allclose(act(batch), act({**batch, "goal_memory": model.predict_goal(batch)}))
 
 
 def test_runner_keeps_the_memory_for_one_instruction_and_retakes_it_for_another():
@@ -82,7 +83,7 @@ def test_runner_keeps_the_memory_for_one_instruction_and_retakes_it_for_another(
     with pytest.raises(ValueError, match="1.5"):
         PolicyRunnerConfig(reanchor_cosine=1.5)
     with pytest.raises(ValueError, match="aux_dim=0"):
-        PolicyConfig.tiny(aux_dim=0)  # goal memory needs the goal head
+        PolicyConfig.tiny(aux_dim=0, num_block_slots=0)  # goal memory needs the goal head
 
 
 def test_anchor_rows_are_the_first_step_of_each_instruction_run():
@@ -103,8 +104,10 @@ def test_anchor_rows_are_the_first_step_of_each_instruction_run():
 
 
 def test_a_checkpoint_saved_before_the_goal_head_loads_as_it_was(tmp_path):
-    old = PolicyConfig.tiny(conv_strides=(2, 2), coord_channels=False, aux_dim=0, goal_memory=False).to_dict()
-    for key in ("conv_strides", "coord_channels", "aux_dim", "aux_weight", "goal_memory"):
+    old = PolicyConfig.tiny(conv_strides=(2, 2), coord_channels=False, aux_dim=0, goal_memory=False,
+                            num_block_slots=0).to_dict()
+    for key in ("conv_strides", "coord_channels", "aux_dim", "aux_weight", "goal_memory", "num_queries",
+                "num_block_slots", "slot_weight"):
         old.pop(key)
     (tmp_path / "config.json").write_text(json.dumps(old))
     loaded = PolicyConfig.load(tmp_path)

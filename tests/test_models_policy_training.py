@@ -76,7 +76,7 @@ def test_train_policy_end_to_end_writes_a_loadable_checkpoint(tmp_path):
     cfg = TrainPolicyConfig(out=str(out), collect_episodes=2, eval_families=("separate",), steps=6, eval_max_steps=5,
                             batch_size=4, warmup_steps=2, log_every=2, save_every=3, eval_episodes=1,
                             policy={"conv_channels": [4, 8], "conv_strides": [2, 1], "hidden_dim": 16,
-                                    "num_keypoints": 4, "image_width": 32, "image_height": 24})
+                                    "num_keypoints": 8, "image_width": 32, "image_height": 24})
     summary = train_policy(cfg)
     assert summary["steps"] == 6 and summary["evals"][0]["per_family"].keys() == {"separate"}
     runner = PolicyRunner.from_pretrained(out, num_threads=0)

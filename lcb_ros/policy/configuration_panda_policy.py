@@ -80,7 +80,7 @@ class PandaPolicyConfig:
         """The pushing PolicyConfig that sizes one camera's FiLMEncoder (the shared building block)."""
         return PolicyConfig(image_width=size, image_height=size, latent_dim=self.latent_dim,
                             conv_channels=self.conv_channels, conv_strides=(2,) * len(self.conv_channels),
-                            coord_channels=False, aux_dim=0, goal_memory=False, num_keypoints=self.num_keypoints,
+                            coord_channels=False, aux_dim=0, goal_memory=False, num_queries=0, num_block_slots=0, keypoint_scale=0.0, num_keypoints=self.num_keypoints,
                             hidden_dim=self.hidden_dim, head_layers=self.head_layers)
 
     @classmethod

@@ -36,6 +36,20 @@ class PolicyConfig:
     coord_channels: bool = True
     # Spatial-softmax keypoints read from the last feature map (x, y per keypoint).
     num_keypoints: int = 32
+    # Initial sharpness of the spatial softmax (a learned scale on the keypoint logits). Feature
+    # maps after GroupNorm are O(1), so without it each keypoint starts as a near-uniform blur
+    # over ~900 cells whose expected position barely moves, and weight growth at lr 1e-3 takes
+    # thousands of steps to sharpen it. 0 = no scale (checkpoints from before it existed).
+    keypoint_scale: float = 10.0
+    # Block slots (lcb_ros/policy/block_slots.py): the first this-many keypoints are trained to
+    # sit on the blocks of the 8-block set, and z picks among them. 0 = none; else 8 (<= num_keypoints).
+    num_block_slots: int = 8
+    # Weight of the slot losses (detection MSE + moved-block choice) against the action MSE.
+    slot_weight: float = 1.0
+    # Language queries: each is a vector made from z, dotted with every cell of the last feature
+    # map; the softmax over cells gives a point and an attended feature. A direct "where is what
+    # the instruction names" that FiLM + fixed keypoint maps have to learn indirectly. 0 = none.
+    num_queries: int = 0
     # Auxiliary goal head: predicts, from the image and z, the table xy of the block the instruction
     # names and of where it must go (4 values), supervised by the expert's own goal during
     # training and fed to the action head. 0 disables it. Behaviour cloning alone has to discover
@@ -86,6 +100,15 @@ class PolicyConfig:
         if self.image_width // stride < 2 or self.image_height // stride < 2:
             raise ValueError(f"conv stages of strides {self.conv_strides} shrink {self.image_width}x"
                              f"{self.image_height} below 2x2; use fewer stages or a larger image")
+        if not self.keypoint_scale >= 0:
+            raise ValueError(f"keypoint_scale must be >= 0, got {self.keypoint_scale!r}")
+        if self.num_block_slots not in (0, 8) or self.num_block_slots > self.num_keypoints:
+            raise ValueError(f"num_block_slots must be 0 or 8 (the 8-block set) and <= num_keypoints "
+                             f"({self.num_keypoints}), got {self.num_block_slots!r}")
+        if self.num_block_slots and self.aux_dim != 4:
+            raise ValueError(f"block slots need the goal head (aux_dim=4) for their units, got aux_dim={self.aux_dim!r}")
+        if self.num_queries < 0:
+            raise ValueError(f"num_queries must be >= 0, got {self.num_queries!r}")
         if self.aux_dim not in (0, 4):
             raise ValueError(f"aux_dim must be 0 (no goal head) or 4 (block xy + goal xy), got {self.aux_dim!r}")
         if self.goal_memory and self.aux_dim != 4:
@@ -105,7 +128,7 @@ class PolicyConfig:
     def tiny(cls, **overrides) -> "PolicyConfig":
         """A few-thousand-parameter config for tests (still the real architecture)."""
         base = dict(image_width=32, image_height=24, latent_dim=16, history_length=2,
-                    conv_channels=(4, 8), conv_strides=(2, 2), num_keypoints=4, hidden_dim=16, head_layers=2,
+                    conv_channels=(4, 8), conv_strides=(2, 2), num_keypoints=8, hidden_dim=16, head_layers=2,
                     shift_augment_px=1)
         base.update(overrides)
         return cls(**base)
@@ -126,7 +149,8 @@ class PolicyConfig:
             # Saved before strides were configurable: every stage was stride 2, no coordinate
             # channels, no goal head. Load it as what it was, not as today's defaults.
             d = {**d, "conv_strides": [2] * len(d.get("conv_channels", cls.conv_channels)),
-                 "coord_channels": False, "aux_dim": 0, "goal_memory": False}
+                 "coord_channels": False, "aux_dim": 0, "goal_memory": False, "num_queries": 0,
+                 "num_block_slots": 0, "keypoint_scale": 0.0}
         return cls(**d)
 
     def save(self, directory: str | Path) -> None:

@@ -42,6 +42,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from lcb_ros.policy.block_slots import BlockSlots, slot_losses
 from lcb_ros.policy.configuration_policy import PolicyConfig
 
 WEIGHTS_NAME = "model.safetensors"
@@ -51,9 +52,16 @@ DISPLACEMENT_SCALE = 0.1
 
 
 class SpatialSoftmax(nn.Module):
-    """(B, K, h, w) feature maps -> (B, 2K) expected (x, y) in [-1, 1] under a per-map softmax."""
+    """(B, K, h, w) feature maps -> (B, 2K) expected (x, y) in [-1, 1] under a per-map softmax;
+    with init_scale > 0 the maps are multiplied by a learned positive scale first."""
+
+    def __init__(self, init_scale: float = 0.0):
+        super().__init__()
+        self.log_scale = nn.Parameter(torch.tensor(float(init_scale)).log()) if init_scale > 0 else None
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if self.log_scale is not None:
+            x = x * self.log_scale.exp()
         b, k, h, w = x.shape
         attn = x.flatten(2).softmax(-1).view(b, k, h, w)                 # (B, K, h, w)
         xs = torch.linspace(-1.0, 1.0, w, device=x.device, dtype=x.dtype)
@@ -83,8 +91,13 @@ class FiLMEncoder(nn.Module):
         nn.init.zeros_(self.film.weight)
         nn.init.zeros_(self.film.bias)
         self.keypoint_conv = nn.Conv2d(in_ch, config.num_keypoints, 1)
-        self.spatial_softmax = SpatialSoftmax()
+        self.spatial_softmax = SpatialSoftmax(config.keypoint_scale)
         self.out_dim = 2 * config.num_keypoints + in_ch
+        self.num_queries = config.num_queries
+        if config.num_queries:
+            self.query = nn.Linear(config.latent_dim, config.num_queries * in_ch)
+            self.key_conv = nn.Conv2d(in_ch, in_ch, 1)
+            self.out_dim += config.num_queries * (2 + in_ch)
 
     def forward(self, image: torch.Tensor, latent: torch.Tensor) -> torch.Tensor:
         film = self.film(latent).split([c for c in self.channels for _ in (0, 1)], dim=-1)
@@ -101,7 +114,22 @@ class FiLMEncoder(nn.Module):
             x = F.relu(x * (1 + gamma[:, :, None, None]) + beta[:, :, None, None])
         keypoints = self.spatial_softmax(self.keypoint_conv(x))            # (B, 2K)
         pooled = x.mean(dim=(2, 3))                                        # (B, C_last)
-        return torch.cat([keypoints, pooled], dim=1)                       # (B, out_dim)
+        parts = [keypoints, pooled]
+        if self.num_queries:
+            parts.append(self._attend(x, latent))                          # (B, Q * (2 + C))
+        return torch.cat(parts, dim=1)                                     # (B, out_dim)
+
+    def _attend(self, x: torch.Tensor, latent: torch.Tensor) -> torch.Tensor:
+        b, c, h, w = x.shape
+        q = self.query(latent).view(b, self.num_queries, c)                # (B, Q, C)
+        keys = self.key_conv(x).flatten(2)                                 # (B, C, hw)
+        attn = (q @ keys / c ** 0.5).softmax(-1)                           # (B, Q, hw)
+        xs = torch.linspace(-1.0, 1.0, w, device=x.device, dtype=x.dtype)
+        ys = torch.linspace(-1.0, 1.0, h, device=x.device, dtype=x.dtype)
+        grid = torch.stack(torch.meshgrid(xs, ys, indexing="xy")).flatten(1)  # (2, hw)
+        where = attn @ grid.T                                              # (B, Q, 2)
+        what = attn @ x.flatten(2).transpose(1, 2)                         # (B, Q, C)
+        return torch.cat([where, what], dim=-1).flatten(1)                 # (B, Q * (2 + C))
 
 
 def random_shift(images: torch.Tensor, pad: int) -> torch.Tensor:
@@ -126,7 +154,9 @@ class PolicyModel(nn.Module):
         c = config
         self.encoder = FiLMEncoder(c)
         self.latent_proj = nn.Sequential(nn.Linear(c.latent_dim, c.hidden_dim), nn.ReLU())
+        self.slots = BlockSlots(c.num_block_slots, c.latent_dim) if c.num_block_slots else None
         feat_dim = self.encoder.out_dim + c.state_dim + 2 * c.history_length + c.hidden_dim
+        feat_dim += self.slots.out_dim if self.slots is not None else 0
         self.aux_head = None
         if c.aux_dim:
             self.aux_head = nn.Sequential(nn.Linear(feat_dim, c.hidden_dim), nn.ReLU(),
@@ -172,7 +202,8 @@ class PolicyModel(nn.Module):
                 value = value.clamp(min=1e-6)
             buf.copy_(value)
 
-    def _features(self, batch: dict) -> torch.Tensor:
+    def _features(self, batch: dict) -> tuple[torch.Tensor, tuple | None]:
+        """(features (B, feat_dim), (slots (B, S, 2), selection logits (B, 2, S)) or None)."""
         c = self.config
         rgb = batch["rgb"]
         factor = 1
@@ -197,7 +228,14 @@ class PolicyModel(nn.Module):
             latent = latent + c.latent_noise_std * torch.randn_like(latent)  # in standardised units
         if self.training and c.latent_dropout > 0:
             latent = F.dropout(latent, c.latent_dropout)
-        parts = [self.encoder(image, latent)]                              # (B, enc_out)
+        encoded = self.encoder(image, latent)                              # (B, enc_out)
+        parts, slots = [encoded], None
+        if self.slots is not None:
+            k, s = c.num_keypoints, c.num_block_slots
+            keypoints = torch.stack([encoded[:, :s], encoded[:, k:k + s]], -1)  # (B, S, 2) image coords
+            slot_features, slot_xy, slot_logits = self.slots(keypoints, latent)
+            parts.append(slot_features)
+            slots = (slot_xy, slot_logits)
         if c.state_dim:
             state = torch.cat([batch["effector_xy"], batch["effector_target_xy"]], -1).float()  # (B, 4)
             parts.append((state - self.state_mean) / self.state_std)
@@ -206,14 +244,22 @@ class PolicyModel(nn.Module):
             disp = (batch["effector_xy"].float()[:, None, :] - hist) / self.history_std  # (B, k, 2)
             parts.append(disp.flatten(1))                                  # (B, 2k)
         parts.append(self.latent_proj(latent))                             # (B, hidden)
-        return torch.cat(parts, dim=1)
+        return torch.cat(parts, dim=1), slots
 
-    def _heads(self, batch: dict) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """(normalised action (B, action_dim), normalised goal prediction (B, aux_dim) or None)."""
-        features = self._features(batch)                                   # (B, feat_dim)
+    def _heads(self, batch: dict, slots_out: list | None = None) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """(normalised action (B, action_dim), normalised goal prediction (B, aux_dim) or None);
+        slots_out, if given, receives the block-slot outputs (for the loss)."""
+        features, slots = self._features(batch)                            # (B, feat_dim)
+        if slots_out is not None:
+            slots_out.append(slots)
         if self.aux_head is None:
             return self.head(features), None
         aux = self.aux_head(features)                                      # (B, aux_dim) normalised
+        if slots is not None:
+            # The named block is the slot z picked: the head only corrects it (same units: slots
+            # are normalised with the block part of the goal stats).
+            picked = slots[1][:, 0].softmax(-1)[:, None, :] @ slots[0]      # (B, 1, 2)
+            aux = torch.cat([aux[:, :2] + picked[:, 0], aux[:, 2:]], 1)     # (B, 4)
         parts = [features, aux]
         goal_m = aux * self.aux_std + self.aux_mean                        # (B, 4): block xy, goal xy
         ee = batch["effector_xy"].float() if self.config.state_dim else None  # (B, 2)
@@ -227,6 +273,15 @@ class PolicyModel(nn.Module):
             parts.append(torch.cat([memory[:, 2:] - ref, memory[:, 2:] - goal_m[:, :2]], 1) / DISPLACEMENT_SCALE)
         return self.head(torch.cat(parts, dim=1)), aux
 
+    def _goal_only(self, batch: dict) -> torch.Tensor:
+        """The goal head's normalised output (B, 4) without running the action head."""
+        features, slots = self._features(batch)
+        aux = self.aux_head(features)
+        if slots is not None:
+            picked = slots[1][:, 0].softmax(-1)[:, None, :] @ slots[0]
+            aux = torch.cat([aux[:, :2] + picked[:, 0], aux[:, 2:]], 1)
+        return aux
+
     def _goal_memory(self, batch: dict, current_m: torch.Tensor) -> torch.Tensor:
         """The remembered goal (B, 4) in metres: given, computed from the anchor step, or this step's."""
         if "goal_memory" in batch:
@@ -238,7 +293,7 @@ class PolicyModel(nn.Module):
             anchor = {k[len("anchor_"):]: v for k, v in batch.items() if k.startswith("anchor_")}
             anchor["latent"] = batch["latent"].detach()
             with torch.no_grad():
-                return self.aux_head(self._features(anchor)) * self.aux_std + self.aux_mean
+                return self._goal_only(anchor) * self.aux_std + self.aux_mean
         return current_m.detach()
 
     def forward(self, batch: dict) -> tuple[torch.Tensor, dict]:
@@ -248,7 +303,8 @@ class PolicyModel(nn.Module):
         Differentiable w.r.t. batch["latent"]: the LCB trainer calls this on a frozen policy
         (policy.eval(); requires_grad_(False)) with latent = z_ACT to get λ1·L_policy.
         """
-        pred, aux = self._heads(batch)                                     # (B, action_dim), (B, aux_dim)
+        slots_out: list = []
+        pred, aux = self._heads(batch, slots_out)                          # (B, action_dim), (B, aux_dim)
         target = (batch["action"].float() - self.action_mean) / self.action_std  # (B, action_dim)
         mse = F.mse_loss(pred, target)
         with torch.no_grad():
@@ -271,6 +327,18 @@ class PolicyModel(nn.Module):
                 logs["block_err_cm"] = err_cm[0].item()
                 if len(err_cm) > 1:
                     logs["goal_err_cm"] = err_cm[1].item()
+        if slots_out[0] is not None and "blocks_target" in batch:
+            slot_xy, slot_logits = slots_out[0]
+            blocks = batch["blocks_target"].float()                        # (B, S, 2) metres
+            if blocks.shape != slot_xy.shape:
+                raise ValueError(f"blocks_target batch has shape {tuple(blocks.shape)}, expected {tuple(slot_xy.shape)}")
+            mean, std = self.aux_mean[:2], self.aux_std[:2]
+            moved = (batch["aux_target"].float()[:, :2] - mean) / std if "aux_target" in batch else None
+            s_loss, s_logs = slot_losses(slot_xy, slot_logits, (blocks - mean) / std, moved)
+            loss = loss + self.config.slot_weight * s_loss
+            if "slot_mse" in s_logs:
+                s_logs["slot_err_cm"] = 100 * float(s_logs["slot_mse"] ** 0.5 * std.mean())
+            logs.update(s_logs)
         return loss, logs
 
     def predict_with_goal(self, batch: dict) -> tuple[torch.Tensor, torch.Tensor | None]:

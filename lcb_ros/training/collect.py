@@ -67,6 +67,7 @@ class MemoryEpisode:
     # data even when the executing (noisy or learner) policy failed: StepDataset keeps them.
     expert_labelled: bool = True
     goal_xy: np.ndarray | None = None  # (T, 4) float32: moved block xy + its goal xy (expert's)
+    blocks_xy: np.ndarray | None = None  # (T, 8, 2) float32: every block (sim_bridge BLOCKS_8 order)
 
 
 def collect_episode(env, expert, seed, family, cfg: CollectConfig, rng, runner=None, encoder=None,
@@ -75,12 +76,13 @@ def collect_episode(env, expert, seed, family, cfg: CollectConfig, rng, runner=N
     expert.reset(env)
     if runner is not None:
         runner.reset()
-    frames, acts, ees, tgts, goals, instr, stages = [], [], [], [], [], [], []
+    frames, acts, ees, tgts, goals, slots, instr, stages = [], [], [], [], [], [], [], []
     latent, current = None, None
     success = False
     for _ in range(env.max_steps):
         label = np.asarray(expert.act(env), np.float32)
         goals.append(goal_points(expert, env))
+        slots.append(env.block_slots())
         frames.append(resize_rgb(obs.rgb, cfg.image_width, cfg.image_height))
         acts.append(label)
         ees.append(np.asarray(obs.effector_xy, np.float32))
@@ -101,7 +103,7 @@ def collect_episode(env, expert, seed, family, cfg: CollectConfig, rng, runner=N
             break
     return MemoryEpisode(np.stack(frames), np.stack(acts), np.stack(ees), np.stack(tgts),
                          env.task_info.instruction, instr, stages, family, seed, success,
-                         goal_xy=np.stack(goals))
+                         goal_xy=np.stack(goals), blocks_xy=np.stack(slots))
 
 
 def collect(cfg: CollectConfig, runner=None, encoder=None, progress: bool = True) -> list[MemoryEpisode]:

@@ -10,6 +10,7 @@ planner, CLIP target = the same embedding) can use it.
     item = steps[i]   # rgb (H,W,3) uint8, effector_xy (2,), effector_target_xy (2,),
                       # effector_history (k,2), action (2,), latent (384,) if an encoder was given,
                       # aux_target (4,) if every episode has goal_xy (NaN rows = no goal),
+                      # blocks_target (8, 2) if every episode has blocks_xy (NaN = absent block),
                       # instruction str, episode int, t int
     loader = torch.utils.data.DataLoader(steps, batch_size=64, shuffle=True)  # default collate works
 
@@ -84,6 +85,9 @@ class StepDataset(torch.utils.data.Dataset):
         self.goal_xy = None
         if all(getattr(ep, "goal_xy", None) is not None for ep in self._eps):
             self.goal_xy = torch.from_numpy(np.concatenate([np.asarray(ep.goal_xy, np.float32) for ep in self._eps]))
+        self.blocks_xy = None
+        if all(getattr(ep, "blocks_xy", None) is not None for ep in self._eps):
+            self.blocks_xy = torch.from_numpy(np.concatenate([np.asarray(ep.blocks_xy, np.float32) for ep in self._eps]))
         self.instructions = [s for ep in self._eps for s in ep.low_level_instructions]  # (N,) str
         self.unique_instructions = sorted(set(self.instructions))
         lookup = {s: i for i, s in enumerate(self.unique_instructions)}
@@ -142,6 +146,8 @@ class StepDataset(torch.utils.data.Dataset):
             batch["latent"] = self.instruction_embeddings[self.instruction_ids[r]]  # (B, D)
         if self.goal_xy is not None:
             batch["aux_target"] = self.goal_xy[r]                                # (B, 4)
+        if self.blocks_xy is not None:
+            batch["blocks_target"] = self.blocks_xy[r]                           # (B, 8, 2)
         if self.config.anchors:
             a = self.anchor_rows[r]
             batch["anchor_rgb"] = self._rgb(a.numpy())                            # (B, H, W, 3) uint8
