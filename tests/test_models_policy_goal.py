@@ -129,3 +129,29 @@ def test_expert_goal_points_name_the_moved_block_and_its_goal():
         assert np.allclose(g[:2], state.xy(env.task.block)) and np.allclose(g[2:], env.task.target_xy(state))
     finally:
         env.close()
+
+
+def test_block_slots_are_supervised_and_the_moved_block_choice_is_scored():
+    from lcb_ros.policy.block_slots import slot_losses
+
+    slots = torch.zeros(2, 8, 2, requires_grad=True)
+    blocks = torch.arange(16.0).view(1, 8, 2).repeat(2, 1, 1) / 10
+    blocks[1, 4:] = float("nan")  # a 4-block table: absent blocks are not targets
+    logits = torch.zeros(2, 2, 8)
+    logits[0, 0, 3] = 5.0  # sample 0 picks block 3; the expert moves block 3
+    moved = torch.stack([blocks[0, 3], blocks[1, 1]])
+    loss, logs = slot_losses(slots, logits, blocks, moved)
+    present = blocks[torch.isfinite(blocks).all(-1)]
+    assert torch.isclose(torch.tensor(logs["slot_mse"]), (present ** 2).mean())
+    assert logs["select_acc"] == 0.5  # sample 1 has flat logits: argmax 0, the expert moved block 1
+    loss.backward()
+    assert slots.grad[1, 4:].abs().sum() == 0 and slots.grad[0].abs().sum() > 0
+    # In the model: slot terms appear in the logs when the batch carries the blocks.
+    torch.manual_seed(0)
+    model = PolicyModel(PolicyConfig.tiny()).eval()
+    batch = make_batch(model.config)
+    batch["blocks_target"] = 0.3 * torch.rand(4, 8, 2)
+    _, logs = model(batch)
+    assert {"slot_mse", "slot_err_cm", "select_acc", "select_ce"} <= set(logs)
+    with pytest.raises(ValueError, match=r"\(4, 7, 2\)"):
+        model(dict(batch, blocks_target=torch.zeros(4, 7, 2)))

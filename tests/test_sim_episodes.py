@@ -71,6 +71,9 @@ def test_dataset_roundtrip_and_resume(tmp_path):
     assert isinstance(ep.rgb, np.memmap) and ep.rgb.shape[1:] == (18, 32, 3) and ep.rgb.dtype == np.uint8
     assert ep.actions.shape == (len(ep), 2) and ep.effector_xy.shape == (len(ep), 2)
     assert len(ep.low_level_instructions) == len(ep.stages) == len(ep)
+    # the policy's training targets: the moved block + its goal, and every block of the 8-block set
+    assert ep.goal_xy.shape == (len(ep), 4) and ep.blocks_xy.shape == (len(ep), 8, 2)
+    assert np.isfinite(ep.blocks_xy).all() and ep.meta["expert_routes"] == "all"
     assert ep.family == "point_to_block" and ep.seed == 7 and ep.stages[0] == "start"
     index = ds.step_index()
     assert index.shape == (ds.num_steps, 2) and index[-1, 0] == 3
