@@ -9,19 +9,14 @@ import torch
 from lcb_ros.policy import PolicyConfig, PolicyModel, PolicyRunner, PolicyRunnerConfig
 from lcb_ros.training.collect import MemoryEpisode
 from lcb_ros.training.step_dataset import StepDataset
+from test_models_policy import make_batch as policy_batch
 
 
 def make_batch(cfg, b=4, seed=0):
-    g = torch.Generator().manual_seed(seed)
-    return {
-        "rgb": torch.randint(0, 256, (b, cfg.image_height, cfg.image_width, 3), generator=g, dtype=torch.uint8),
-        "effector_xy": torch.rand(b, 2, generator=g),
-        "effector_target_xy": torch.rand(b, 2, generator=g),
-        "effector_history": torch.rand(b, cfg.history_length, 2, generator=g),
-        "latent": torch.randn(b, cfg.latent_dim, generator=g),
-        "action": 0.05 * torch.randn(b, cfg.action_dim, generator=g),
-        "aux_target": 0.3 * torch.rand(b, 4, generator=g),
-    }
+    """test_models_policy's batch plus the goal head's target."""
+    batch = policy_batch(cfg, b=b, seed=seed)
+    batch["aux_target"] = 0.3 * torch.rand(b, 4, generator=torch.Generator().manual_seed(seed + 1))
+    return batch
 
 
 def obs(cfg, value):

@@ -254,12 +254,7 @@ class PolicyModel(nn.Module):
             slots_out.append(slots)
         if self.aux_head is None:
             return self.head(features), None
-        aux = self.aux_head(features)                                      # (B, aux_dim) normalised
-        if slots is not None:
-            # The named block is the slot z picked: the head only corrects it (same units: slots
-            # are normalised with the block part of the goal stats).
-            picked = slots[1][:, 0].softmax(-1)[:, None, :] @ slots[0]      # (B, 1, 2)
-            aux = torch.cat([aux[:, :2] + picked[:, 0], aux[:, 2:]], 1)     # (B, 4)
+        aux = self._goal_head(features, slots)                             # (B, aux_dim) normalised
         parts = [features, aux]
         goal_m = aux * self.aux_std + self.aux_mean                        # (B, 4): block xy, goal xy
         ee = batch["effector_xy"].float() if self.config.state_dim else None  # (B, 2)
@@ -273,14 +268,18 @@ class PolicyModel(nn.Module):
             parts.append(torch.cat([memory[:, 2:] - ref, memory[:, 2:] - goal_m[:, :2]], 1) / DISPLACEMENT_SCALE)
         return self.head(torch.cat(parts, dim=1)), aux
 
+    def _goal_head(self, features: torch.Tensor, slots: tuple | None) -> torch.Tensor:
+        """The goal head's normalised output (B, 4). With block slots the named block is the slot z
+        picked and the head only corrects it (same units: slots use the block part of the goal stats)."""
+        aux = self.aux_head(features)                                      # (B, 4)
+        if slots is not None:
+            picked = slots[1][:, 0].softmax(-1)[:, None, :] @ slots[0]      # (B, 1, 2)
+            aux = torch.cat([aux[:, :2] + picked[:, 0], aux[:, 2:]], 1)     # (B, 4)
+        return aux
+
     def _goal_only(self, batch: dict) -> torch.Tensor:
         """The goal head's normalised output (B, 4) without running the action head."""
-        features, slots = self._features(batch)
-        aux = self.aux_head(features)
-        if slots is not None:
-            picked = slots[1][:, 0].softmax(-1)[:, None, :] @ slots[0]
-            aux = torch.cat([aux[:, :2] + picked[:, 0], aux[:, 2:]], 1)
-        return aux
+        return self._goal_head(*self._features(batch))
 
     def _goal_memory(self, batch: dict, current_m: torch.Tensor) -> torch.Tensor:
         """The remembered goal (B, 4) in metres: given, computed from the anchor step, or this step's."""
