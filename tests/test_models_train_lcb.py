@@ -59,7 +59,7 @@ def _config(w, out, **kw):
 
     fields = dict(data=(w["data"],), out=str(out), policy=w["policy"], planner={**TINY_PLANNER, "llm": w["llm"]},
                   steps=2, batch_size=4, log_every=1, save_every=2, bf16="off", threads=1, progress=False,
-                  replay_prob=0.25, replay_file=w["replay"], warmup_steps=1)
+                  replay_prob=0.25, replay_file=w["replay"], warmup_steps=1, head_init_rows=8)
     fields.update(kw)
     return TrainLCBConfig(**fields)
 
@@ -87,7 +87,7 @@ def _setup(w):
 
 def test_each_loss_term_decreases_on_a_fixed_batch(workdir):
     from lcb_ros.training.lcb_loop import POLICY_KEYS
-    from lcb_ros.training.losses import clip_loss, policy_loss
+    from lcb_ros.training.losses import alignment_loss, clip_loss, policy_loss
 
     policy, planner, sampler = _setup(workdir)
     batch = sampler.sample(0, 6)
@@ -102,9 +102,11 @@ def test_each_loss_term_decreases_on_a_fixed_batch(workdir):
             return r["lm_loss"]
         if name == "clip":
             return clip_loss(r["z_act"], pb["latent"], batch["target_ids"], 0.07)
+        if name == "align":
+            return alignment_loss(r["z_act"], pb["latent"], policy.latent_std)
         return policy_loss(policy, pb, r["z_act"])[0]
 
-    for name in ("lm", "clip", "policy"):
+    for name in ("lm", "clip", "align", "policy"):
         opt = torch.optim.AdamW(planner.trainable_parameters(), lr=3e-3)
         first = float(term(name).detach())
         for _ in range(5):
@@ -123,11 +125,13 @@ def test_train_lcb_end_to_end_resume_and_load(workdir, tmp_path):
 
     out = tmp_path / "run"
     metrics = train_lcb(_config(workdir, out, steps=2))
-    assert {"lm", "clip", "policy", "z_top1"} <= set(metrics)
+    assert {"lm", "clip", "align", "policy", "z_top1"} <= set(metrics)
     log = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()]
-    assert [m["step"] for m in log] == [1, 2]
-    metrics = train_lcb(_config(workdir, out, steps=3, resume=True))
-    assert [json.loads(line)["step"] for line in (out / "log.jsonl").read_text().splitlines()] == [1, 2, 3]
+    assert [m["step"] for m in log] == [0, 1, 2, 2]   # warm start, two steps, the closing refit
+    assert log[0]["head_init"] == "ridge" and log[0]["rows"] == 8 and log[0]["instructions"] >= 2
+    assert log[-1]["head_refit"] and metrics["head_refit_error"] == log[-1]["error_after"]
+    metrics = train_lcb(_config(workdir, out, steps=3, resume=True, head_refit=False))   # a resumed run keeps its head
+    assert [json.loads(line)["step"] for line in (out / "log.jsonl").read_text().splitlines()] == [0, 1, 2, 2, 3]
     assert json.loads((out / "train_state" / "state.json").read_text())["step"] == 3
     planner = Planner.from_pretrained(out / "planner")
     r = planner.plan(np.zeros((24, 32, 3), np.uint8), [{"role": "user", "content": "Can you push the red moon?"}])
@@ -156,7 +160,7 @@ def test_language_planner_replies_with_the_instruction(workdir, tmp_path):
                                       "push the red moon"))
     assert s.conversation[-1]["content"] == "push the red moon." and not s.actionable
     out = tmp_path / "lang"
-    train_lcb(_config(workdir, out, interface="language", lambda_policy=0.0, lambda_clip=0.0, steps=1, save_every=1))
+    train_lcb(_config(workdir, out, interface="language", lambda_policy=0.0, lambda_clip=0.0, lambda_align=0.0, steps=1, save_every=1))
     assert PlannerConfig.load(out / "planner" / "config.json").interface == "language"
     with pytest.raises(ValueError, match="lambda_policy=1.0"):
         TrainLCBConfig(data=(workdir["data"],), interface="language")

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import torch
 
-from lcb_ros.training.losses import clip_loss, policy_loss, retrieval_top1
+from lcb_ros.training.losses import alignment_loss, clip_loss, policy_loss, retrieval_top1
 from lcb_ros.training.train_lcb import TrainLCBConfig, _lr_factor
 
 POLICY_KEYS = ("rgb", "effector_xy", "effector_target_xy", "effector_history", "action", "latent",
@@ -166,6 +166,23 @@ def run(cfg: TrainLCBConfig) -> dict:
     sampler = PlannerBatchSampler(steps_ds, planner.tokenizer, planner.config, chat_cfg, replay,
                                   cfg.replay_prob, cfg.seed, rank)
     planner.to(device).train()
+    autocast = (lambda: torch.autocast(device.type, dtype=torch.bfloat16)) if bf16 else nullcontext
+    resuming = cfg.resume and (out / "train_state" / "state.json").is_file()
+
+    def fit_head() -> dict:
+        from lcb_ros.training.head_fit import warm_start_act_head
+
+        fit_sampler = PlannerBatchSampler(steps_ds, planner.tokenizer, planner.config, chat_cfg, {}, 0.0,
+                                          cfg.seed + 7919)
+        return warm_start_act_head(planner, fit_sampler, cfg.head_init_rows, cfg.batch_size, device, autocast,
+                                   None if policy is None else policy.latent_std, cfg.seed)
+
+    head_fit = None
+    if cfg.interface == "act" and cfg.head_init == "ridge" and not resuming and rank == 0:
+        # rank 0 only: DistributedDataParallel broadcasts rank 0's weights when it wraps the model
+        head_fit = fit_head()
+    # the policy's latent std, frozen at the cold start's value (it is a buffer, not trained)
+    latent_scale = None if policy is None else policy.latent_std.detach().clone()
     model = planner
     if world > 1:
         model = torch.nn.parallel.DistributedDataParallel(planner, find_unused_parameters=True)
@@ -186,15 +203,17 @@ def run(cfg: TrainLCBConfig) -> dict:
         opt.add_param_group({"params": list(policy.parameters()), "lr": cfg.lr_policy, "base_lr": cfg.lr_policy})
 
     start = 0
-    if cfg.resume and (out / "train_state" / "state.json").is_file():
+    if resuming:
         start = json.loads((out / "train_state" / "state.json").read_text())["step"]
         if start >= cfg.steps and cfg.joint_steps:
             enter_joint()
         load_optimizer(opt, out / "train_state")
-    autocast = (lambda: torch.autocast(device.type, dtype=torch.bfloat16)) if bf16 else nullcontext
     log_path = out / "log.jsonl"
     if rank == 0:
         out.mkdir(parents=True, exist_ok=True)
+        if head_fit is not None:
+            with log_path.open("a") as f:
+                f.write(json.dumps({"step": 0, **head_fit}) + "\n")
     t_start, metrics = time.time(), {}
     bar = tqdm(range(start, total), initial=start, total=total, disable=not cfg.progress or rank != 0,
                desc=f"train {cfg.interface}")
@@ -233,7 +252,8 @@ def run(cfg: TrainLCBConfig) -> dict:
             clip = clip_loss(z, pb["latent"], batch["target_ids"].to(device)[acts], cfg.clip_temperature) \
                 if cfg.lambda_clip and len(z) >= 2 else zero
             pol = policy_loss(policy_model, pb, z)[0] if cfg.lambda_policy and len(z) else zero
-            loss = cfg.lambda_policy * pol + cfg.lambda_lm * lm + cfg.lambda_clip * clip
+            align = alignment_loss(z, pb["latent"], latent_scale) if cfg.lambda_align and len(z) else zero
+            loss = cfg.lambda_policy * pol + cfg.lambda_lm * lm + cfg.lambda_clip * clip + cfg.lambda_align * align
         opt.zero_grad(set_to_none=True)
         loss.backward()
         grad_norm = torch.nn.utils.clip_grad_norm_([p for g in opt.param_groups for p in g["params"]], cfg.grad_clip)
@@ -241,17 +261,27 @@ def run(cfg: TrainLCBConfig) -> dict:
         if (step + 1) % cfg.log_every == 0 or step + 1 == total:
             top1 = retrieval_top1(z.detach(), pb["latent"], batch["target_ids"].to(device)[acts]) if len(z) else float("nan")
             metrics = {"step": step + 1, "loss": float(loss.detach()), "lm": float(lm.detach()), "clip": float(clip.detach()),
+                       "align": float(align.detach()),
                        "policy": float(pol.detach()), "z_top1": top1, "act_rows": int(acts.sum()),
                        "grad_norm": float(grad_norm), "lr": opt.param_groups[0]["lr"], "s_per_step": time.time() - t0}
             if rank == 0:
                 with log_path.open("a") as f:
                     f.write(json.dumps(metrics) + "\n")
-                bar.set_postfix({k: round(v, 3) for k, v in metrics.items() if k in ("lm", "clip", "policy", "z_top1")})
+                bar.set_postfix({k: round(v, 3) for k, v in metrics.items() if k in ("lm", "clip", "align", "policy", "z_top1")})
         if (step + 1) % cfg.save_every == 0:
             save(step + 1)
         if cfg.max_minutes and time.time() - t_start > 60 * cfg.max_minutes:
             bar.write(f"stopping at step {step + 1}: max_minutes={cfg.max_minutes} reached")
             break
+    if cfg.interface == "act" and cfg.head_refit:
+        if rank == 0:
+            refit = fit_head()
+            with log_path.open("a") as f:
+                f.write(json.dumps({"step": step + 1, "head_refit": True, **refit}) + "\n")
+            metrics["head_refit_error"] = refit["error_after"]
+        if world > 1:   # the other ranks take rank 0's head
+            for p in planner.act_head.parameters():
+                torch.distributed.broadcast(p.data, 0)
     save(step + 1)
     with torch.no_grad():   # equal on every rank iff DDP kept the replicas in sync
         metrics["trainable_checksum"] = float(sum(p.double().sum() for p in planner.trainable_parameters()))

@@ -1,7 +1,8 @@
 """The three LCB loss terms and the alignment metric.
 
-L = λ1·L_policy(π_θ, o_t, a_t, z_ACT) + λ2·L_LM + λ3·L_CLIP(z_ACT, g_txt)
-L_LM is computed inside LCBPlanner.forward (next-token CE on the assistant turn).
+L = λ1·L_policy(π_θ, o_t, a_t, z_ACT) + λ2·L_LM + λ3·L_CLIP(z_ACT, g_txt) + λ4·L_align(z_ACT, g_txt)
+L_LM is computed inside LCBPlanner.forward (next-token CE on the assistant turn). L_align is this
+project's addition to the paper's three terms (docs/architecture.md, "Training the planner").
 """
 from __future__ import annotations
 
@@ -24,6 +25,18 @@ def clip_loss(z: torch.Tensor, g: torch.Tensor, target_ids: torch.Tensor, temper
     logits = logits.masked_fill(_same_target_mask(target_ids), float("-inf"))
     labels = torch.arange(len(z), device=z.device)
     return 0.5 * (F.cross_entropy(logits, labels) + F.cross_entropy(logits.T, labels))
+
+
+def alignment_loss(z: torch.Tensor, g: torch.Tensor, scale: torch.Tensor | None) -> torch.Tensor:
+    """Mean squared error between z_ACT and g_txt in the policy's standardised latent space (scale =
+    its per-dimension latent std): the distance the policy's FiLM layers actually see. CLIP alone
+    only ranks z_ACT among the batch, which leaves it far from g_txt in that space."""
+    if z.shape != g.shape or z.ndim != 2:
+        raise ValueError(f"z and g must both be (B, D), got {tuple(z.shape)} and {tuple(g.shape)}")
+    diff = z.float() - g.float()                                       # (B, D)
+    if scale is not None:
+        diff = diff / scale
+    return (diff ** 2).mean()
 
 
 def policy_loss(policy, policy_batch: dict, z: torch.Tensor) -> tuple[torch.Tensor, dict]:

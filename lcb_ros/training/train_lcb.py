@@ -1,7 +1,9 @@
 """`lcb train lcb` (LCB planner) and `lcb train language-planner` (the paper's baseline).
 
-Cold start: the policy is frozen; LoRA + the <ACT> row + projector + vision encoder + z_ACT head
-train on L = λ1·L_policy + λ2·L_LM + λ3·L_CLIP. An optional joint phase (--joint-steps) then
+Cold start: the z_ACT head is first fitted in closed form (ridge, training/head_fit.py); then the
+policy is frozen and LoRA + the <ACT> row + projector + vision encoder + z_ACT head train on
+L = λ1·L_policy + λ2·L_LM + λ3·L_CLIP + λ4·L_align (L_align: this project's addition, λ4 = 0 gives
+the paper's loss). An optional joint phase (--joint-steps) then
 unfreezes the policy. Any λ may be 0 (ablations); every term is logged. The language planner is the
 same model and data with replies that are the low-level instruction as text, trained on L_LM only.
 
@@ -62,6 +64,19 @@ class TrainLCBConfig:
     """λ2: next-token loss on the assistant reply."""
     lambda_clip: float = 1.0
     """λ3: contrastive z_ACT <-> text embedding of the ground-truth instruction."""
+    head_init: str = "ridge"
+    """'ridge': before the first step, set the z_ACT head to the least-squares map from the current
+    `<ACT>` states onto the instructions' text embeddings (training/head_fit.py; 'act' interface,
+    not on resume); 'none': keep the head as built or loaded."""
+    head_refit: bool = True
+    """Fit the z_ACT head in closed form again after the last step ('act' interface, as head_init):
+    gradient steps move the `<ACT>` states faster than the head follows (measured: standardised
+    error 0.65 with the trained head, 0.06 after the refit, same states)."""
+    head_init_rows: int = 1024
+    """Actionable samples each ridge fit (head_init, head_refit) uses."""
+    lambda_align: float = 1.0
+    """λ4 (this project's addition, 0 = the paper's three terms): MSE between z_ACT and g_txt in the
+    policy's standardised latent space (losses.alignment_loss)."""
     clip_temperature: float = 0.07
     """Temperature of the CLIP logits."""
     replay_prob: float = 0.25
@@ -100,19 +115,21 @@ class TrainLCBConfig:
             raise ValueError("data must name at least one dataset directory, got ()")
         if self.interface not in ("act", "language"):
             raise ValueError(f"interface must be 'act' or 'language', got {self.interface!r}")
-        for name in ("steps", "batch_size", "log_every", "save_every", "threads"):
+        if self.head_init not in ("ridge", "none"):
+            raise ValueError(f"head_init must be 'ridge' or 'none', got {self.head_init!r}")
+        for name in ("steps", "batch_size", "log_every", "save_every", "threads", "head_init_rows"):
             if not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
                 raise ValueError(f"{name} must be a positive int, got {getattr(self, name)!r}")
         if self.joint_steps < 0 or self.warmup_steps < 0:
             raise ValueError(f"joint_steps and warmup_steps must be >= 0, got {self.joint_steps}, {self.warmup_steps}")
-        for name in ("lambda_policy", "lambda_lm", "lambda_clip", "max_minutes"):
+        for name in ("lambda_policy", "lambda_lm", "lambda_clip", "lambda_align", "max_minutes"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
-        if self.lambda_policy + self.lambda_lm + self.lambda_clip == 0:
+        if self.lambda_policy + self.lambda_lm + self.lambda_clip + self.lambda_align == 0:
             raise ValueError("all loss weights are 0: nothing to train")
-        if self.interface == "language" and (self.lambda_policy or self.lambda_clip):
+        if self.interface == "language" and (self.lambda_policy or self.lambda_clip or self.lambda_align):
             raise ValueError(f"the language planner trains on L_LM only; got lambda_policy={self.lambda_policy}, "
-                             f"lambda_clip={self.lambda_clip}")
+                             f"lambda_clip={self.lambda_clip}, lambda_align={self.lambda_align}")
         if self.policy == "none" and (self.lambda_policy or self.joint_steps):
             raise ValueError(f"policy='none' needs lambda_policy=0 and joint_steps=0, got "
                              f"{self.lambda_policy}, {self.joint_steps}")
@@ -147,11 +164,13 @@ def _cmd_train(args, interface: str) -> int:
     planner = json.loads(args.planner) if args.planner else {}
     cfg = TrainLCBConfig(
         data=tuple(args.data), out=args.out, policy=args.policy, interface=interface, planner=planner,
-        init=args.init, steps=args.steps, joint_steps=args.joint_steps, batch_size=args.batch_size,
+        init=args.init, head_init=args.head_init, head_refit=not args.no_head_refit,
+        head_init_rows=args.head_init_rows, steps=args.steps, joint_steps=args.joint_steps, batch_size=args.batch_size,
         lr=args.lr, lr_act_row=args.lr_act_row, lr_vision=args.lr_vision, lr_policy=args.lr_policy,
         warmup_steps=args.warmup_steps,
         lambda_policy=args.lambda_policy if interface == "act" else 0.0, lambda_lm=args.lambda_lm,
-        lambda_clip=args.lambda_clip if interface == "act" else 0.0, clip_temperature=args.clip_temperature,
+        lambda_clip=args.lambda_clip if interface == "act" else 0.0,
+        lambda_align=args.lambda_align if interface == "act" else 0.0, clip_temperature=args.clip_temperature,
         replay_prob=args.replay_prob, replay_file=args.replay_file, explain_first_prob=args.explain_first_prob, short_prob=args.short_prob,
         seed=args.seed, threads=args.threads, bf16=args.bf16, device=args.device, log_every=args.log_every,
         save_every=args.save_every, max_minutes=args.max_minutes, resume=args.resume,
@@ -176,15 +195,18 @@ def register_commands(train_subparsers) -> None:
         p.add_argument("--policy", default=None, help="policy checkpoint (default: the shipped one)")
         p.add_argument("--planner", default=None, help='PlannerConfig overrides as JSON, e.g. \'{"lora_r": 16}\'')
         p.add_argument("--init", default=None, help="start from this planner checkpoint")
+        p.add_argument("--head-init", choices=("ridge", "none"), default=d["head_init"].default,
+                       help="warm start of the z_ACT head (lcb only; see TrainLCBConfig.head_init)")
         for arg in ("steps", "joint_steps", "batch_size", "warmup_steps", "seed", "threads", "log_every",
-                    "save_every"):
+                    "save_every", "head_init_rows"):
             p.add_argument("--" + arg.replace("_", "-"), type=int, default=d[arg].default)
         for arg in ("lr", "lr_act_row", "lr_vision", "lr_policy", "lambda_policy", "lambda_lm", "lambda_clip",
-                    "clip_temperature", "replay_prob", "explain_first_prob", "short_prob", "max_minutes"):
+                    "lambda_align", "clip_temperature", "replay_prob", "explain_first_prob", "short_prob", "max_minutes"):
             p.add_argument("--" + arg.replace("_", "-"), type=float, default=d[arg].default)
         p.add_argument("--replay-file", default=None, help="replay answers JSON {mode: {prompt: answer}}")
         p.add_argument("--bf16", choices=("auto", "on", "off"), default="auto")
         p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
+        p.add_argument("--no-head-refit", action="store_true", help="keep the gradient-trained z_ACT head at the end")
         p.add_argument("--resume", action="store_true", help="continue from OUT/train_state")
         p.add_argument("--no-progress", action="store_true", help="no tqdm bar")
         p.set_defaults(func=lambda args, i=interface: _cmd_train(args, i))
