@@ -100,8 +100,9 @@ def test_integer_multiple_images_are_box_averaged_and_other_sizes_named():
         model.select_action(dict(big, proprio=torch.zeros(4, 14)))
 
 
-def test_save_and_load_are_bit_exact(tmp_path):
-    model = make_model(seed=3)
+@pytest.mark.parametrize("encoder", [{}, {"keypoint_scale": 10.0, "coord_channels": True}])
+def test_save_and_load_are_bit_exact(tmp_path, encoder):
+    model = make_model(seed=3, **encoder)
     model.set_normalization({"action_mean": torch.rand(6), "action_std": torch.rand(6) + 0.1,
                              "proprio_mean": torch.rand(15), "proprio_std": torch.rand(15) + 0.1,
                              "latent_mean": torch.rand(16), "latent_std": torch.rand(16) + 0.1})
@@ -113,6 +114,8 @@ def test_save_and_load_are_bit_exact(tmp_path):
     model.eval()
     assert torch.equal(model._outputs(b), loaded._outputs(b))
     assert is_panda_checkpoint(tmp_path) and load_runner(tmp_path).action_dim == 7
+    # the learned softmax sharpness is a trained weight of each camera's encoder, or absent (old design)
+    assert any("spatial_softmax" in k for k in model.state_dict()) == bool(encoder)
 
 
 def test_runner_holds_with_zero_motion_and_keeps_the_gripper_command():

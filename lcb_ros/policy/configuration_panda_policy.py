@@ -31,6 +31,11 @@ class PandaPolicyConfig:
     conv_channels: tuple[int, ...] = (16, 32, 64)
     # Spatial-softmax keypoints per camera.
     num_keypoints: int = 16
+    # Initial sharpness of each camera's spatial softmax, learned (as the pushing policy's
+    # keypoint_scale); 0 = a fixed softmax of the raw map (checkpoints before this field).
+    keypoint_scale: float = 0.0
+    # Two pixel-coordinate channels on each camera's input (as the pushing policy's).
+    coord_channels: bool = False
     # Width of the MLP head and of the latent projection.
     hidden_dim: int = 256
     # Layers of the MLP head.
@@ -66,6 +71,8 @@ class PandaPolicyConfig:
             raise ValueError(f"gripper_loss_weight must be >= 0, got {self.gripper_loss_weight!r}")
         if not 0.0 <= self.latent_dropout < 1.0:
             raise ValueError(f"latent_dropout must be in [0, 1), got {self.latent_dropout!r}")
+        if self.keypoint_scale < 0:
+            raise ValueError(f"keypoint_scale must be >= 0, got {self.keypoint_scale!r}")
         if self.latent_noise_std < 0:
             raise ValueError(f"latent_noise_std must be >= 0, got {self.latent_noise_std!r}")
         # Both encoders must keep at least 2x2 feature maps (validated by PolicyConfig).
@@ -80,7 +87,8 @@ class PandaPolicyConfig:
         """The pushing PolicyConfig that sizes one camera's FiLMEncoder (the shared building block)."""
         return PolicyConfig(image_width=size, image_height=size, latent_dim=self.latent_dim,
                             conv_channels=self.conv_channels, conv_strides=(2,) * len(self.conv_channels),
-                            coord_channels=False, aux_dim=0, goal_memory=False, num_queries=0, num_block_slots=0, keypoint_scale=0.0, num_keypoints=self.num_keypoints,
+                            coord_channels=self.coord_channels, aux_dim=0, goal_memory=False, num_queries=0,
+                            num_block_slots=0, keypoint_scale=self.keypoint_scale, num_keypoints=self.num_keypoints,
                             hidden_dim=self.hidden_dim, head_layers=self.head_layers)
 
     @classmethod
