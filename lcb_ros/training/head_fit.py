@@ -2,9 +2,11 @@
 
 Why: the policy was trained on text embeddings and standardises its latent per dimension, so it
 only works where z_ACT lands close to the instruction's embedding. The CLIP term alone only asks
-z_ACT to be nearer its own instruction than the batch's others (measured on the shipped planner:
-cosine 0.51 to g_txt, frozen-policy loss 1.2 against 0.49 with g_txt itself). The best linear head
-for the current hidden states is one least-squares solve away, so the gradient phase starts from it.
+z_ACT to be nearer its own instruction than the batch's others: the planner trained that way
+(phase C) was 4.0 away from g_txt in the policy's standardised units (mean squared error, the
+`error_before` of `lcb train lcb`'s first log line), the ridge head 0.08 on the same states. The
+best linear head for the current hidden states is one least-squares solve away, so the gradient
+phase starts from it, and the run ends with another solve (the states move under training).
 
 The ridge strength is chosen on held-out instructions (never on held-out rows of a seen one) from
 a grid relative to the mean eigenvalue of the centred Gram matrix, and the error is measured in
