@@ -1,5 +1,6 @@
 """The ridge warm start of the z_ACT head: it recovers a linear map, picks its ridge on held-out
-instructions, and on the tiny planner moves z_ACT towards the instructions' embeddings."""
+instructions, and on the tiny planner moves z_ACT towards the instructions' embeddings; the alignment
+term's units."""
 from __future__ import annotations
 
 from contextlib import nullcontext
@@ -59,3 +60,17 @@ def test_warm_start_moves_z_act_towards_the_text_embeddings(workdir):  # noqa: F
     assert info["rows"] == 24 and info["fit_cosine"] == pytest.approx(after, abs=1e-5)
     assert after > before + 0.1
     assert planner.training   # the fit runs in eval mode and gives the mode back
+
+
+def test_alignment_loss_is_measured_in_the_policys_standardised_units():
+    from lcb_ros.training.losses import alignment_loss
+
+    g = torch.randn(4, 3)
+    scale = torch.tensor([1.0, 0.5, 0.1])
+    assert float(alignment_loss(g, g, scale)) == 0.0
+    z = g + torch.tensor([0.1, 0.0, 0.0])
+    w = g + torch.tensor([0.0, 0.0, 0.1])
+    # the same offset costs 100x more on a dimension whose std is 10x smaller
+    assert float(alignment_loss(w, g, scale)) == pytest.approx(100 * float(alignment_loss(z, g, scale)))
+    with pytest.raises(ValueError, match=r"\(4, 2\)"):
+        alignment_loss(torch.zeros(4, 2), g, None)
