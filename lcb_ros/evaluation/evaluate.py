@@ -117,6 +117,7 @@ def evaluate(cfg: EvalConfig, methods, checkpoint: Path = DEFAULT_CHECKPOINT, pr
     for m in methods:
         check_checkpoint(m, checkpoint)
     specs = episode_specs(cfg)
+    commit = git_commit()   # at the start: the code that runs, even if a commit lands mid-run
     results: dict = {}
     all_episodes = {}
     for m in methods:
@@ -138,7 +139,7 @@ def evaluate(cfg: EvalConfig, methods, checkpoint: Path = DEFAULT_CHECKPOINT, pr
         progress(f"{m}: " + ", ".join(f"{f} {r.success_rate:.2f}" for f, r in per_family.items())
                  + (f" | mean_lt5 {entry['mean_lt5']:.3f}" if entry["mean_lt5"] is not None else ""))
     results["config"] = asdict(cfg)
-    results["commit"] = git_commit()
+    results["commit"] = commit
     results["checkpoint"] = str(checkpoint)
     results["episodes"] = all_episodes
     return results
