@@ -3,6 +3,9 @@
 Each case publishes one bad message, waits for the node's drop counter for that topic and kind
 to rise, then checks the node still does its job with a good message afterwards.
 """
+import itertools
+import time
+
 import numpy as np
 import pytest
 
@@ -115,8 +118,18 @@ def test_planner_node_drops_malformed(graph, planner, topic, make_bad, kind):
                               topics.qos_for(topics.LATENT))
     publisher(probe, topics.INSTRUCTION).publish(topics.INSTRUCTION.msg_class()(data="push the moon"))
     img, st = publisher(probe, topics.IMAGE), publisher(probe, topics.TASK_STATUS)
-    frame = codecs.image_to_msg(np.zeros((36, 64, 3), np.uint8), 1_000_000_000)
-    assert graph.spin_until(lambda: img.publish(frame) or st.publish(good_status()) or got, timeout=20)
+    tick, last = itertools.count(), [0.0]
+
+    def feed():
+        # As a running sim does: stamps move on (a plan asked for "the frame after now" is served),
+        # at a camera's rate (a flood of frames would keep the worker from the node's lock).
+        if time.monotonic() - last[0] >= 0.02:
+            last[0], k = time.monotonic(), next(tick)
+            img.publish(codecs.image_to_msg(np.zeros((36, 64, 3), np.uint8), 1_000_000_000 + k * 100_000_000))
+            st.publish(good_status(step=k))
+        return bool(got)
+
+    assert graph.spin_until(feed, timeout=20)
 
 
 SIM_CASES = [
