@@ -17,6 +17,8 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
+from lcb_ros.training.losses import alignment_loss
+
 RIDGE_GRID = (1e-4, 1e-3, 1e-2, 1e-1, 1.0)
 HOLDOUT_SHARE = 0.2
 
@@ -55,7 +57,7 @@ def _solve(h: torch.Tensor, g: torch.Tensor, ridge: float) -> tuple[torch.Tensor
 
 
 def _error(h, g, w, b, scale) -> float:
-    return float((((h @ w + b - g) / scale) ** 2).mean())
+    return float(alignment_loss(h @ w + b, g, scale))
 
 
 def fit_ridge_head(hidden: torch.Tensor, targets: torch.Tensor, scale: torch.Tensor | None = None,
@@ -94,7 +96,7 @@ def warm_start_act_head(planner, sampler, rows: int, batch_size: int, device, au
 
     def z_error():   # what the policy sees: the head's output after the planner's normalisation
         z = planner.z_from_hidden(hidden.to(device)).float().cpu()
-        return float((((z - targets) / scale_cpu) ** 2).mean()), float(F.cosine_similarity(z, targets).mean())
+        return float(alignment_loss(z, targets, scale_cpu)), float(F.cosine_similarity(z, targets).mean())
 
     before, _ = z_error()
     fit = fit_ridge_head(hidden, targets, scale_cpu, seed)
