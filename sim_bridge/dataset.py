@@ -1,4 +1,4 @@
-"""Demonstration datasets: parallel, resumable writer and a memory-mapped reader.
+"""Demonstration datasets: parallel, resumable writer and a reader (frames stay on disk until read).
 
 Format (version 2), one directory per episode:
 
@@ -33,6 +33,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from sim_bridge.npy_frames import load_episode_arrays
 
 FORMAT_VERSION = 2
 ARRAYS = ("rgb", "actions", "effector_xy", "effector_target_xy")
@@ -88,9 +90,9 @@ def write_episode(root, record, image_size: tuple[int, int], num_blocks: int,
 
 @dataclass
 class Episode:
-    """One demonstration; arrays are read-only memory maps."""
+    """One demonstration: frames on disk (sim_bridge.npy_frames.FrameFile), the rest in memory."""
 
-    rgb: np.ndarray  # (T, h, w, 3) uint8
+    rgb: np.ndarray  # (T, h, w, 3) uint8; a FrameFile when read from a dataset
     actions: np.ndarray  # (T, 2) float32
     effector_xy: np.ndarray  # (T, 2) float32
     effector_target_xy: np.ndarray  # (T, 2) float32
@@ -111,7 +113,7 @@ class Episode:
 class EpisodeDataset:
     """All episodes under DIR (any family sub-directory), sorted by (family, seed).
 
-    len(ds) = episodes; ds[i] -> Episode (memory-mapped); ds.step_index() -> (N_steps, 2) int64
+    len(ds) = episodes; ds[i] -> Episode (rgb a FrameFile, read on access; the rest in memory); ds.step_index() -> (N_steps, 2) int64
     array of (episode, t) for uniform random access to steps.
     """
 
@@ -136,10 +138,7 @@ class EpisodeDataset:
         if not -len(self) <= i < len(self):
             raise IndexError(f"episode index {i} out of range for {len(self)} episodes")
         d, meta = self.dirs[i], self.metas[i]
-        arrays = {name: np.load(d / f"{name}.npy", mmap_mode="r") for name in ARRAYS}
-        for name in OPTIONAL_ARRAYS:
-            if (d / f"{name}.npy").exists():
-                arrays[name] = np.load(d / f"{name}.npy", mmap_mode="r")
+        arrays = load_episode_arrays(d, ARRAYS, ("rgb",), OPTIONAL_ARRAYS)
         return Episode(**arrays, instruction=meta["instruction"],
                        low_level_instructions=meta["low_level_instructions"], stages=meta["stages"],
                        family=meta["family"], seed=meta["seed"], success=meta["success"], meta=meta)

@@ -1,5 +1,6 @@
-"""Panda demonstrations: written atomically in the documented layout, read back memory-mapped, resumed."""
+"""Panda demonstrations: written atomically in the documented layout, read back (no file held open), resumed."""
 import json
+import os
 
 import numpy as np
 
@@ -17,7 +18,10 @@ def test_generate_read_and_resume(tmp_path):
     T = len(ep)
     assert T == meta["steps"] and ep.rgb_static.shape == (T, 50, 50, 3) and ep.rgb_gripper.shape == (T, 32, 32, 3)
     assert ep.actions.shape == (T, 7) and ep.proprio.shape == (T, 15)
-    assert isinstance(ep.actions, np.memmap)
+    open_before = len(os.listdir("/proc/self/fd"))
+    held = [ds[i] for i in range(len(ds))]
+    assert len(os.listdir("/proc/self/fd")) == open_before  # held episodes keep no file open
+    assert np.array_equal(held[0].rgb_static[2], np.asarray(ep.rgb_static)[2])
     assert np.all(np.abs(ep.actions) <= 1.0) and set(np.unique(ep.actions[:, 6])) <= {-1.0, 1.0}
     assert ep.stages[0] == "start" and len(ep.low_level_instructions) == T
     assert ds.step_index().shape == (T, 2)

@@ -1,5 +1,6 @@
 """Whole episodes: resets are never solved, experts work, stage labels, datasets, CLI."""
 import json
+import os
 import re
 
 import numpy as np
@@ -67,8 +68,15 @@ def test_dataset_roundtrip_and_resume(tmp_path):
     assert again["written"] == 1 and again["skipped"] == 3
     ds = EpisodeDataset(tmp_path, successful_only=False)
     assert len(ds) == 4
-    ep = ds[2]
-    assert isinstance(ep.rgb, np.memmap) and ep.rgb.shape[1:] == (18, 32, 3) and ep.rgb.dtype == np.uint8
+    open_before = len(os.listdir("/proc/self/fd"))
+    episodes = [ds[i] for i in range(len(ds))]
+    # held episodes keep no file open (thousands of mapped arrays exhausted the open-file limit)
+    assert len(os.listdir("/proc/self/fd")) == open_before
+    ep = episodes[2]
+    assert ep.rgb.shape[1:] == (18, 32, 3) and ep.rgb.dtype == np.uint8 and len(ep.rgb) == len(ep)
+    frames = np.asarray(ep.rgb)
+    assert frames.shape == ep.rgb.shape and np.array_equal(ep.rgb[1], frames[1])
+    assert np.array_equal(ep.rgb[1:3], frames[1:3])
     assert ep.actions.shape == (len(ep), 2) and ep.effector_xy.shape == (len(ep), 2)
     assert len(ep.low_level_instructions) == len(ep.stages) == len(ep)
     # the policy's training targets: the moved block + its goal, and every block of the 8-block set

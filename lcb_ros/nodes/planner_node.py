@@ -103,7 +103,10 @@ class PlannerNode(Node):
             return
         with self.cv:
             self.image = (codecs.stamp_to_ns(msg.header.stamp), rgb)
-            self.cv.notify_all()
+            # Wake the worker only when this frame satisfies a request: a wake-up per frame let a
+            # flood of frames keep the worker from ever re-taking the lock (Python locks are not fair).
+            if self._ready():
+                self.cv.notify_all()
 
     def on_instruction(self, msg) -> None:
         text = msg.data.strip()

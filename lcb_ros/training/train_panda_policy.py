@@ -61,9 +61,10 @@ class TrainPandaPolicyConfig:
 
 def reduce_frames(frames: np.ndarray, size: int) -> np.ndarray:
     """(T, s, s, 3) uint8 -> (T, size, size, 3) uint8: box-average when s is a multiple of size."""
+    frames = np.asarray(frames)
     s = frames.shape[1]
     if s == size:
-        return np.asarray(frames)
+        return frames
     if s % size:
         from lcb_ros.image_ops import resize_rgb
         return np.stack([resize_rgb(np.asarray(f), size, size) for f in frames])

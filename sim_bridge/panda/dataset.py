@@ -23,6 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
+from sim_bridge.npy_frames import load_episode_arrays
+
 FORMAT_VERSION = 1
 ARRAYS = ("rgb_static", "rgb_gripper", "actions", "proprio")
 
@@ -59,10 +61,10 @@ def write_episode(root, record, static_size: int, gripper_size: int) -> Path:
 
 @dataclass
 class PandaEpisode:
-    """One demonstration; arrays are read-only memory maps."""
+    """One demonstration: frames on disk (sim_bridge.npy_frames.FrameFile), the rest in memory."""
 
-    rgb_static: np.ndarray  # (T, s, s, 3) uint8
-    rgb_gripper: np.ndarray  # (T, g, g, 3) uint8
+    rgb_static: np.ndarray  # (T, s, s, 3) uint8; a FrameFile when read from a dataset
+    rgb_gripper: np.ndarray  # (T, g, g, 3) uint8; a FrameFile when read from a dataset
     actions: np.ndarray  # (T, 7) float32
     proprio: np.ndarray  # (T, 15) float32
     instruction: str
@@ -78,7 +80,7 @@ class PandaEpisode:
 
 
 class PandaEpisodeDataset:
-    """All Panda episodes under DIR, sorted by (task, seed); ds[i] -> PandaEpisode (memory-mapped)."""
+    """All Panda episodes under DIR, sorted by (task, seed); ds[i] -> PandaEpisode (frames read on access)."""
 
     def __init__(self, root, tasks=None, successful_only: bool = True):
         self.root = Path(root)
@@ -101,7 +103,7 @@ class PandaEpisodeDataset:
         if not -len(self) <= i < len(self):
             raise IndexError(f"episode index {i} out of range for {len(self)} episodes")
         d, meta = self.dirs[i], self.metas[i]
-        arrays = {name: np.load(d / f"{name}.npy", mmap_mode="r") for name in ARRAYS}
+        arrays = load_episode_arrays(d, ARRAYS, ("rgb_static", "rgb_gripper"))
         return PandaEpisode(**arrays, instruction=meta["instruction"],
                             low_level_instructions=meta["low_level_instructions"], stages=meta["stages"],
                             family=meta["family"], seed=meta["seed"], success=meta["success"], meta=meta)
