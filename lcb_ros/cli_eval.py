@@ -91,7 +91,8 @@ def cmd_eval(args) -> int:
 def cmd_report(args) -> int:
     from lcb_ros.evaluation.report import write_report
 
-    for path in write_report(Path(args.results), Path(args.out) if args.out else None):
+    against = Path(args.against) if args.against else None
+    for path in write_report(Path(args.results), Path(args.out) if args.out else None, against):
         print(f"wrote {path}")
     return 0
 
@@ -128,4 +129,6 @@ def register(top, groups) -> None:
     r = sub.add_parser("report", help="markdown table (paper's Table I layout) + bar plot from a results JSON")
     r.add_argument("results")
     r.add_argument("--out", help="output directory (default: next to the results)")
+    r.add_argument("--against", help="another results JSON (e.g. templated vs paraphrase, in-process vs "
+                   "--ros): adds a per-family comparison table")
     r.set_defaults(func=cmd_report)

@@ -59,3 +59,26 @@ def test_report_rejects_file_without_results(tmp_path):
     path.write_text(json.dumps({"config": {}}))
     with pytest.raises(ValueError, match="bad.json"):
         write_report(path)
+
+
+def test_report_against_another_run_shows_each_difference_and_episode_agreement(tmp_path):
+    fam = lambda k, n: FamilyResult(n, k, 50.0).to_json()  # noqa: E731
+    eps = lambda wins: [{"family": "separate", "seed": s, "success": w} for s, w in enumerate(wins)]  # noqa: E731
+    run = {"lcb": {"separate": fam(6, 10), "block_to_block": fam(3, 10), "mean_lt5": 0.45},
+           "config": {"instructions": "paraphrase", "workers": 2}, "episodes": {"lcb": eps([1, 1, 0, 0])}}
+    base = {"lcb": {"separate": fam(8, 10), "mean_lt5": 0.60}, "oracle-language": {"separate": fam(9, 10)},
+            "config": {"instructions": "templated", "workers": 1}, "episodes": {"lcb": eps([1, 0, 0, 1])},
+            "commit": "b4se"}
+    (tmp_path / "para.json").write_text(json.dumps(run))
+    (tmp_path / "templ.json").write_text(json.dumps(base))
+    md = write_report(tmp_path / "para.json", against=tmp_path / "templ.json")[0].read_text()
+    table = md[md.index("## Against `templ.json`"):]
+    assert "| LCB (z_ACT) | separate | 0.60 [" in table and "| -20 |" in table
+    assert "| **mean LT5** | 0.45 | 0.60 | -15 |" in table
+    assert "block to block" not in table            # only families both runs have
+    assert "oracle" not in table                     # only methods both runs have
+    assert "`instructions`: 'paraphrase' vs 'templated'" in table and "workers" not in table
+    assert "2 of 4 shared episodes" in table and "b4se" in table
+    (tmp_path / "other.json").write_text(json.dumps({"oracle-language": {"separate": fam(1, 2)}}))
+    with pytest.raises(ValueError, match="no method in both"):
+        write_report(tmp_path / "para.json", against=tmp_path / "other.json")

@@ -61,6 +61,47 @@ def markdown(results: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _episode_outcomes(results: dict, method: str) -> dict:
+    return {(e["family"], e["seed"]): bool(e["success"]) for e in results.get("episodes", {}).get(method, [])}
+
+
+def comparison(results: dict, baseline: dict, names: tuple[str, str] = ("this run", "baseline")) -> str:
+    """Markdown: per method and family in both, success here, in `baseline`, and the difference in
+    points; the config keys that differ; and, where both stored their episodes, how many of the
+    shared (family, seed) episodes ended the same way."""
+    methods = [m for m in _methods(results) if m in _methods(baseline)]
+    if not methods:
+        raise ValueError(f"no method in both results (here: {_methods(results)}, baseline: {_methods(baseline)})")
+    families = [(f, h) for f, h in TABLE1_COLUMNS + OTHER_COLUMNS]
+    lines = [f"| model | family | {names[0]} | {names[1]} | difference (points) |", "|---|---|---|---|---|"]
+    for m in methods:
+        for f, h in families:
+            a, b = results[m].get(f), baseline[m].get(f)
+            if a is None or b is None:
+                continue
+            diff = 100 * (a["success_rate"] - b["success_rate"])
+            lines.append(f"| {METHOD_LABELS.get(m, m)} | {h} | {_cell(a)} | {_cell(b)} | {diff:+.0f} |")
+        a, b = results[m].get("mean_lt5"), baseline[m].get("mean_lt5")
+        if a is not None and b is not None:
+            lines.append(f"| {METHOD_LABELS.get(m, m)} | **mean LT5** | {a:.2f} | {b:.2f} | {100 * (a - b):+.0f} |")
+    cfg_a, cfg_b = results.get("config", {}), baseline.get("config", {})
+    differ = {k: (cfg_a.get(k), cfg_b.get(k)) for k in sorted(set(cfg_a) | set(cfg_b))
+              if cfg_a.get(k) != cfg_b.get(k) and k != "workers"}
+    lines += ["", "Config differences (" + f"{names[0]} vs {names[1]}): "
+              + (", ".join(f"`{k}`: {a!r} vs {b!r}" for k, (a, b) in differ.items()) or "none")]
+    for m in methods:
+        here, there = _episode_outcomes(results, m), _episode_outcomes(baseline, m)
+        shared = sorted(set(here) & set(there))
+        if shared:
+            same = sum(here[k] == there[k] for k in shared)
+            lines.append(f"- {METHOD_LABELS.get(m, m)}: {same} of {len(shared)} shared episodes "
+                         f"(same family and seed) ended the same way")
+    for key in ("commit", "command"):
+        if baseline.get(key):
+            lines.append(f"{names[1]} {key}: `{baseline[key]}`")
+    return "\n".join(lines) + "\n"
+
+
 def bar_plot(results: dict, path: Path) -> None:
     import matplotlib
     matplotlib.use("Agg")
@@ -91,7 +132,8 @@ def bar_plot(results: dict, path: Path) -> None:
     plt.close(fig)
 
 
-def write_report(results_path: Path, out_dir: Path | None = None) -> list[Path]:
+def write_report(results_path: Path, out_dir: Path | None = None, against: Path | None = None) -> list[Path]:
+    """RESULTS.md (table, and with `against` a comparison with that results file) + RESULTS.png."""
     results = json.loads(Path(results_path).read_text())
     if not _methods(results):
         raise ValueError(f"{results_path} holds no per-method success results (keys: {sorted(results)})")
@@ -99,6 +141,11 @@ def write_report(results_path: Path, out_dir: Path | None = None) -> list[Path]:
     out_dir.mkdir(parents=True, exist_ok=True)
     stem = Path(results_path).stem
     md_path, png_path = out_dir / f"{stem}.md", out_dir / f"{stem}.png"
-    md_path.write_text(f"# Evaluation: {stem}\n\n" + markdown(results) + f"\n![bars]({png_path.name})\n")
+    text = f"# Evaluation: {stem}\n\n" + markdown(results)
+    if against is not None:
+        baseline = json.loads(Path(against).read_text())
+        text += (f"\n## Against `{Path(against).name}`\n\n"
+                 + comparison(results, baseline, (stem, Path(against).stem)))
+    md_path.write_text(text + f"\n![bars]({png_path.name})\n")
     bar_plot(results, png_path)
     return [md_path, png_path]
