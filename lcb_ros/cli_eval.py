@@ -10,15 +10,15 @@ from pathlib import Path
 def _families(text: str) -> tuple[str, ...]:
     from sim_bridge import constants as C
 
-    if text == "lt5":
-        return tuple(C.LT5)
-    if text == "all":
-        return tuple(C.FAMILIES)
-    fams = tuple(f.strip() for f in text.split(",") if f.strip())
-    for f in fams:
-        if f not in C.FAMILIES:
+    groups = {"lt5": tuple(C.LT5), "all": tuple(C.FAMILIES)}
+    fams: list[str] = []
+    for f in (f.strip() for f in text.split(",") if f.strip()):
+        if f not in C.FAMILIES and f not in groups:
             raise argparse.ArgumentTypeError(f"unknown family {f!r}; valid: lt5, all, {', '.join(C.FAMILIES)}")
-    return fams
+        fams += [g for g in groups.get(f, (f,)) if g not in fams]  # "lt5,reasoning": the five + one
+    if not fams:
+        raise argparse.ArgumentTypeError(f"no family in {text!r}; valid: lt5, all, {', '.join(C.FAMILIES)}")
+    return tuple(fams)
 
 
 def _methods(text: str) -> tuple[str, ...]:

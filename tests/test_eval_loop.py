@@ -40,6 +40,21 @@ def test_seeds_depend_only_on_family_and_index():
         _short().seed_for("separate", 0)
 
 
+def test_family_lists_expand_groups_and_name_a_bad_family():
+    import argparse
+
+    from lcb_ros.cli_eval import _families
+    from sim_bridge import constants as C
+
+    assert _families("lt5") == tuple(C.LT5) and _families("all") == tuple(C.FAMILIES)
+    assert _families("lt5,reasoning") == tuple(C.LT5) + ("reasoning",)
+    assert _families("separate, lt5") == ("separate",) + tuple(f for f in C.LT5 if f != "separate")
+    with pytest.raises(argparse.ArgumentTypeError, match="unknown family 'juggle'"):
+        _families("lt5,juggle")
+    with pytest.raises(argparse.ArgumentTypeError, match="no family"):
+        _families(" , ")
+
+
 def test_same_episodes_across_runs_and_workers(tiny_checkpoint):
     one = evaluate(_short(), ["oracle-language"], tiny_checkpoint, progress=lambda _: None)
     again = evaluate(_short(), ["oracle-language"], tiny_checkpoint, progress=lambda _: None)
