@@ -8,7 +8,7 @@ full   `Planner.plan(mode="full")`: greedy decoding on the KV cache until <ACT>,
 naive  what a first implementation does: `model.generate(...)` for the whole reply from the whole
        prompt (system turn included, no prefix cache), then a separate full forward of prompt + reply
        to read the <ACT> state. Same merged weights, same greedy decoding.
-Writes benchmarks/results/planner_latency.{json,md} (and --json PATH); JSON keys short_p50_ms,
+Writes benchmarks/results/planner_latency[_bf16][_tN].{json,md} (and --json PATH); JSON keys short_p50_ms,
 full_p50_ms, naive_p50_ms. Targets: short p50 <= 100 ms, naive/short >= 6.
 """
 from __future__ import annotations
@@ -130,12 +130,15 @@ def main(argv=None) -> int:
     print(f"naive / short = {payload['naive_over_short']:.1f}x")
     RESULTS.mkdir(parents=True, exist_ok=True)
     text = json.dumps(payload, indent=1)
-    (RESULTS / "planner_latency.json").write_text(text)
+    # one file pair per setting, so a bf16 or 2-thread run does not overwrite the default one
+    stem = "planner_latency" + ("_bf16" if args.dtype == "bfloat16" else "") + \
+        (f"_t{args.threads}" if args.threads != 1 else "")
+    (RESULTS / f"{stem}.json").write_text(text)
     if args.json:
         Path(args.json).write_text(text)
     m = payload["machine"]
     rows = "\n".join(f"| {n} | {results[n]['p50']:.1f} | {results[n]['p95']:.1f} | {acted[n]:.2f} |" for n in results)
-    (RESULTS / "planner_latency.md").write_text(
+    (RESULTS / f"{stem}.md").write_text(
         f"# planner_latency\n\ncommit `{payload['commit']}` · {m['cpu']} × {m['cores']} · torch threads "
         f"{m['torch_threads']} · load {m['load_avg_1m']:.1f}\n\n`python benchmarks/planner_latency.py "
         f"--runs {args.runs} --threads {args.threads}" + (f" --dtype {args.dtype}" if args.dtype else "") + "`\n\n| mode | time-to-latent p50 ms | p95 ms | <ACT> rate |\n"
