@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim_bridge.npy_frames import load_episode_arrays
+from sim_bridge.episode_files import EpisodeDirectory
 
 FORMAT_VERSION = 2
 ARRAYS = ("rgb", "actions", "effector_xy", "effector_target_xy")
@@ -90,7 +90,7 @@ def write_episode(root, record, image_size: tuple[int, int], num_blocks: int,
 
 @dataclass
 class Episode:
-    """One demonstration: frames on disk (sim_bridge.npy_frames.FrameFile), the rest in memory."""
+    """One demonstration: frames on disk (sim_bridge.episode_files.FrameFile), the rest in memory."""
 
     rgb: np.ndarray  # (T, h, w, 3) uint8; a FrameFile when read from a dataset
     actions: np.ndarray  # (T, 2) float32
@@ -110,47 +110,12 @@ class Episode:
         return len(self.actions)
 
 
-class EpisodeDataset:
-    """All episodes under DIR (any family sub-directory), sorted by (family, seed).
+class EpisodeDataset(EpisodeDirectory):
+    """All pushing episodes under DIR (any family sub-directory), sorted by (family, seed); see
+    EpisodeDirectory for len / ds[i] -> Episode / step_index / num_steps."""
 
-    len(ds) = episodes; ds[i] -> Episode (rgb a FrameFile, read on access; the rest in memory); ds.step_index() -> (N_steps, 2) int64
-    array of (episode, t) for uniform random access to steps.
-    """
-
-    def __init__(self, root, families=None, successful_only: bool = True):
-        self.root = Path(root)
-        if not self.root.is_dir():
-            raise ValueError(f"dataset directory {str(root)!r} does not exist")
-        self.dirs, self.metas = [], []
-        for meta_path in sorted(self.root.glob("*/ep_*/meta.json")):
-            meta = json.loads(meta_path.read_text())
-            if families is not None and meta["family"] not in families:
-                continue
-            if successful_only and not meta["success"]:
-                continue
-            self.dirs.append(meta_path.parent)
-            self.metas.append(meta)
-
-    def __len__(self) -> int:
-        return len(self.dirs)
-
-    def __getitem__(self, i: int) -> Episode:
-        if not -len(self) <= i < len(self):
-            raise IndexError(f"episode index {i} out of range for {len(self)} episodes")
-        d, meta = self.dirs[i], self.metas[i]
-        arrays = load_episode_arrays(d, ARRAYS, ("rgb",), OPTIONAL_ARRAYS)
-        return Episode(**arrays, instruction=meta["instruction"],
-                       low_level_instructions=meta["low_level_instructions"], stages=meta["stages"],
-                       family=meta["family"], seed=meta["seed"], success=meta["success"], meta=meta)
-
-    def step_index(self) -> np.ndarray:
-        rows = [np.stack([np.full(m["steps"], i), np.arange(m["steps"])], axis=1)
-                for i, m in enumerate(self.metas)]
-        return np.concatenate(rows).astype(np.int64) if rows else np.zeros((0, 2), np.int64)
-
-    @property
-    def num_steps(self) -> int:
-        return int(sum(m["steps"] for m in self.metas))
+    episode_class = Episode
+    arrays, frame_arrays, optional_arrays = ARRAYS, ("rgb",), OPTIONAL_ARRAYS
 
 
 def generate(root, families, episodes: int, seed: int, workers: int = 2,

@@ -2,17 +2,17 @@
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import dataclass, field
 from pathlib import Path
 
+from lcb_ros.policy.checkpoint_io import CONFIG_NAME, ConfigFile
 from lcb_ros.policy.configuration_policy import PolicyConfig
 
-CONFIG_NAME = "config.json"
 ROBOT = "panda"
 
 
 @dataclass
-class PandaPolicyConfig:
+class PandaPolicyConfig(ConfigFile):
     """Sizes and input layout of `PandaPolicyModel`. Saved as config.json next to the weights."""
 
     # Side (pixels) of the static camera image the network sees. The dataset stores 100 px (the
@@ -99,30 +99,13 @@ class PandaPolicyConfig:
         base.update(overrides)
         return cls(**base)
 
-    def to_dict(self) -> dict:
-        d = asdict(self)
-        d["conv_channels"] = list(self.conv_channels)
-        return d
-
     @classmethod
     def from_dict(cls, d: dict) -> "PandaPolicyConfig":
         if d.get("robot") != ROBOT:
             raise ValueError(f"not a panda policy config (robot={d.get('robot')!r}); "
                              f"load pushing checkpoints with PolicyModel")
-        unknown = set(d) - {f.name for f in fields(cls)}
-        if unknown:
-            raise ValueError(f"unknown PandaPolicyConfig fields {sorted(unknown)}")
+        cls.check_fields(d)
         return cls(**d)
-
-    def save(self, directory: str | Path) -> None:
-        (Path(directory) / CONFIG_NAME).write_text(json.dumps(self.to_dict(), indent=2) + "\n")
-
-    @classmethod
-    def load(cls, directory: str | Path) -> "PandaPolicyConfig":
-        path = Path(directory) / CONFIG_NAME
-        if not path.exists():
-            raise FileNotFoundError(f"no {CONFIG_NAME} in {directory}")
-        return cls.from_dict(json.loads(path.read_text()))
 
 
 def is_panda_checkpoint(directory: str | Path) -> bool:

@@ -1,16 +1,14 @@
 """Configuration of the language-conditioned policy π_θ(o_t, z) (Language-Table / LAVA style)."""
 from __future__ import annotations
 
-import json
 import math
-from dataclasses import asdict, dataclass, field, fields
-from pathlib import Path
+from dataclasses import dataclass, field
 
-CONFIG_NAME = "config.json"
+from lcb_ros.policy.checkpoint_io import ConfigFile
 
 
 @dataclass
-class PolicyConfig:
+class PolicyConfig(ConfigFile):
     """Sizes and input layout of `PolicyModel`. Saved as config.json next to the weights."""
 
     # Width and height (pixels) of the camera image the network sees; frames are box-resized to
@@ -133,18 +131,9 @@ class PolicyConfig:
         base.update(overrides)
         return cls(**base)
 
-    def to_dict(self) -> dict:
-        d = asdict(self)
-        d["conv_channels"] = list(self.conv_channels)
-        d["conv_strides"] = list(self.conv_strides)
-        return d
-
     @classmethod
     def from_dict(cls, d: dict) -> "PolicyConfig":
-        known = {f.name for f in fields(cls)}
-        unknown = set(d) - known
-        if unknown:
-            raise ValueError(f"unknown PolicyConfig fields {sorted(unknown)}")
+        cls.check_fields(d)
         if "conv_strides" not in d:
             # Saved before strides were configurable: every stage was stride 2, no coordinate
             # channels, no goal head. Load it as what it was, not as today's defaults.
@@ -152,14 +141,3 @@ class PolicyConfig:
                  "coord_channels": False, "aux_dim": 0, "goal_memory": False, "num_queries": 0,
                  "num_block_slots": 0, "keypoint_scale": 0.0}
         return cls(**d)
-
-    def save(self, directory: str | Path) -> None:
-        path = Path(directory) / CONFIG_NAME
-        path.write_text(json.dumps(self.to_dict(), indent=2) + "\n")
-
-    @classmethod
-    def load(cls, directory: str | Path) -> "PolicyConfig":
-        path = Path(directory) / CONFIG_NAME
-        if not path.exists():
-            raise FileNotFoundError(f"no {CONFIG_NAME} in {directory}")
-        return cls.from_dict(json.loads(path.read_text()))

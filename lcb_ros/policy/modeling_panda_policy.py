@@ -24,16 +24,14 @@ Batch layout (dict of tensors, B = batch):
 """
 from __future__ import annotations
 
-from pathlib import Path
-
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from lcb_ros.policy.checkpoint_io import SafetensorsCheckpoint
 from lcb_ros.policy.configuration_panda_policy import PandaPolicyConfig
 from lcb_ros.policy.modeling_policy import FiLMEncoder, random_shift
 
-WEIGHTS_NAME = "model.safetensors"
 NORM_BUFFERS = ("action_mean", "action_std", "proprio_mean", "proprio_std", "latent_mean", "latent_std")
 
 
@@ -49,8 +47,11 @@ def to_image(rgb: torch.Tensor, size: int, name: str) -> torch.Tensor:
     return image
 
 
-class PandaPolicyModel(nn.Module):
+class PandaPolicyModel(SafetensorsCheckpoint, nn.Module):
     """π_θ(o_t, z). `forward(batch) -> (loss, loss_dict)`; `predict(batch) -> (B, 7)` actions."""
+
+    config_class = PandaPolicyConfig
+    weights_metadata = {"format": "pt", "robot": "panda"}
 
     def __init__(self, config: PandaPolicyConfig):
         super().__init__()
@@ -147,27 +148,3 @@ class PandaPolicyModel(nn.Module):
             return self.predict(batch)
         finally:
             self.train(was_training)
-
-    def save_pretrained(self, directory: str | Path) -> None:
-        from safetensors.torch import save_file
-
-        directory = Path(directory)
-        directory.mkdir(parents=True, exist_ok=True)
-        self.config.save(directory)
-        state = {k: v.detach().cpu().contiguous() for k, v in self.state_dict().items()}
-        save_file(state, str(directory / WEIGHTS_NAME), metadata={"format": "pt", "robot": "panda"})
-
-    @classmethod
-    def from_pretrained(cls, directory: str | Path, device: str = "cpu") -> "PandaPolicyModel":
-        from safetensors.torch import load_file
-
-        directory = Path(directory)
-        weights = directory / WEIGHTS_NAME
-        if not weights.exists():
-            raise FileNotFoundError(f"no {WEIGHTS_NAME} in {directory}")
-        model = cls(PandaPolicyConfig.load(directory))
-        model.load_state_dict(load_file(str(weights)), strict=True)
-        return model.to(device).eval()
-
-    def num_parameters(self) -> int:
-        return sum(p.numel() for p in self.parameters())

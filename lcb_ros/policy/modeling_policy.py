@@ -36,16 +36,14 @@ Batch layout (dict of tensors, B = batch):
 """
 from __future__ import annotations
 
-from pathlib import Path
-
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
 from lcb_ros.policy.block_slots import BlockSlots, slot_losses
+from lcb_ros.policy.checkpoint_io import SafetensorsCheckpoint
 from lcb_ros.policy.configuration_policy import PolicyConfig
 
-WEIGHTS_NAME = "model.safetensors"
 # Displacements effector -> block -> goal are fed to the head in units of this many metres (the
 # board is 0.45 x 0.61 m; a push is 0.05-0.25 m).
 DISPLACEMENT_SCALE = 0.1
@@ -145,8 +143,10 @@ def random_shift(images: torch.Tensor, pad: int) -> torch.Tensor:
     return out.permute(0, 3, 1, 2)
 
 
-class PolicyModel(nn.Module):
+class PolicyModel(SafetensorsCheckpoint, nn.Module):
     """π_θ(o_t, z). `forward(batch) -> (loss, loss_dict)`; `predict(batch) -> (B, action_dim)` actions."""
+
+    config_class = PolicyConfig
 
     def __init__(self, config: PolicyConfig):
         super().__init__()
@@ -373,27 +373,3 @@ class PolicyModel(nn.Module):
         """z in the units FiLM sees (per-dimension standardised over the training instructions)."""
         return (latent.float() - self.latent_mean) / self.latent_std
 
-    # ----- checkpoints ---------------------------------------------------------------------
-    def save_pretrained(self, directory: str | Path) -> None:
-        from safetensors.torch import save_file
-
-        directory = Path(directory)
-        directory.mkdir(parents=True, exist_ok=True)
-        self.config.save(directory)
-        state = {k: v.detach().cpu().contiguous() for k, v in self.state_dict().items()}
-        save_file(state, str(directory / WEIGHTS_NAME), metadata={"format": "pt"})
-
-    @classmethod
-    def from_pretrained(cls, directory: str | Path, device: str = "cpu") -> "PolicyModel":
-        from safetensors.torch import load_file
-
-        directory = Path(directory)
-        weights = directory / WEIGHTS_NAME
-        if not weights.exists():
-            raise FileNotFoundError(f"no {WEIGHTS_NAME} in {directory}")
-        model = cls(PolicyConfig.load(directory))
-        model.load_state_dict(load_file(str(weights)), strict=True)
-        return model.to(device).eval()
-
-    def num_parameters(self) -> int:
-        return sum(p.numel() for p in self.parameters())

@@ -9,7 +9,6 @@ from its first step.
 """
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +17,7 @@ import torch
 from lcb_ros.image_ops import resize_rgb
 from lcb_ros.policy.configuration_panda_policy import PandaPolicyConfig
 from lcb_ros.policy.modeling_panda_policy import PandaPolicyModel
-from lcb_ros.policy.runner import ActResult, PolicyRunnerConfig, _get
+from lcb_ros.policy.runner import ActResult, LatentRunner, PolicyRunnerConfig, _get
 
 LAST_GRIPPER_INDEX = 14  # sim_bridge.panda.constants.PROPRIO_FIELDS.index("last_gripper_action")
 
@@ -30,28 +29,14 @@ def hold_action(proprio: np.ndarray) -> np.ndarray:
     return action
 
 
-class PandaPolicyRunner:
+class PandaPolicyRunner(LatentRunner):
     """Stateful wrapper (same API as PolicyRunner): `reset()`, then `act(obs, latent, latent_age)`."""
 
+    model_class = PandaPolicyModel
+
     def __init__(self, model: PandaPolicyModel, config: PolicyRunnerConfig | None = None):
-        self.config = config or PolicyRunnerConfig()
-        if self.config.num_threads:
-            torch.set_num_threads(self.config.num_threads)
-        self.model = model.to(self.config.device).eval()
+        super().__init__(model, config)
         self.policy_config: PandaPolicyConfig = model.config
-
-    @classmethod
-    def from_pretrained(cls, directory: str | Path, **runner_kwargs) -> "PandaPolicyRunner":
-        config = PolicyRunnerConfig(**runner_kwargs)
-        return cls(PandaPolicyModel.from_pretrained(directory, device=config.device), config)
-
-    @property
-    def latent_dim(self) -> int:
-        return self.policy_config.latent_dim
-
-    @property
-    def action_dim(self) -> int:
-        return self.policy_config.action_dim
 
     def reset(self) -> None:
         """Nothing to forget: the policy is reactive (the gripper's memory is in the proprioception)."""
@@ -80,18 +65,9 @@ class PandaPolicyRunner:
         proprio = self._proprio(obs)
         static = self._image(obs, "rgb_static", c.static_size)
         wrist = self._image(obs, "rgb_gripper", c.gripper_size)
-        if latent is None:
-            return ActResult(hold_action(proprio), True, "no_latent")
-        z = np.asarray(latent, np.float32).reshape(-1)
-        if z.shape != (self.latent_dim,):
-            raise ValueError(f"latent must have {self.latent_dim} values, got shape {np.asarray(latent).shape}")
-        if latent_age is not None:
-            if not math.isfinite(latent_age) or latent_age < 0:
-                raise ValueError(f"latent_age must be a finite number of seconds >= 0, got {latent_age!r}")
-            if latent_age > self.config.latent_timeout:
-                return ActResult(hold_action(proprio), True, "stale_latent")
-        if not np.all(np.isfinite(z)):
-            return ActResult(hold_action(proprio), True, "non_finite_latent")
+        z, reason = self.usable_latent(latent, latent_age)
+        if z is None:
+            return ActResult(hold_action(proprio), True, reason)
         dev = self.config.device
         batch = {
             "rgb_static": torch.from_numpy(np.array(static, copy=True))[None].to(dev),   # (1, S, S, 3)

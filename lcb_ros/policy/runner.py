@@ -67,23 +67,23 @@ def _get(obs, key):
     return getattr(obs, key)
 
 
-class PolicyRunner:
-    """Stateful wrapper: `reset()` at episode start, then `act(obs, latent, latent_age)` per step."""
+class LatentRunner:
+    """What every robot's runner shares: construction from a checkpoint, sizes, and the hold rules
+    (`usable_latent`). Subclasses name their `model_class` and implement reset() and act()."""
 
-    def __init__(self, model: PolicyModel, config: PolicyRunnerConfig | None = None):
+    model_class: type = None
+
+    def __init__(self, model, config: PolicyRunnerConfig | None = None):
         self.config = config or PolicyRunnerConfig()
         if self.config.num_threads:
             torch.set_num_threads(self.config.num_threads)
         self.model = model.to(self.config.device).eval()
-        self.policy_config: PolicyConfig = model.config
-        self._history: deque = deque(maxlen=max(1, self.policy_config.history_length))
-        self._memory: torch.Tensor | None = None  # (1, 4) goal head output at the anchor frame
-        self._memory_latent: torch.Tensor | None = None  # (latent_dim,) standardised latent then
+        self.policy_config = model.config
 
     @classmethod
-    def from_pretrained(cls, directory: str | Path, **runner_kwargs) -> "PolicyRunner":
+    def from_pretrained(cls, directory: str | Path, **runner_kwargs):
         config = PolicyRunnerConfig(**runner_kwargs)
-        return cls(PolicyModel.from_pretrained(directory, device=config.device), config)
+        return cls(cls.model_class.from_pretrained(directory, device=config.device), config)
 
     @property
     def latent_dim(self) -> int:
@@ -92,6 +92,38 @@ class PolicyRunner:
     @property
     def action_dim(self) -> int:
         return self.policy_config.action_dim
+
+    def usable_latent(self, latent, latent_age: float | None) -> tuple[np.ndarray | None, str]:
+        """(z (latent_dim,) float32, "ok"), or (None, why the policy must hold): "no_latent",
+        "stale_latent" (older than latent_timeout) or "non_finite_latent". A latent of the wrong
+        size or an invalid age is a caller's bug: ValueError naming the value."""
+        if latent is None:
+            return None, "no_latent"
+        z = np.asarray(latent, np.float32).reshape(-1)
+        if z.shape != (self.latent_dim,):
+            raise ValueError(f"latent must have {self.latent_dim} values, got shape "
+                             f"{np.asarray(latent).shape}")
+        if latent_age is not None:
+            if not math.isfinite(latent_age) or latent_age < 0:
+                raise ValueError(f"latent_age must be a finite number of seconds >= 0, got {latent_age!r}")
+            if latent_age > self.config.latent_timeout:
+                return None, "stale_latent"
+        if not np.all(np.isfinite(z)):
+            return None, "non_finite_latent"
+        return z, "ok"
+
+
+class PolicyRunner(LatentRunner):
+    """Stateful wrapper: `reset()` at episode start, then `act(obs, latent, latent_age)` per step."""
+
+    model_class = PolicyModel
+
+    def __init__(self, model: PolicyModel, config: PolicyRunnerConfig | None = None):
+        super().__init__(model, config)
+        self.policy_config: PolicyConfig = model.config
+        self._history: deque = deque(maxlen=max(1, self.policy_config.history_length))
+        self._memory: torch.Tensor | None = None  # (1, 4) goal head output at the anchor frame
+        self._memory_latent: torch.Tensor | None = None  # (latent_dim,) standardised latent then
 
     def reset(self) -> None:
         """Forget the effector history and the goal memory (call at every episode start)."""
@@ -149,19 +181,9 @@ class PolicyRunner:
         updated either way, so it reflects the real motion when acting resumes.
         """
         batch = self._prepare(obs)
-        if latent is None:
-            return self._hold("no_latent")
-        z = np.asarray(latent, np.float32).reshape(-1)
-        if z.shape != (self.latent_dim,):
-            raise ValueError(f"latent must have {self.latent_dim} values, got shape "
-                             f"{np.asarray(latent).shape}")
-        if latent_age is not None:
-            if not math.isfinite(latent_age) or latent_age < 0:
-                raise ValueError(f"latent_age must be a finite number of seconds >= 0, got {latent_age!r}")
-            if latent_age > self.config.latent_timeout:
-                return self._hold("stale_latent")
-        if not np.all(np.isfinite(z)):
-            return self._hold("non_finite_latent")
+        z, reason = self.usable_latent(latent, latent_age)
+        if z is None:
+            return self._hold(reason)
         batch["latent"] = torch.from_numpy(z)[None].to(self.config.device)       # (1, latent_dim)
         if not self.policy_config.goal_memory:
             action = self.model.select_action(batch)[0].cpu().numpy().astype(np.float32)

@@ -12,51 +12,30 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
+from lcb_ros.training.train_policy import BCRunConfig
+
 
 @dataclass
-class TrainPandaPolicyConfig:
-    """One behaviour-cloning run of the Panda policy."""
+class TrainPandaPolicyConfig(BCRunConfig):
+    """One behaviour-cloning run of the Panda policy (BCRunConfig; `policy` holds PandaPolicyConfig
+    overrides)."""
 
-    data: tuple[str, ...] = ()  # Panda dataset directories (lcb data generate --robot panda --out ...)
-    out: str = ""  # output checkpoint directory (config.json + model.safetensors, loadable at every save)
+    steps: int = 4000
+    warmup_steps: int = 200
+    log_every: int = 100
+    save_every: int = 1000
     tasks: tuple[str, ...] = ()  # restrict to these task names (empty = every task in the data)
-    steps: int = 4000  # optimiser steps
-    batch_size: int = 64  # samples per step
-    lr: float = 1e-3  # peak learning rate
-    weight_decay: float = 1e-4  # AdamW weight decay
-    warmup_steps: int = 200  # linear warm-up before cosine decay to 5 % of lr
-    grad_clip: float = 1.0  # max gradient norm
-    seed: int = 0  # torch / numpy seed
-    threads: int = 2  # torch intra-op threads
-    log_every: int = 100  # steps between log lines (train_log.jsonl)
-    save_every: int = 1000  # steps between checkpoints
-    max_minutes: float = 0.0  # stop after this wall time (0 = no limit); the schedule anneals anyway
-    resume: bool = False  # continue from out/train_state
-    policy: dict = field(default_factory=dict)  # PandaPolicyConfig overrides
 
     def __post_init__(self):
-        self.data, self.tasks = tuple(self.data), tuple(self.tasks)
+        super().__post_init__()
+        self.tasks = tuple(self.tasks)
         if not self.data:
             raise ValueError(f"give at least one dataset directory, got {self.data!r}")
-        for d in self.data:
-            if not Path(d).is_dir():
-                raise ValueError(f"dataset directory {d!r} does not exist")
-        if not self.out:
-            raise ValueError(f"out must be a directory path, got {self.out!r}")
-        for name in ("steps", "batch_size", "threads", "log_every", "save_every"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)!r}")
-        if self.warmup_steps < 0:
-            raise ValueError(f"warmup_steps must be >= 0, got {self.warmup_steps!r}")
-        if not self.lr > 0:
-            raise ValueError(f"lr must be > 0, got {self.lr!r}")
-        if self.max_minutes < 0:
-            raise ValueError(f"max_minutes must be >= 0, got {self.max_minutes!r}")
 
 
 def reduce_frames(frames: np.ndarray, size: int) -> np.ndarray:

@@ -20,19 +20,11 @@ import numpy as np
 
 
 @dataclass
-class TrainPolicyConfig:
-    """One behaviour-cloning run."""
+class BCRunConfig:
+    """What every behaviour-cloning run (pushing, Panda) is told: data, output, optimiser, budget."""
 
-    data: tuple[str, ...] = ()  # dataset directories (lcb data generate --out ...)
-    collect_episodes: int = 0  # extra in-process expert episodes per family (collect.py)
-    collect_noise_std: float = 0.01  # DART noise (m) on half of those episodes
-    collect_seed: int = 500_000  # first seed of collected episodes (below eval_seed)
-    dagger_rounds: int = 0  # DAgger rounds spread evenly over training
-    dagger_episodes: int = 20  # policy-driven, expert-labelled episodes per family per round
-    expert_routes: str = "named"  # expert of collected / DAgger episodes; must match the datasets'
-    dagger_max_steps: int = 60  # step cap of DAgger episodes (a weak policy's 200-step failures cost
-    # minutes per round on a loaded CPU, and the early states matter most)
-    out: str = ""  # output checkpoint directory
+    data: tuple[str, ...] = ()  # dataset directories (lcb data generate [--robot panda] --out ...)
+    out: str = ""  # output checkpoint directory (config.json + model.safetensors, loadable at every save)
     steps: int = 20_000  # optimiser steps
     batch_size: int = 64  # samples per step
     lr: float = 1e-3  # peak learning rate
@@ -43,19 +35,12 @@ class TrainPolicyConfig:
     threads: int = 2  # torch intra-op threads
     log_every: int = 200  # steps between log lines (train_log.jsonl)
     save_every: int = 2_000  # steps between checkpoints
-    eval_every: int = 0  # steps between evaluations (0 = only at the end)
-    eval_episodes: int = 0  # episodes per family per evaluation (0 = no evaluation)
-    eval_families: tuple[str, ...] = ()  # default: the paper's five
-    eval_seed: int = 1_000_000  # first evaluation seed (held out from the data seeds)
-    eval_max_steps: int = 200  # step limit per evaluation episode (the benchmark uses 200)
-    max_minutes: float = 0.0  # stop after this wall time (0 = no limit); the schedule keeps `steps`
+    max_minutes: float = 0.0  # stop after this wall time (0 = no limit); the schedule anneals anyway
     resume: bool = False  # continue from out/train_state
-    policy: dict = field(default_factory=dict)  # PolicyConfig overrides (image size comes from data)
+    policy: dict = field(default_factory=dict)  # policy config overrides
 
     def __post_init__(self):
         self.data = tuple(self.data)
-        if not self.data and not self.collect_episodes:
-            raise ValueError("give dataset directories (data) or collect_episodes > 0, got neither")
         for d in self.data:
             if not Path(d).is_dir():
                 raise ValueError(f"dataset directory {d!r} does not exist")
@@ -64,16 +49,43 @@ class TrainPolicyConfig:
         for name in ("steps", "batch_size", "threads", "log_every", "save_every"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)!r}")
-        for name in ("warmup_steps", "eval_every", "eval_episodes", "collect_episodes", "dagger_rounds",
+        if self.warmup_steps < 0:
+            raise ValueError(f"warmup_steps must be >= 0, got {self.warmup_steps!r}")
+        if not self.lr > 0:
+            raise ValueError(f"lr must be > 0, got {self.lr!r}")
+        if self.max_minutes < 0:
+            raise ValueError(f"max_minutes must be >= 0, got {self.max_minutes!r}")
+
+
+@dataclass
+class TrainPolicyConfig(BCRunConfig):
+    """One behaviour-cloning run of the pushing policy (BCRunConfig + data collection, DAgger, evaluation;
+    `policy` holds PolicyConfig overrides, the image size comes from the data)."""
+
+    collect_episodes: int = 0  # extra in-process expert episodes per family (collect.py)
+    collect_noise_std: float = 0.01  # DART noise (m) on half of those episodes
+    collect_seed: int = 500_000  # first seed of collected episodes (below eval_seed)
+    dagger_rounds: int = 0  # DAgger rounds spread evenly over training
+    dagger_episodes: int = 20  # policy-driven, expert-labelled episodes per family per round
+    expert_routes: str = "named"  # expert of collected / DAgger episodes; must match the datasets'
+    dagger_max_steps: int = 60  # step cap of DAgger episodes (a weak policy's 200-step failures cost
+    # minutes per round on a loaded CPU, and the early states matter most)
+    eval_every: int = 0  # steps between evaluations (0 = only at the end)
+    eval_episodes: int = 0  # episodes per family per evaluation (0 = no evaluation)
+    eval_families: tuple[str, ...] = ()  # default: the paper's five
+    eval_seed: int = 1_000_000  # first evaluation seed (held out from the data seeds)
+    eval_max_steps: int = 200  # step limit per evaluation episode (the benchmark uses 200)
+
+    def __post_init__(self):
+        super().__post_init__()
+        if not self.data and not self.collect_episodes:
+            raise ValueError("give dataset directories (data) or collect_episodes > 0, got neither")
+        for name in ("eval_every", "eval_episodes", "collect_episodes", "dagger_rounds",
                      "dagger_episodes", "dagger_max_steps"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
-        if not self.lr > 0:
-            raise ValueError(f"lr must be > 0, got {self.lr!r}")
         if self.expert_routes not in ("all", "named"):
             raise ValueError(f"expert_routes must be 'all' or 'named', got {self.expert_routes!r}")
-        if self.max_minutes < 0:
-            raise ValueError(f"max_minutes must be >= 0, got {self.max_minutes!r}")
 
 
 def budget_fraction(step: int, seconds: float, cfg: TrainPolicyConfig) -> float:

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim_bridge.npy_frames import load_episode_arrays
+from sim_bridge.episode_files import EpisodeDirectory
 
 FORMAT_VERSION = 1
 ARRAYS = ("rgb_static", "rgb_gripper", "actions", "proprio")
@@ -61,7 +61,7 @@ def write_episode(root, record, static_size: int, gripper_size: int) -> Path:
 
 @dataclass
 class PandaEpisode:
-    """One demonstration: frames on disk (sim_bridge.npy_frames.FrameFile), the rest in memory."""
+    """One demonstration: frames on disk (sim_bridge.episode_files.FrameFile), the rest in memory."""
 
     rgb_static: np.ndarray  # (T, s, s, 3) uint8; a FrameFile when read from a dataset
     rgb_gripper: np.ndarray  # (T, g, g, 3) uint8; a FrameFile when read from a dataset
@@ -79,39 +79,18 @@ class PandaEpisode:
         return len(self.actions)
 
 
-class PandaEpisodeDataset:
-    """All Panda episodes under DIR, sorted by (task, seed); ds[i] -> PandaEpisode (frames read on access)."""
+class PandaEpisodeDataset(EpisodeDirectory):
+    """All Panda episodes under DIR, sorted by (task, seed); ds[i] -> PandaEpisode (frames read on
+    access); see EpisodeDirectory."""
+
+    episode_class = PandaEpisode
+    arrays, frame_arrays = ARRAYS, ("rgb_static", "rgb_gripper")
 
     def __init__(self, root, tasks=None, successful_only: bool = True):
-        self.root = Path(root)
-        if not self.root.is_dir():
-            raise ValueError(f"dataset directory {str(root)!r} does not exist")
-        self.dirs, self.metas = [], []
-        for meta_path in sorted(self.root.glob("*/ep_*/meta.json")):
-            meta = json.loads(meta_path.read_text())
-            if meta.get("robot") != "panda" or (tasks is not None and meta["family"] not in tasks):
-                continue
-            if successful_only and not meta["success"]:
-                continue
-            self.dirs.append(meta_path.parent)
-            self.metas.append(meta)
+        super().__init__(root, families=tasks, successful_only=successful_only)
 
-    def __len__(self) -> int:
-        return len(self.dirs)
-
-    def __getitem__(self, i: int) -> PandaEpisode:
-        if not -len(self) <= i < len(self):
-            raise IndexError(f"episode index {i} out of range for {len(self)} episodes")
-        d, meta = self.dirs[i], self.metas[i]
-        arrays = load_episode_arrays(d, ARRAYS, ("rgb_static", "rgb_gripper"))
-        return PandaEpisode(**arrays, instruction=meta["instruction"],
-                            low_level_instructions=meta["low_level_instructions"], stages=meta["stages"],
-                            family=meta["family"], seed=meta["seed"], success=meta["success"], meta=meta)
-
-    def step_index(self) -> np.ndarray:
-        """(N_steps, 2) int64 of (episode, t) for uniform random access to steps."""
-        rows = [np.stack([np.full(m["steps"], i), np.arange(m["steps"])], axis=1) for i, m in enumerate(self.metas)]
-        return np.concatenate(rows).astype(np.int64) if rows else np.zeros((0, 2), np.int64)
+    def keep(self, meta: dict) -> bool:
+        return meta.get("robot") == "panda"
 
 
 # --- parallel generation -------------------------------------------------------------------
