@@ -177,9 +177,11 @@ class ObservationAssembler:
         self.latest = None
 
 
-def subscribe_observation(node, assembler: ObservationAssembler, drops: DropCounter, on_complete=None,
-                          expected_hw=None, callback_group=None):
-    """Subscribe to image, ee_pose and ee_target, feeding `assembler`; malformed -> dropped."""
+def subscribe_parts(node, assembler: ObservationAssembler, drops: DropCounter, parts, on_complete=None,
+                    callback_group=None) -> list:
+    """One subscription per (topic, part, decode) of `parts`, feeding `assembler` with the decoded
+    value under the message's stamp; a message `decode` rejects (ValueError) is counted and dropped.
+    `on_complete()` runs when a stamp has every part."""
 
     def handler(topic, part, decode):
         def cb(msg):
@@ -193,11 +195,16 @@ def subscribe_observation(node, assembler: ObservationAssembler, drops: DropCoun
         return node.create_subscription(topic.msg_class(), topic.name, cb, topics.qos_for(topic),
                                         callback_group=callback_group)
 
-    return [
-        handler(topics.IMAGE, "rgb", lambda m: codecs.image_from_msg(m, expected_hw)),
-        handler(topics.EE_POSE, "effector_xy", codecs.pose_from_msg),
-        handler(topics.EE_TARGET, "effector_target_xy", codecs.pose_from_msg),
-    ]
+    return [handler(topic, part, decode) for topic, part, decode in parts]
+
+
+def subscribe_observation(node, assembler: ObservationAssembler, drops: DropCounter, on_complete=None,
+                          expected_hw=None, callback_group=None):
+    """Subscribe to image, ee_pose and ee_target, feeding `assembler`; malformed -> dropped."""
+    parts = [(topics.IMAGE, "rgb", lambda m: codecs.image_from_msg(m, expected_hw)),
+             (topics.EE_POSE, "effector_xy", codecs.pose_from_msg),
+             (topics.EE_TARGET, "effector_target_xy", codecs.pose_from_msg)]
+    return subscribe_parts(node, assembler, drops, parts, on_complete, callback_group)
 
 
 def run_node(make_node, args=None, executor=None) -> int:

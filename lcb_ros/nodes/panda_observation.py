@@ -8,7 +8,7 @@ the in-process env reports (orientation round-trips through the quaternion, < 1e
 from __future__ import annotations
 
 from lcb_msgs_py import codecs, panda, topics
-from lcb_ros.nodes.common import ObservationAssembler
+from lcb_ros.nodes.common import ObservationAssembler, subscribe_parts
 
 PARTS = ("rgb_static", "rgb_gripper", "pose6", "arm_joints", "gripper")
 STATIC_HW = (200, 200)  # sim_bridge.panda.constants.STATIC_SIZE (not imported: no pybullet here)
@@ -30,22 +30,9 @@ def observation(parts: dict) -> dict:
 
 def subscribe(node, assembler: ObservationAssembler, drops, on_complete=None) -> list:
     """Subscribe to the five per-step topics, feeding `assembler`; malformed messages are dropped."""
-
-    def handler(topic, part, decode):
-        def cb(msg):
-            try:
-                value = decode(msg)
-            except ValueError as exc:
-                drops.drop(topic.name, exc)
-                return
-            if assembler.add(codecs.stamp_to_ns(msg.header.stamp), part, value) and on_complete:
-                on_complete()
-        return node.create_subscription(topic.msg_class(), topic.name, cb, topics.qos_for(topic))
-
-    return [
-        handler(topics.IMAGE, "rgb_static", lambda m: codecs.image_from_msg(m, STATIC_HW)),
-        handler(topics.GRIPPER_IMAGE, "rgb_gripper", lambda m: codecs.image_from_msg(m, GRIPPER_HW)),
-        handler(topics.EE_POSE, "pose6", panda.pose6_from_msg),
-        handler(topics.JOINT_STATES, "arm_joints", panda.arm_joints_from_msg),
-        handler(topics.GRIPPER_STATE, "gripper", panda.gripper_state_from_msg),
-    ]
+    parts = [(topics.IMAGE, "rgb_static", lambda m: codecs.image_from_msg(m, STATIC_HW)),
+             (topics.GRIPPER_IMAGE, "rgb_gripper", lambda m: codecs.image_from_msg(m, GRIPPER_HW)),
+             (topics.EE_POSE, "pose6", panda.pose6_from_msg),
+             (topics.JOINT_STATES, "arm_joints", panda.arm_joints_from_msg),
+             (topics.GRIPPER_STATE, "gripper", panda.gripper_state_from_msg)]
+    return subscribe_parts(node, assembler, drops, parts, on_complete)

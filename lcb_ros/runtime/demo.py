@@ -11,13 +11,13 @@ from __future__ import annotations
 
 import json
 import math
-import signal
-import subprocess
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "checkpoints" / "default"
+# Stopped first, so their last messages reach the recorder's bags before it stops.
+NODES_BEFORE_RECORDER = ("planner_node", "policy_node", "sim_bridge_node")
 STARTUP_TIMEOUT_S = 300.0  # first start converts the GGUF LLM (~25 s) on top of torch imports
 
 
@@ -157,17 +157,7 @@ def run_demo(config: DemoConfig) -> int:
                 with probe.lock:  # the nodes' own last reports (latencies, drop counters)
                     node_diag = {name: dict(e["values"]) for name, e in probe.diagnostics.items()}
                 probe.close()
-            for name in ("planner_node", "policy_node", "sim_bridge_node"):
-                if name in group.procs:
-                    group.signal_one(name, signal.SIGINT)
-            for name in ("planner_node", "policy_node", "sim_bridge_node"):
-                if name in group.procs:
-                    try:
-                        group.procs[name].wait(timeout=20)
-                    except subprocess.TimeoutExpired:
-                        pass  # group.stop() below escalates
-            time.sleep(1.5)  # the recorder's reorder window: in-flight messages reach their bag
-            codes = group.stop(grace_s=20.0)
+            codes = group.stop_before_recorder(list(NODES_BEFORE_RECORDER))
     if error:
         print(f"lcb demo: FAILED: {error}")
         for name in group.procs:

@@ -14,8 +14,6 @@ current subtask's instruction with the text encoder and publishes it, stamped wi
 from __future__ import annotations
 
 import json
-import signal
-import subprocess
 import threading
 import time
 from dataclasses import asdict, dataclass, field
@@ -117,7 +115,7 @@ def chain_bag_measurements(path) -> dict:
 
 
 def _new_run_dir(root: Path) -> Path:
-    from lcb_ros.runtime.demo import new_run_dir
+    from lcb_ros.runtime.demo import NODES_BEFORE_RECORDER, new_run_dir
 
     return new_run_dir(root)
 
@@ -188,17 +186,7 @@ def run_panda_demo(config: PandaDemoConfig) -> dict:
         for closer in (probe, oracle):
             if closer is not None:
                 closer.close()
-        for name in ("planner_node", "policy_node", "sim_bridge_node"):
-            if name in group.procs:
-                group.signal_one(name, signal.SIGINT)
-        for name in ("planner_node", "policy_node", "sim_bridge_node"):
-            if name in group.procs:
-                try:
-                    group.procs[name].wait(timeout=20)
-                except subprocess.TimeoutExpired:
-                    pass
-        time.sleep(1.5)  # the recorder's reorder window
-        codes = group.stop(grace_s=20.0)
+        codes = group.stop_before_recorder(list(NODES_BEFORE_RECORDER))
     if error is not None:
         tails = "\n".join(f"--- {name}:\n{group.log_tail(name, 8)}" for name in group.procs)
         raise RuntimeError(f"{error}\n{tails}") from error

@@ -190,6 +190,20 @@ class ProcessGroup:
         self._logs.clear()
         return self.exit_codes()
 
+    def stop_before_recorder(self, first: list[str], settle_s: float = 1.5, grace_s: float = 20.0) -> dict:
+        """Stop the `first` children (SIGINT, up to 20 s each), wait `settle_s` for the recorder's
+        reorder window (their last messages reach the bag), then stop() the rest."""
+        present = [n for n in first if n in self.procs]
+        for name in present:
+            self.signal_one(name, signal.SIGINT)
+        for name in present:
+            try:
+                self.procs[name].wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                pass  # stop() below escalates
+        time.sleep(settle_s)
+        return self.stop(grace_s=grace_s)
+
     def __enter__(self) -> "ProcessGroup":
         self.start()
         return self
