@@ -115,7 +115,7 @@ def chain_bag_measurements(path) -> dict:
 
 
 def _new_run_dir(root: Path) -> Path:
-    from lcb_ros.runtime.demo import NODES_BEFORE_RECORDER, new_run_dir
+    from lcb_ros.runtime.demo import new_run_dir
 
     return new_run_dir(root)
 
@@ -124,6 +124,7 @@ def run_panda_demo(config: PandaDemoConfig) -> dict:
     """Run the chains; returns the summary (also written to run_<n>/summary.json). Raises on failure."""
     from lcb_msgs_py.topics import PANDA_RECORDED
     from lcb_ros.evaluation.chains import PANDA_CHECKPOINT
+    from lcb_ros.runtime.demo import NODES_BEFORE_RECORDER
     from lcb_ros.runtime.launch import system_specs
     from lcb_ros.runtime.probe import GraphProbe
     from lcb_ros.runtime.processes import ProcessGroup
