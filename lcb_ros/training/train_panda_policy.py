@@ -97,7 +97,8 @@ def train_panda_policy(cfg: TrainPandaPolicyConfig) -> dict:
     from lcb_ros.policy.configuration_panda_policy import PandaPolicyConfig
     from lcb_ros.policy.modeling_panda_policy import PandaPolicyModel
     from lcb_ros.text_encoder import TextEncoder
-    from lcb_ros.training.train_policy import budget_fraction, load_train_state, lr_at, save_train_state
+    from lcb_ros.training.train_policy import (budget_fraction, lr_at, optimizer_and_start, optimizer_step,
+                                               save_train_state, time_is_up)
     from sim_bridge.panda.dataset import PandaEpisodeDataset
 
     torch.set_num_threads(cfg.threads)
@@ -115,13 +116,7 @@ def train_panda_policy(cfg: TrainPandaPolicyConfig) -> dict:
     data = PandaStepData(episodes, policy_cfg.static_size, policy_cfg.gripper_size, encoder)
     model = PandaPolicyModel(policy_cfg)
     model.set_normalization(data.compute_stats())
-    optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    start = 0
-    if cfg.resume and (out / "train_state" / "state.json").exists():
-        model = PandaPolicyModel.from_pretrained(out)
-        optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-        start, rng_state = load_train_state(out / "train_state", optimizer)
-        rng = np.random.default_rng(rng_state["seed"] + start)
+    model, optimizer, start, rng = optimizer_and_start(model, cfg, out, rng)
     (out / "train_config.json").write_text(json.dumps(asdict(cfg), indent=2) + "\n")
     print(f"panda policy: {model.num_parameters():,} parameters; {len(data):,} steps from {data.episodes} "
           f"episodes, {len(data.unique_instructions)} instructions", flush=True)
@@ -132,14 +127,9 @@ def train_panda_policy(cfg: TrainPandaPolicyConfig) -> dict:
     bar = tqdm(range(start, cfg.steps), initial=start, total=cfg.steps, desc="panda policy", mininterval=5)
     for step in bar:
         fraction = budget_fraction(step, time.perf_counter() - t0, cfg)
-        for g in optimizer.param_groups:
-            g["lr"] = lr_at(step, cfg, fraction)
-        loss, logs = model(data.get_batch(rng.integers(0, len(data), cfg.batch_size)))
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
-        optimizer.step()
-        done = step + 1 == cfg.steps or (cfg.max_minutes and time.perf_counter() - t0 > 60 * cfg.max_minutes)
+        batch = data.get_batch(rng.integers(0, len(data), cfg.batch_size))
+        logs = optimizer_step(model, optimizer, batch, lr_at(step, cfg, fraction), cfg.grad_clip)
+        done = time_is_up(step, time.perf_counter() - t0, cfg)
         if (step + 1) % cfg.log_every == 0 or done:
             log.write(json.dumps({"step": step + 1, "lr": lr_at(step, cfg, fraction),
                                   "seconds": round(time.perf_counter() - t0, 1), **logs}) + "\n")

@@ -106,6 +106,39 @@ def lr_at(step: int, cfg: TrainPolicyConfig, fraction: float | None = None) -> f
     return cfg.lr * (0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * min(1.0, max(0.0, progress)))))
 
 
+def optimizer_and_start(model, cfg: BCRunConfig, out: Path, rng):
+    """(model, AdamW, first step, rng) for a fresh run, or, with cfg.resume and a saved
+    out/train_state, the saved weights and optimiser state and the RNG streams of that step."""
+    import torch
+
+    optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    if not (cfg.resume and (out / "train_state" / "state.json").exists()):
+        return model, optimizer, 0, rng
+    model = type(model).from_pretrained(out)
+    optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    start, rng_state = load_train_state(out / "train_state", optimizer)
+    torch.manual_seed(rng_state["seed"] + start)
+    return model, optimizer, start, np.random.default_rng(rng_state["seed"] + start)
+
+
+def optimizer_step(model, optimizer, batch: dict, lr: float, grad_clip: float) -> dict:
+    """One behaviour-cloning step at learning rate `lr`; returns the model's loss dict."""
+    import torch
+
+    for g in optimizer.param_groups:
+        g["lr"] = lr
+    loss, logs = model(batch)
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip)
+    optimizer.step()
+    return logs
+
+
+def time_is_up(step: int, seconds: float, cfg: BCRunConfig) -> bool:
+    return step + 1 == cfg.steps or bool(cfg.max_minutes and seconds > 60 * cfg.max_minutes)
+
+
 def save_train_state(directory: Path, optimizer, step: int, rng_state: dict) -> None:
     """Optimiser state without pickle: tensors to safetensors, the rest to JSON."""
     from safetensors.torch import save_file
@@ -184,14 +217,7 @@ def train_policy(cfg: TrainPolicyConfig) -> dict:
     model = PolicyModel(policy_cfg)
     stats = steps_ds.compute_stats()
     model.set_normalization(stats)
-    optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    start = 0
-    if cfg.resume and (out / "train_state" / "state.json").exists():
-        model = PolicyModel.from_pretrained(out)
-        optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-        start, rng_state = load_train_state(out / "train_state", optimizer)
-        rng = np.random.default_rng(rng_state["seed"] + start)
-        torch.manual_seed(rng_state["seed"] + start)
+    model, optimizer, start, rng = optimizer_and_start(model, cfg, out, rng)
     (out / "train_config.json").write_text(json.dumps(asdict(cfg), indent=2) + "\n")
     print(f"policy: {model.num_parameters():,} parameters; {len(steps_ds):,} steps from "
           f"{len(steps_ds.episode_ids)} episodes, {len(steps_ds.unique_instructions)} instructions, "
@@ -231,15 +257,9 @@ def train_policy(cfg: TrainPolicyConfig) -> dict:
                   f"{np.mean([e.success for e in new]):.2f}", flush=True)
             steps_ds = StepDataset(episodes + dagger_episodes, step_cfg, encoder=encoder)
             model.train()
-        for g in optimizer.param_groups:
-            g["lr"] = lr_at(step, cfg, fraction)
         batch = steps_ds.get_batch(rng.integers(0, len(steps_ds), cfg.batch_size))
-        loss, logs = model(batch)
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
-        optimizer.step()
-        done = step + 1 == cfg.steps or (cfg.max_minutes and time.perf_counter() - t0 > 60 * cfg.max_minutes)
+        logs = optimizer_step(model, optimizer, batch, lr_at(step, cfg, fraction), cfg.grad_clip)
+        done = time_is_up(step, time.perf_counter() - t0, cfg)
         if (step + 1) % cfg.log_every == 0 or done:
             rec = {"step": step + 1, "lr": lr_at(step, cfg, fraction), "seconds": round(time.perf_counter() - t0, 1), **logs}
             log.write(json.dumps(rec) + "\n")
