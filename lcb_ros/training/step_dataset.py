@@ -1,6 +1,6 @@
 """StepDataset: random access to single steps of demonstration episodes, as policy batches.
 
-Wraps `sim_bridge.dataset.EpisodeDataset` (one directory per episode, memory-mapped arrays). Each
+Wraps `sim_bridge.dataset.EpisodeDataset` (one directory per episode; frames read on access). Each
 item is one time step t of one episode in the layout `PolicyModel` expects (see
 lcb_ros/policy/modeling_policy.py), plus the text of the current low-level instruction, so both
 the policy trainer (latent = its text embedding) and the LCB trainer (latent = z_ACT from the
@@ -36,7 +36,7 @@ class StepDatasetConfig:
     only_successful: bool = True
     # Restrict to these families (None = all in the directory).
     families: tuple[str, ...] | None = None
-    # Copy all frames into RAM (fast batches); False reads the memory maps per item.
+    # Copy all frames into RAM (fast batches); False reads each frame from disk per item.
     preload: bool = False
     # Also return the inputs of each step's anchor -- the first step of its episode under the same
     # instruction -- as anchor_rgb, anchor_effector_xy, ... (for policies with goal memory).
