@@ -72,10 +72,9 @@ def comparison(results: dict, baseline: dict, names: tuple[str, str] = ("this ru
     methods = [m for m in _methods(results) if m in _methods(baseline)]
     if not methods:
         raise ValueError(f"no method in both results (here: {_methods(results)}, baseline: {_methods(baseline)})")
-    families = [(f, h) for f, h in TABLE1_COLUMNS + OTHER_COLUMNS]
     lines = [f"| model | family | {names[0]} | {names[1]} | difference (points) |", "|---|---|---|---|---|"]
     for m in methods:
-        for f, h in families:
+        for f, h in TABLE1_COLUMNS + OTHER_COLUMNS:
             a, b = results[m].get(f), baseline[m].get(f)
             if a is None or b is None:
                 continue
