@@ -159,5 +159,6 @@ def register(top, groups) -> None:
     p.add_argument("--static-size", type=int, default=100, help="panda: stored static camera size (square)")
     p.add_argument("--gripper-size", type=int, default=84, help="panda: stored gripper camera size (square)")
     p.add_argument("--action-noise", type=float, default=0.0,
-                   help="std (m) of Gaussian noise added to executed expert actions; labels stay clean")
+                   help="std of Gaussian noise added to executed expert actions (pushing: metres; panda: "
+                        "action input units, motion only); labels stay clean")
     p.set_defaults(func=cmd_generate)

@@ -18,19 +18,23 @@ import time
 CHAIN_SEED_BASE = 200_000
 
 
-def record_chain(env, seed: int) -> list:
-    """PandaEpisodeRecords of chain `seed`'s subtasks, played by the experts up to the first failure."""
+def record_chain(env, seed: int, action_noise: float = 0.0) -> list:
+    """PandaEpisodeRecords of chain `seed`'s subtasks, played by the experts up to the first failure
+    (action_noise: DART noise as in oracle.play_expert, seeded by the chain seed)."""
+    import numpy as np
+
     from sim_bridge.panda.chains import sample_chain
     from sim_bridge.panda.oracle import PandaEpisodeRecord, play_expert
 
     start, tasks = sample_chain(seed)
     obs = env.reset(seed=seed, task=tasks[0], start=start)
+    rng = np.random.default_rng(seed) if action_noise > 0 else None
     records = []
     for k, task in enumerate(tasks):
         if k:
             obs = env.begin_task(task)
         rec = PandaEpisodeRecord(task, seed * 10 + k, env.task_info.instruction)
-        rec.success, rec.steps, obs = play_expert(env, obs, rec)
+        rec.success, rec.steps, obs = play_expert(env, obs, rec, action_noise, rng)
         records.append(rec)
         if not rec.success:
             break
@@ -38,7 +42,7 @@ def record_chain(env, seed: int) -> list:
 
 
 def generate_chain_demos(root, chains: int, seed: int = CHAIN_SEED_BASE, static_size: int = 100,
-                         gripper_size: int = 84) -> dict:
+                         gripper_size: int = 84, action_noise: float = 0.0) -> dict:
     """Write the subtasks of `chains` expert chains (seeds seed..) under root; returns counts."""
     from sim_bridge.panda.dataset import episode_dir, write_episode
     from sim_bridge.panda.env import PandaEnv, PandaEnvConfig
@@ -52,7 +56,7 @@ def generate_chain_demos(root, chains: int, seed: int = CHAIN_SEED_BASE, static_
             if episode_dir(root, "_done", s).exists():  # a marker per finished chain: reruns resume
                 stats["skipped_chains"] += 1
                 continue
-            for rec in record_chain(env, s):
+            for rec in record_chain(env, s, action_noise):
                 write_episode(root, rec, static_size, gripper_size)
                 stats["episodes"] += 1
                 stats["successes"] += int(rec.success)
@@ -70,9 +74,12 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=CHAIN_SEED_BASE, help="first chain seed")
     p.add_argument("--static-size", type=int, default=100)
     p.add_argument("--gripper-size", type=int, default=84)
+    p.add_argument("--action-noise", type=float, default=0.0,
+                   help="std of DART noise on the executed motion inputs (labels stay the expert's)")
     args = p.parse_args(argv)
     t0 = time.perf_counter()
-    stats = generate_chain_demos(args.out, args.chains, args.seed, args.static_size, args.gripper_size)
+    stats = generate_chain_demos(args.out, args.chains, args.seed, args.static_size, args.gripper_size,
+                                 args.action_noise)
     print(f"{stats} in {time.perf_counter() - t0:.0f} s -> {args.out}")
     return 0
 

@@ -99,7 +99,8 @@ def generate(args) -> int:
     start = time.perf_counter()
     try:
         stats = write_all(args.out, tasks, args.episodes, args.seed, workers=args.workers,
-                          static_size=getattr(args, "static_size", 100), gripper_size=getattr(args, "gripper_size", 84))
+                          static_size=getattr(args, "static_size", 100), gripper_size=getattr(args, "gripper_size", 84),
+                          action_noise=getattr(args, "action_noise", 0.0))
     except ValueError as exc:
         print(exc)
         return 2
@@ -137,4 +138,6 @@ def register(top, groups) -> None:
     p.add_argument("--workers", type=int, default=2, help="parallel worker processes")
     p.add_argument("--static-size", type=int, default=100, help="stored static camera side (rendered at 200)")
     p.add_argument("--gripper-size", type=int, default=84, help="stored wrist camera side (rendered at 84)")
+    p.add_argument("--action-noise", type=float, default=0.0,
+                   help="std of DART noise on the executed motion inputs (the clean expert action is stored)")
     p.set_defaults(func=generate)

@@ -52,6 +52,7 @@ def write_episode(root, record, static_size: int, gripper_size: int) -> Path:
         "category": make_task(record.family).category, "seed": record.seed,
         "instruction": record.instruction, "success": bool(record.success), "steps": record.steps,
         "static_size": static_size, "gripper_size": gripper_size, "clip_count": record.clip_count,
+        "action_noise": record.action_noise,
         "low_level_instructions": [record.instruction] * record.steps, "stages": record.stages,
     }
     (tmp / "meta.json").write_text(json.dumps(meta, indent=1))
@@ -107,16 +108,17 @@ def _init_worker() -> None:
 def _generate_one(job) -> tuple[str, int, bool, int]:
     from sim_bridge.panda.oracle import run_expert_episode
 
-    root, task, seed, static_size, gripper_size = job
-    record = run_expert_episode(_WORKER_ENV, task, seed, record=True)
+    root, task, seed, static_size, gripper_size, action_noise = job
+    record = run_expert_episode(_WORKER_ENV, task, seed, record=True, action_noise=action_noise)
     write_episode(root, record, static_size, gripper_size)
     return task, seed, record.success, record.steps
 
 
 def generate(root, tasks, episodes: int, seed: int, workers: int = 2, static_size: int = 100,
-             gripper_size: int = 84, progress: bool = True) -> dict:
+             gripper_size: int = 84, progress: bool = True, action_noise: float = 0.0) -> dict:
     """Write `episodes` expert episodes per task (seeds seed..seed+episodes-1), skipping episodes
-    already on disk. Returns counts: written, skipped, successes, steps."""
+    already on disk; action_noise as in oracle.play_expert. Returns counts: written, skipped,
+    successes, steps."""
     import multiprocessing as mp
 
     from tqdm import tqdm
@@ -125,6 +127,8 @@ def generate(root, tasks, episodes: int, seed: int, workers: int = 2, static_siz
                         ("gripper_size", gripper_size)):
         if not isinstance(value, int) or value <= 0:
             raise ValueError(f"{name} must be a positive int, got {value!r}")
+    if not (action_noise >= 0.0 and np.isfinite(action_noise)):
+        raise ValueError(f"action_noise must be a finite value >= 0, got {action_noise!r}")
     root = Path(root)
     jobs, skipped = [], 0
     for task in tasks:
@@ -132,7 +136,7 @@ def generate(root, tasks, episodes: int, seed: int, workers: int = 2, static_siz
             if episode_dir(root, task, s).exists():
                 skipped += 1
             else:
-                jobs.append((str(root), task, s, static_size, gripper_size))
+                jobs.append((str(root), task, s, static_size, gripper_size, float(action_noise)))
     stats = {"written": 0, "skipped": skipped, "successes": 0, "steps": 0}
     if not jobs:
         return stats
