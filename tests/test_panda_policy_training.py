@@ -97,3 +97,35 @@ def test_chain_demos_record_each_subtask_from_where_the_last_one_left_off(tmp_pa
     assert np.abs(eps[1].proprio[0, :3] - eps[0].proprio[-1, :3]).max() < 0.03
     assert np.abs(eps[1].proprio[0, :3] - eps[0].proprio[0, :3]).max() > 0.03
     assert generate_chain_demos(tmp_path, chains=1, seed=3)["skipped_chains"] == 1
+
+
+def test_takeover_chains_record_the_experts_recovery_from_the_policys_states(tmp_path):
+    from lcb_ros.policy.runner import ActResult
+    from lcb_ros.training.panda_chain_demos import PolicyFirst, generate_chain_demos
+    from sim_bridge.panda.chains import sample_chain
+
+    class Encoder:
+        def encode_one(self, text):
+            return np.zeros(4, np.float32)
+
+    class Drifter:  # a "policy" that only ever raises the hand: never solves, always leaves a new state
+        def reset(self):
+            pass
+
+        def act(self, obs, latent, age):
+            return ActResult(np.array([0, 0, 0.5, 0, 0, 0, 1], np.float32), False, "ok")
+
+    with pytest.raises(ValueError, match="500"):
+        PolicyFirst(Drifter(), Encoder(), 500)
+    stats = generate_chain_demos(tmp_path, chains=1, seed=3, static_size=50, gripper_size=42,
+                                 policy_first=PolicyFirst(Drifter(), Encoder(), 30))
+    _, tasks = sample_chain(3)
+    ds = PandaEpisodeDataset(tmp_path, successful_only=False)
+    eps = sorted((ds[i] for i in range(len(ds))), key=lambda e: e.seed)
+    assert stats["episodes"] == len(eps) >= 2 and [e.family for e in eps] == tasks[:len(eps)]
+    assert all(len(e) == len(e.actions) == len(e.low_level_instructions) for e in eps)
+    clean = generate_chain_demos(tmp_path / "clean", chains=1, seed=3, static_size=50, gripper_size=42)
+    first_clean = PandaEpisodeDataset(tmp_path / "clean", successful_only=False)[0]
+    assert clean["episodes"] >= 1
+    # the takeover starts above where the expert's own episode starts: the policy moved the hand first
+    assert eps[0].proprio[0, 2] > first_clean.proprio[0, 2] + 0.01
