@@ -13,6 +13,10 @@ Only training phrasings are used: `phrasings(task, "eval")` stays unseen by ever
 
     samples = panda_chat_samples(PandaEpisodeDataset(DIR), n=1000, seed=0)
     write_jsonl(samples, "/tmp/panda_chat.jsonl")
+
+`lcb train lcb --robot panda` draws the same forms one demonstration step at a time
+(`PandaStepChat`), so every actionable sample has an observation and an expert action for the
+policy term.
 """
 from __future__ import annotations
 
@@ -63,6 +67,16 @@ def rephrased_sample(episode, t: int, rng: random.Random, config: ChatDataConfig
     return sample
 
 
+def chain_stage_sample(steps, k: int, rng: random.Random, config: ChatDataConfig):
+    """Stage k of the chain request made of `steps` (one phrasing per subtask): 0 = start, 1 ..
+    len - 1 = transition (the previous subtask as context), len(steps) = stop after the last."""
+    request = chain_request(steps)
+    if k == len(steps):
+        return long_horizon_sample(request, steps[-1], "stop", steps[-1], rng, config)
+    return long_horizon_sample(request, steps[k], "transition" if k else "start", steps[k - 1] if k else None,
+                               rng, config)
+
+
 def chain_samples(chain_seed: int, rng: random.Random, config: ChatDataConfig) -> list:
     """One sample per stage of chain `chain_seed`: start, a transition per later subtask, stop."""
     from sim_bridge.panda.chains import sample_chain
@@ -70,14 +84,61 @@ def chain_samples(chain_seed: int, rng: random.Random, config: ChatDataConfig) -
 
     _, tasks = sample_chain(chain_seed)
     steps = [rng.choice(phrasings(t, "train")) for t in tasks]
-    request = chain_request(steps)
-    out = [long_horizon_sample(request, steps[0], "start", None, rng, config)]
-    out += [long_horizon_sample(request, steps[i], "transition", steps[i - 1], rng, config)
-            for i in range(1, len(steps))]
-    out.append(long_horizon_sample(request, steps[-1], "stop", steps[-1], rng, config))
+    out = [chain_stage_sample(steps, k, rng, config) for k in range(len(steps) + 1)]
     for s in out:
         s.meta.update({"chain_seed": chain_seed, "tasks": tasks})
     return out
+
+
+class PandaStepChat:
+    """The forms of `panda_chat_samples`, drawn for one sampled demonstration step.
+
+    `step_chat(episode, t, rng, chat_config) -> (sample, t')` (PlannerBatchSampler's `step_sample`);
+    `chat_config` (the trainer's explain-first / short shares) replaces `config.chat`. The trainer
+    picks the step (tasks uniformly); this picks the form, and the target is always the step's own
+    instruction, so z_ACT is trained against the latent the policy saw with that observation. A
+    long-horizon row places the step's task where it occurs in one of `pool` chains (seeds from
+    `chain_seed_base`, away from the evaluation's), phrased as the demonstration, and moves to the
+    frame its stage describes: the subtask's first (start / transition) or the episode's last (stop).
+    """
+
+    def __init__(self, config: PandaChatConfig | None = None, chain_seed_base: int = 500_000, pool: int = 1000):
+        if not isinstance(pool, int) or pool < 1:
+            raise ValueError(f"pool must be a positive int, got {pool!r}")
+        self.config, self.chain_seed_base, self.pool_size = config or PandaChatConfig(), chain_seed_base, pool
+        self._pool = None
+
+    def pool(self) -> dict:
+        """{task: [(chain tasks, k), ...]}; k == len(chain) is the stop after the chain's last task."""
+        if self._pool is None:   # ≈ 1 ms per chain, so built once and on first use
+            from sim_bridge.panda.chains import sample_chain
+
+            self._pool = {}
+            for seed in range(self.chain_seed_base, self.chain_seed_base + self.pool_size):
+                tasks = tuple(sample_chain(seed)[1])
+                for k in range(len(tasks) + 1):
+                    self._pool.setdefault(tasks[min(k, len(tasks) - 1)], []).append((tasks, k))
+        return self._pool
+
+    def __call__(self, episode, t: int, rng: random.Random, chat_config: ChatDataConfig):
+        from sim_bridge.panda.phrasings import phrasings
+
+        c = self.config
+        u = rng.random()
+        entries = self.pool().get(episode.family) if u < c.chain_prob else None
+        if entries:
+            tasks, k = rng.choice(entries)
+            t = len(episode.low_level_instructions) - 1 if k == len(tasks) else 0
+            steps = [rng.choice(phrasings(name, "train")) for name in tasks]
+            steps[min(k, len(tasks) - 1)] = episode.low_level_instructions[t]
+            sample = chain_stage_sample(steps, k, rng, chat_config)
+            sample.meta.update({"tasks": list(tasks), "k": k})
+        elif u < c.chain_prob + c.rephrased_prob:
+            sample = rephrased_sample(episode, t, rng, chat_config)
+        else:
+            sample = episode_step_sample(episode, t, rng, chat_config)
+        sample.meta.update({"task": episode.family, "seed": episode.seed, "t": t})
+        return sample, t
 
 
 def panda_chat_samples(episodes, n: int, seed: int = 0, config: PandaChatConfig | None = None,

@@ -2,7 +2,9 @@
 CLIP target), with replay samples mixed in.
 
 One sampler serves both trainers: `interface="act"` (LCB: replies carry <ACT>) and
-`interface="language"` (the baseline: the reply is the low-level instruction as text).
+`interface="language"` (the baseline: the reply is the low-level instruction as text), and both
+robots: a `RobotLayout` (`layout_for("pushing" | "panda")`) names the policy class, the step data,
+the chat forms and the policy's batch fields; the batch's `rgb` is always the planner's camera.
 Sampling is a pure function of (seed, step, rank), so a resumed run sees the same batches.
 """
 from __future__ import annotations
@@ -20,6 +22,15 @@ from lcb_ros.planner.tokens import ACT_TOKEN
 
 STOP_REPLY = "The task is complete."
 STOP_PROB = 0.1   # share of long-horizon rows taken at the episode's last (task complete) step
+POLICY_KEYS = ("rgb", "effector_xy", "effector_target_xy", "effector_history", "action", "latent",
+               "aux_target", "anchor_rgb", "anchor_effector_xy", "anchor_effector_target_xy",
+               "anchor_effector_history")
+PANDA_POLICY_KEYS = ("rgb_static", "rgb_gripper", "proprio", "action", "latent")
+
+
+def pushing_step_sample(episode, t: int, rng: random.Random, config: ChatDataConfig) -> tuple[ChatSample, int]:
+    """chat_data's conversation for step t, on that same step."""
+    return episode_step_sample(episode, t, rng, config), t
 
 
 def as_language_sample(sample: ChatSample) -> ChatSample:
@@ -33,8 +44,10 @@ def as_language_sample(sample: ChatSample) -> ChatSample:
 
 class PlannerBatchSampler:
     def __init__(self, step_datasets, tokenizer, planner_config, chat_config: ChatDataConfig,
-                 replay: dict, replay_prob: float, seed: int, rank: int = 0):
-        """replay: {mode: {prompt: answer}} from planner.replay.cached_answers."""
+                 replay: dict, replay_prob: float, seed: int, rank: int = 0, step_sample=pushing_step_sample):
+        """replay: {mode: {prompt: answer}} from planner.replay.cached_answers. step_sample(episode, t,
+        rng, chat_config) -> (ChatSample, t'): the conversation for a drawn step, acting on step t' of
+        the same episode (RobotLayout.step_sample)."""
         if not step_datasets:
             raise ValueError("no step datasets given")
         if not 0.0 <= replay_prob < 1.0:
@@ -52,7 +65,7 @@ class PlannerBatchSampler:
         for ds, eps in zip(self.parts, self.episodes):
             fam = np.array([eps[j].family for j in ds.index[:, 0]])
             self.family_rows.append({f: np.flatnonzero(fam == f) for f in sorted(set(fam))})
-        self.replay_prob, self.seed, self.rank = replay_prob, seed, rank
+        self.replay_prob, self.seed, self.rank, self.step_sample = replay_prob, seed, rank, step_sample
 
     def _rng(self, step: int) -> random.Random:
         return random.Random(f"{self.seed}:{self.rank}:{step}")
@@ -71,20 +84,20 @@ class PlannerBatchSampler:
                 row = int(fam_rows[np.searchsorted(ds.index[fam_rows, 0], local, side="right") - 1])  # last step
             rows.append(row)
         rows = np.array(rows)
-        policy_batch = ds.get_batch(rows)
         samples = []
-        for r in rows:
+        for i, r in enumerate(rows):
             local, t = ds.index[r]
             if self.replay and rng.random() < self.replay_prob:
                 mode = rng.choice(sorted(self.replay))
                 prompt, answer = rng.choice(self.replay[mode])
                 sample = replay_sample(prompt, answer, mode)
             else:
-                sample = episode_step_sample(self.episodes[part][local], int(t), rng, self.chat_config)
+                sample, t_act = self.step_sample(self.episodes[part][local], int(t), rng, self.chat_config)
+                rows[i] = r - t + t_act   # an episode's steps are consecutive rows
             if self.config.interface == "language":
                 sample = as_language_sample(sample)
             samples.append(sample)
-        return self.collate(samples, policy_batch)
+        return self.collate(samples, ds.get_batch(rows))
 
     def collate(self, samples: list[ChatSample], policy_batch: dict) -> dict:
         cfg = self.config
@@ -102,3 +115,99 @@ class PlannerBatchSampler:
         batch["policy"] = policy_batch          # its "latent" is g_txt (text embedding of the step)
         batch["forms"] = [s.form for s in samples]
         return batch
+
+
+def _policy_frames(rgb: torch.Tensor, config) -> torch.Tensor:
+    """Dataset frames (B, h, w, 3) uint8 -> the pushing policy's input size, with the shared resize."""
+    if tuple(rgb.shape[1:3]) == (config.image_height, config.image_width):
+        return rgb
+    frames = [resize_rgb(f, config.image_width, config.image_height) for f in rgb.cpu().numpy()]
+    return torch.from_numpy(np.stack(frames)).to(rgb.device) if frames else rgb[:, :config.image_height, :config.image_width]
+
+
+class RobotLayout:
+    """What `lcb train lcb` does differently per robot; planner, losses and loop are shared."""
+
+    name = "pushing"
+    policy_keys = POLICY_KEYS             # batch fields the policy term reads
+    planner_defaults: dict = {}           # PlannerConfig values under the user's --planner overrides
+    step_sample = staticmethod(pushing_step_sample)
+
+    def default_policy(self):
+        from lcb_ros.policy import DEFAULT_CHECKPOINT
+        return DEFAULT_CHECKPOINT
+
+    def load_policy(self, directory):
+        from lcb_ros.policy import PolicyModel
+        return PolicyModel.from_pretrained(directory)
+
+    def step_datasets(self, dirs, policy, encoder) -> list:
+        from lcb_ros.training.step_dataset import StepDataset, StepDatasetConfig
+        from sim_bridge.dataset import EpisodeDataset
+
+        history = 0 if policy is None else policy.config.history_length
+        cfg = StepDatasetConfig(history_length=history, preload=True,
+                                anchors=bool(policy is not None and policy.config.goal_memory))
+        return [StepDataset(EpisodeDataset(d), cfg, encoder=encoder) for d in dirs]
+
+    def check(self, step_datasets, planner_config) -> None:
+        """Raise when the stored frames cannot give the planner what it sees at run time."""
+
+    def policy_inputs(self, pb: dict, policy) -> dict:
+        pb["rgb"] = _policy_frames(pb["rgb"], policy.config)
+        if "anchor_rgb" in pb:
+            pb["anchor_rgb"] = _policy_frames(pb["anchor_rgb"], policy.config)
+        return pb
+
+
+class PandaLayout(RobotLayout):
+    """The 7-DoF PandaPolicyModel on PandaStepDataset; the planner sees the static camera, square."""
+
+    name = "panda"
+    policy_keys = PANDA_POLICY_KEYS
+
+    def __init__(self):
+        from lcb_ros.panda_chat_data import PandaStepChat
+        from lcb_ros.training.train_lcb import PANDA_PLANNER_IMAGE
+
+        self.planner_defaults = {"image_width": PANDA_PLANNER_IMAGE, "image_height": PANDA_PLANNER_IMAGE}
+        self.step_sample = PandaStepChat()   # one chain pool for the trainer's and the head fit's samplers
+
+    def default_policy(self):
+        from lcb_ros.evaluation.chains import PANDA_CHECKPOINT
+        return PANDA_CHECKPOINT / "policy"
+
+    def load_policy(self, directory):
+        from lcb_ros.policy.configuration_panda_policy import is_panda_checkpoint
+        from lcb_ros.policy.modeling_panda_policy import PandaPolicyModel
+
+        if not is_panda_checkpoint(directory):
+            raise ValueError(f"robot 'panda' needs a panda policy checkpoint (config.json robot='panda'), got "
+                             f"{str(directory)!r}; train one with `lcb train panda-policy`")
+        return PandaPolicyModel.from_pretrained(directory)
+
+    def step_datasets(self, dirs, policy, encoder) -> list:
+        from lcb_ros.policy.configuration_panda_policy import PandaPolicyConfig
+        from lcb_ros.training.step_dataset import PandaStepDataset
+        from sim_bridge.panda.dataset import PandaEpisodeDataset
+
+        c = policy.config if policy is not None else PandaPolicyConfig()   # no policy: its default sizes
+        return [PandaStepDataset(PandaEpisodeDataset(d), c.static_size, c.gripper_size, encoder) for d in dirs]
+
+    def check(self, step_datasets, planner_config) -> None:
+        w, h = planner_config.image_width, planner_config.image_height
+        for ds in step_datasets:
+            side = ds.image_size[0]
+            if side < max(w, h):   # an upsampled frame is not what resize_rgb makes of the 200 px render
+                raise ValueError(f"stored static frames of {side} px are smaller than the planner's {w}x{h} "
+                                 f"image; pass --planner '{{\"image_width\": {side}, \"image_height\": {side}}}'")
+
+    def policy_inputs(self, pb: dict, policy) -> dict:
+        return pb   # PandaStepData already holds the frames at the policy's sizes
+
+
+def layout_for(robot: str) -> RobotLayout:
+    layouts = {"pushing": RobotLayout, "panda": PandaLayout}
+    if robot not in layouts:
+        raise ValueError(f"robot must be one of {sorted(layouts)}, got {robot!r}")
+    return layouts[robot]()

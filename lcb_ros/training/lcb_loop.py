@@ -10,12 +10,9 @@ from pathlib import Path
 
 import torch
 
+from lcb_ros.training.lcb_batches import POLICY_KEYS, layout_for  # noqa: F401 (POLICY_KEYS: the pushing layout)
 from lcb_ros.training.losses import alignment_loss, clip_loss, policy_loss, retrieval_top1
 from lcb_ros.training.train_lcb import TrainLCBConfig, _lr_factor
-
-POLICY_KEYS = ("rgb", "effector_xy", "effector_target_xy", "effector_history", "action", "latent",
-               "aux_target", "anchor_rgb", "anchor_effector_xy", "anchor_effector_target_xy",
-               "anchor_effector_history")
 
 
 def _device(cfg: TrainLCBConfig) -> torch.device:
@@ -41,18 +38,6 @@ def _distributed(device: torch.device) -> tuple[int, int]:
     if world > 1:
         return torch.distributed.get_rank(), world
     return 0, 1
-
-
-def _policy_frames(rgb: torch.Tensor, config) -> torch.Tensor:
-    """Dataset frames (B, h, w, 3) uint8 -> the policy's input size, with the shared resize."""
-    if tuple(rgb.shape[1:3]) == (config.image_height, config.image_width):
-        return rgb
-    import numpy as np
-
-    from lcb_ros.image_ops import resize_rgb
-
-    frames = [resize_rgb(f, config.image_width, config.image_height) for f in rgb.cpu().numpy()]
-    return torch.from_numpy(np.stack(frames)).to(rgb.device) if frames else rgb[:, :config.image_height, :config.image_width]
 
 
 def save_optimizer(opt, directory: Path, step: int, extra: dict) -> None:
@@ -88,11 +73,11 @@ def load_optimizer(opt, directory: Path) -> dict:
     return meta
 
 
-def _build(cfg: TrainLCBConfig, latent_dim: int, dtype, out: Path):
+def _build(cfg: TrainLCBConfig, latent_dim: int, dtype, out: Path, planner_defaults: dict):
     from lcb_ros.planner import PlannerConfig
     from lcb_ros.planner.modeling_planner import LCBPlanner
 
-    overrides = {**cfg.planner, "interface": cfg.interface, "latent_dim": latent_dim}
+    overrides = {**planner_defaults, **cfg.planner, "interface": cfg.interface, "latent_dim": latent_dim}
     torch.manual_seed(cfg.seed)
     if cfg.resume and (out / "planner" / "config.json").is_file():
         planner = LCBPlanner.from_pretrained(out / "planner", dtype=dtype)
@@ -133,12 +118,10 @@ def run(cfg: TrainLCBConfig) -> dict:
     from tqdm import tqdm
 
     from lcb_ros.chat_data import ChatDataConfig
-    from lcb_ros.policy import DEFAULT_CHECKPOINT, PolicyModel
     from lcb_ros.text_encoder import TextEncoder
     from lcb_ros.training.lcb_batches import PlannerBatchSampler
-    from lcb_ros.training.step_dataset import StepDataset, StepDatasetConfig
-    from sim_bridge.dataset import EpisodeDataset
 
+    layout = layout_for(cfg.robot)
     torch.set_num_threads(cfg.threads)
     device = _device(cfg)
     rank, world = _distributed(device)
@@ -147,24 +130,22 @@ def run(cfg: TrainLCBConfig) -> dict:
     out = Path(cfg.out)
     encoder = TextEncoder.load()
     if cfg.policy == "none":   # allowed only without policy terms (checked in TrainLCBConfig)
-        policy, policy_dir, history = None, "none", 0
+        policy, policy_dir = None, "none"
     else:
-        policy_dir = Path(cfg.policy) if cfg.policy else DEFAULT_CHECKPOINT
+        policy_dir = Path(cfg.policy) if cfg.policy else layout.default_policy()
         if cfg.resume and (out / "policy" / "config.json").is_file():
             policy_dir = out / "policy"
-        policy = PolicyModel.from_pretrained(policy_dir).to(device).eval().requires_grad_(False)
-        history = policy.config.history_length
+        policy = layout.load_policy(policy_dir).to(device).eval().requires_grad_(False)
         if encoder.dim != policy.config.latent_dim:
             raise ValueError(f"policy latent_dim {policy.config.latent_dim} != text encoder dim {encoder.dim}")
-    data_cfg = StepDatasetConfig(history_length=history, preload=True,
-                                 anchors=bool(policy is not None and policy.config.goal_memory))
-    steps_ds = [StepDataset(EpisodeDataset(d), data_cfg, encoder=encoder) for d in cfg.data]
+    steps_ds = layout.step_datasets(cfg.data, policy, encoder)
 
-    planner = _build(cfg, encoder.dim, dtype, out)
+    planner = _build(cfg, encoder.dim, dtype, out, layout.planner_defaults)
+    layout.check(steps_ds, planner.config)
     replay = _replay(cfg, planner, dtype)
     chat_cfg = ChatDataConfig(explain_first_prob=cfg.explain_first_prob, short_prob=cfg.short_prob)
     sampler = PlannerBatchSampler(steps_ds, planner.tokenizer, planner.config, chat_cfg, replay,
-                                  cfg.replay_prob, cfg.seed, rank)
+                                  cfg.replay_prob, cfg.seed, rank, layout.step_sample)
     planner.to(device).train()
     autocast = (lambda: torch.autocast(device.type, dtype=torch.bfloat16)) if bf16 else nullcontext
     resuming = cfg.resume and (out / "train_state" / "state.json").is_file()
@@ -173,7 +154,7 @@ def run(cfg: TrainLCBConfig) -> dict:
         from lcb_ros.training.head_fit import warm_start_act_head
 
         fit_sampler = PlannerBatchSampler(steps_ds, planner.tokenizer, planner.config, chat_cfg, {}, 0.0,
-                                          cfg.seed + 7919)
+                                          cfg.seed + 7919, step_sample=layout.step_sample)
         return warm_start_act_head(planner, fit_sampler, cfg.head_init_rows, cfg.batch_size, device, autocast,
                                    None if policy is None else policy.latent_std, cfg.seed)
 
@@ -239,11 +220,9 @@ def run(cfg: TrainLCBConfig) -> dict:
         batch = sampler.sample(step, cfg.batch_size)
         ids, mask, labels = (batch[k].to(device) for k in ("input_ids", "attention_mask", "labels"))
         acts = batch["acts"].to(device)
-        pb = {k: v[batch["acts"]].to(device) for k, v in batch["policy"].items() if k in POLICY_KEYS}
+        pb = {k: v[batch["acts"]].to(device) for k, v in batch["policy"].items() if k in layout.policy_keys}
         if policy is not None:
-            pb["rgb"] = _policy_frames(pb["rgb"], policy.config)
-            if "anchor_rgb" in pb:
-                pb["anchor_rgb"] = _policy_frames(pb["anchor_rgb"], policy.config)
+            pb = layout.policy_inputs(pb, policy)
         zero = torch.zeros((), device=device)
         with autocast():
             result = model(ids, mask, batch["images"].to(device), labels)

@@ -16,6 +16,9 @@ planner, CLIP target = the same embedding) can use it.
 
 `preload=True` copies every frame into one uint8 tensor (≈43 kB per 160x90 step) so that
 `get_batch(indices)` is a single gather: the fast path for CPU training.
+
+`PandaStepDataset` is the same interface over Panda episodes (the 7-DoF policy's batch layout), for
+the planner trainer.
 """
 from __future__ import annotations
 
@@ -183,3 +186,45 @@ class StepDataset(torch.utils.data.Dataset):
             if len(known) > 1:
                 stats["aux_mean"], stats["aux_std"] = known.mean(0), known.std(0)
         return stats
+
+
+class PandaStepDataset:
+    """Steps of a `PandaEpisodeDataset` for the planner trainer (`lcb train lcb --robot panda`).
+
+    The policy's fields (rgb_static, rgb_gripper, proprio, action, latent) come from
+    train_panda_policy.PandaStepData: frames reduced to the policy's input sizes exactly as its own
+    training reduced them. `rgb` is the static camera at the stored size, the planner's image
+    (lcb_batches resizes it with resize_rgb, as Planner.plan resizes the rendered frame).
+    `episodes`, `episode_ids`, `index` and `get_batch` are StepDataset's, so PlannerBatchSampler
+    serves both robots.
+    """
+
+    def __init__(self, episodes, static_size: int, gripper_size: int, encoder):
+        from lcb_ros.training.train_panda_policy import PandaStepData
+
+        self.episodes = [episodes[i] for i in range(len(episodes))]
+        if not self.episodes:
+            raise ValueError(f"no successful panda episodes in {str(getattr(episodes, 'root', episodes))!r}")
+        self.episode_ids = list(range(len(self.episodes)))
+        self.policy_data = PandaStepData(self.episodes, static_size, gripper_size, encoder)
+        self.index = np.concatenate([np.stack([np.full(len(ep), j), np.arange(len(ep))], 1)
+                                     for j, ep in enumerate(self.episodes)]).astype(np.int64)  # (N, 2)
+        self.frames = torch.from_numpy(np.concatenate([np.asarray(ep.rgb_static) for ep in self.episodes]))
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    @property
+    def image_size(self) -> tuple[int, int]:
+        """(width, height) of the stored static frames."""
+        h, w = self.frames.shape[1:3]
+        return int(w), int(h)
+
+    def get_batch(self, rows) -> dict:
+        rows = np.asarray(rows, np.int64)
+        if rows.ndim != 1 or len(rows) == 0 or rows.min() < 0 or rows.max() >= len(self):
+            raise ValueError(f"row indices must be a non-empty 1-D array within [0, {len(self)}), got {rows!r}")
+        batch = self.policy_data.get_batch(rows)
+        batch["rgb"] = self.frames[torch.from_numpy(rows)]                        # (B, s, s, 3) uint8
+        batch["episode"], batch["t"] = (torch.from_numpy(self.index[rows, i]) for i in (0, 1))
+        return batch

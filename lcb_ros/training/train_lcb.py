@@ -7,6 +7,10 @@ the paper's loss). An optional joint phase (--joint-steps) then
 unfreezes the policy. Any λ may be 0 (ablations); every term is logged. The language planner is the
 same model and data with replies that are the low-level instruction as text, trained on L_LM only.
 
+Robots: `--robot pushing` (the default: PolicyModel, sim_bridge datasets) or `--robot panda`
+(PandaPolicyModel, `lcb data generate --robot panda` datasets, the planner on the square static
+camera; training/lcb_batches.py's RobotLayout holds every difference).
+
 Multi-GPU / multi-process: launch with torchrun; each rank samples its own batches and DDP averages
 the gradients (gloo on CPU, nccl on CUDA). Rank 0 logs and saves.
 
@@ -23,6 +27,11 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+ROBOTS = ("pushing", "panda")
+# Side of the Panda planner's square image: the stored static frames (100 px = resize_rgb of the
+# 200 px render), so training sees exactly what Planner.plan's resize_rgb makes of a rendered frame.
+PANDA_PLANNER_IMAGE = 100
+
 
 @dataclass
 class TrainLCBConfig:
@@ -33,10 +42,15 @@ class TrainLCBConfig:
     out: str = "runs/lcb"
     """Output directory (see module doc)."""
     policy: str | None = None
-    """Policy checkpoint directory (None = the shipped lcb_ros/checkpoints/default/policy; 'none' =
-    no policy, only with lambda_policy = 0 and no joint phase)."""
+    """Policy checkpoint directory (None = the shipped lcb_ros/checkpoints/default/policy, for robot
+    'panda' lcb_ros/checkpoints/panda/policy; 'none' = no policy, only with lambda_policy = 0 and no
+    joint phase)."""
     interface: str = "act"
     """'act' = LCB, 'language' = the language-planner baseline."""
+    robot: str = "pushing"
+    """'pushing' (PolicyModel, sim_bridge datasets) or 'panda' (the 7-DoF PandaPolicyModel, Panda
+    datasets; the planner sees the static camera at PANDA_PLANNER_IMAGE px square unless `planner`
+    sets another square size, and the default policy is lcb_ros/checkpoints/panda/policy)."""
     planner: dict = field(default_factory=dict)
     """PlannerConfig overrides (e.g. {"llm": "/path/to/hf_dir", "lora_r": 16})."""
     init: str | None = None
@@ -115,6 +129,14 @@ class TrainLCBConfig:
             raise ValueError("data must name at least one dataset directory, got ()")
         if self.interface not in ("act", "language"):
             raise ValueError(f"interface must be 'act' or 'language', got {self.interface!r}")
+        if self.robot not in ROBOTS:
+            raise ValueError(f"robot must be 'pushing' or 'panda', got {self.robot!r}")
+        if self.robot == "panda":   # Planner.plan refuses frames of another aspect ratio than its own
+            w = self.planner.get("image_width", PANDA_PLANNER_IMAGE)
+            h = self.planner.get("image_height", PANDA_PLANNER_IMAGE)
+            if w != h:
+                raise ValueError(f"robot 'panda' needs a square planner image (the static camera is square), "
+                                 f"got {w}x{h}")
         if self.head_init not in ("ridge", "none"):
             raise ValueError(f"head_init must be 'ridge' or 'none', got {self.head_init!r}")
         for name in ("steps", "batch_size", "log_every", "save_every", "threads", "head_init_rows"):
@@ -163,7 +185,8 @@ def train_lcb(config: TrainLCBConfig) -> dict:
 def _cmd_train(args, interface: str) -> int:
     planner = json.loads(args.planner) if args.planner else {}
     cfg = TrainLCBConfig(
-        data=tuple(args.data), out=args.out, policy=args.policy, interface=interface, planner=planner,
+        data=tuple(args.data), out=args.out, policy=args.policy, interface=interface, robot=args.robot,
+        planner=planner,
         init=args.init, head_init=args.head_init, head_refit=not args.no_head_refit,
         head_init_rows=args.head_init_rows, steps=args.steps, joint_steps=args.joint_steps, batch_size=args.batch_size,
         lr=args.lr, lr_act_row=args.lr_act_row, lr_vision=args.lr_vision, lr_policy=args.lr_policy,
@@ -192,7 +215,10 @@ def register_commands(train_subparsers) -> None:
                                         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
         p.add_argument("--data", nargs="+", required=True, help="dataset directories")
         p.add_argument("--out", required=True, help="output directory")
-        p.add_argument("--policy", default=None, help="policy checkpoint (default: the shipped one)")
+        p.add_argument("--robot", choices=ROBOTS, default=d["robot"].default,
+                       help="pushing: sim_bridge data + PolicyModel; panda: Panda data + PandaPolicyModel")
+        p.add_argument("--policy", default=None, help="policy checkpoint (default: the shipped pushing one; "
+                       "panda: lcb_ros/checkpoints/panda/policy); 'none' = no policy (no policy terms)")
         p.add_argument("--planner", default=None, help='PlannerConfig overrides as JSON, e.g. \'{"lora_r": 16}\'')
         p.add_argument("--init", default=None, help="start from this planner checkpoint")
         p.add_argument("--head-init", choices=("ridge", "none"), default=d["head_init"].default,
