@@ -31,3 +31,16 @@ def test_lcb_demo_robot_panda_dispatches_and_names_a_missing_checkpoint(tmp_path
     missing = tmp_path / "no_such_checkpoint"
     assert main(["demo", "--robot", "panda", "--checkpoint", str(missing), "--out", str(tmp_path / "runs")]) == 2
     assert str(missing) in capsys.readouterr().out
+
+
+def test_the_planner_node_expects_the_panda_static_camera():
+    from pathlib import Path
+
+    from lcb_ros.runtime.panda_demo import node_params
+    from sim_bridge.panda.constants import STATIC_SIZE
+
+    exes, params = node_params(PandaDemoConfig(method="lcb"), Path("/ckpt"))
+    assert "planner_node" in exes
+    # the node drops frames of another size, so with its pushing defaults it would never plan
+    assert {"image_width:=%d" % STATIC_SIZE, "image_height:=%d" % STATIC_SIZE} <= set(params["planner_node"])
+    assert "planner_node" not in node_params(PandaDemoConfig(), Path("/ckpt"))[0]

@@ -120,9 +120,28 @@ def _new_run_dir(root: Path) -> Path:
     return new_run_dir(root)
 
 
+def node_params(config: PandaDemoConfig, ckpt: Path) -> tuple[list, dict]:
+    """(executables, {executable: ["name:=value", ...]}) of the demo's nodes."""
+    from lcb_msgs_py.topics import PANDA_RECORDED
+    from sim_bridge.panda.constants import STATIC_SIZE
+
+    params = {"sim_bridge_node": ["robot:=panda", "autostart:=false", f"real_time_factor:={config.real_time_factor}",
+                                  f"subtask_steps:={config.subtask_steps}"],
+              "policy_node": ["robot:=panda", f"checkpoint:={ckpt / 'policy'}", "rate_hz:=30.0"],
+              "recorder_node": [f"topics:={json.dumps([t.name for t in PANDA_RECORDED])}"]}
+    exes = ["sim_bridge_node", "policy_node"]
+    if config.method == "lcb":
+        exes.append("planner_node")
+        # the node drops frames of any other size (its defaults are the pushing camera's 320 x 180)
+        params["planner_node"] = [f"checkpoint:={ckpt / 'planner'}", f"image_width:={STATIC_SIZE}",
+                                  f"image_height:={STATIC_SIZE}"]
+    for exe, extra in config.params.items():
+        params.setdefault(exe, []).extend(extra)
+    return exes, params
+
+
 def run_panda_demo(config: PandaDemoConfig) -> dict:
     """Run the chains; returns the summary (also written to run_<n>/summary.json). Raises on failure."""
-    from lcb_msgs_py.topics import PANDA_RECORDED
     from lcb_ros.evaluation.chains import PANDA_CHECKPOINT
     from lcb_ros.runtime.demo import NODES_BEFORE_RECORDER
     from lcb_ros.runtime.launch import system_specs
@@ -139,16 +158,7 @@ def run_panda_demo(config: PandaDemoConfig) -> dict:
                                 f"`lcb train panda-policy`)")
     run = _new_run_dir(Path(config.out_dir).expanduser())
     env = private_graph_env(config.domain_id if config.domain_id is not None else pick_domain_id())
-    params = {"sim_bridge_node": ["robot:=panda", "autostart:=false", f"real_time_factor:={config.real_time_factor}",
-                                  f"subtask_steps:={config.subtask_steps}"],
-              "policy_node": ["robot:=panda", f"checkpoint:={ckpt / 'policy'}", "rate_hz:=30.0"],
-              "recorder_node": [f"topics:={json.dumps([t.name for t in PANDA_RECORDED])}"]}
-    exes = ["sim_bridge_node", "policy_node"]
-    if config.method == "lcb":
-        exes.append("planner_node")
-        params["planner_node"] = [f"checkpoint:={ckpt / 'planner'}"]
-    for exe, extra in config.params.items():
-        params.setdefault(exe, []).extend(extra)
+    exes, params = node_params(config, ckpt)
     specs = system_specs(executables=exes, params=params, sim_time=True, record_dir=run / "bags",
                          overrides_dir=run / "params", env={**env, "HF_HUB_OFFLINE": "1"})
     group = ProcessGroup(specs, log_dir=run / "logs")
