@@ -28,29 +28,6 @@ CHAIN_SEED_BASE = 200_000
 MAX_POLICY_STEPS = 200  # of a subtask's 360: the slowest expert plan (place in drawer) needs ~130
 
 
-def record_chain(env, seed: int, action_noise: float = 0.0) -> list:
-    """PandaEpisodeRecords of chain `seed`'s subtasks, played by the experts up to the first failure
-    (action_noise: DART noise as in oracle.play_expert, seeded by the chain seed)."""
-    import numpy as np
-
-    from sim_bridge.panda.chains import sample_chain
-    from sim_bridge.panda.oracle import PandaEpisodeRecord, play_expert
-
-    start, tasks = sample_chain(seed)
-    obs = env.reset(seed=seed, task=tasks[0], start=start)
-    rng = np.random.default_rng(seed) if action_noise > 0 else None
-    records = []
-    for k, task in enumerate(tasks):
-        if k:
-            obs = env.begin_task(task)
-        rec = PandaEpisodeRecord(task, seed * 10 + k, env.task_info.instruction)
-        rec.success, rec.steps, obs = play_expert(env, obs, rec, action_noise, rng)
-        records.append(rec)
-        if not rec.success:
-            break
-    return records
-
-
 class PolicyFirst:
     """Lets a policy (a runner with `act(obs, latent, age)`) act for up to `max_policy_steps`
     before the expert takes over; `encoder.encode_one` turns the instruction into its latent."""
@@ -79,26 +56,29 @@ class PolicyFirst:
         return False, obs
 
 
-def record_takeover_chain(env, seed: int, policy_first: PolicyFirst) -> list:
-    """PandaEpisodeRecords of the expert's takeovers in chain `seed` (module doc), up to the first failure."""
+def record_chain(env, seed: int, action_noise: float = 0.0, policy_first: "PolicyFirst | None" = None) -> list:
+    """PandaEpisodeRecords of chain `seed`'s subtasks, played by the experts up to the first failure
+    (action_noise: DART noise as in oracle.play_expert; policy_first: the policy acts first and only
+    the expert's takeovers are recorded, module doc; both seeded by the chain seed)."""
     import numpy as np
 
     from sim_bridge.panda.chains import sample_chain
     from sim_bridge.panda.oracle import PandaEpisodeRecord, play_expert
 
     start, tasks = sample_chain(seed)
-    rng = np.random.default_rng(seed)
     obs = env.reset(seed=seed, task=tasks[0], start=start)
+    rng = np.random.default_rng(seed) if action_noise > 0 or policy_first is not None else None
     records = []
     for k, task in enumerate(tasks):
         if k:
             obs = env.begin_task(task)
-        solved, obs = policy_first.act_until_takeover(env, obs, rng)
-        if solved:
-            continue
+        if policy_first is not None:
+            solved, obs = policy_first.act_until_takeover(env, obs, rng)
+            if solved:
+                continue
         rec = PandaEpisodeRecord(task, seed * 10 + k, env.task_info.instruction)
-        rec.success, _, obs = play_expert(env, obs, rec)
-        rec.steps = len(rec.actions)  # the episode is the takeover; the subtask's counter includes the policy's steps
+        rec.success, _, obs = play_expert(env, obs, rec, action_noise, rng)
+        rec.steps = len(rec.actions)  # after a takeover the subtask's step counter includes the policy's steps
         records.append(rec)
         if not rec.success:
             break
@@ -121,9 +101,7 @@ def generate_chain_demos(root, chains: int, seed: int = CHAIN_SEED_BASE, static_
             if episode_dir(root, "_done", s).exists():  # a marker per finished chain: reruns resume
                 stats["skipped_chains"] += 1
                 continue
-            records = (record_chain(env, s, action_noise) if policy_first is None
-                       else record_takeover_chain(env, s, policy_first))
-            for rec in records:
+            for rec in record_chain(env, s, action_noise, policy_first):
                 write_episode(root, rec, static_size, gripper_size)
                 stats["episodes"] += 1
                 stats["successes"] += int(rec.success)
