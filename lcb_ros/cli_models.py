@@ -14,7 +14,7 @@ import json
 
 
 def _overrides(pairs: list[str]) -> dict:
-    """KEY=VALUE PolicyConfig overrides; VALUE is JSON, or a comma list of ints for conv_channels."""
+    """KEY=VALUE PolicyConfig overrides; VALUE is JSON, a comma list of ints (conv_channels) or a bare word (a string)."""
     out = {}
     for pair in pairs or []:
         if "=" not in pair:
@@ -25,6 +25,8 @@ def _overrides(pairs: list[str]) -> dict:
         except json.JSONDecodeError:
             if "," in value:
                 out[key] = [int(v) for v in value.split(",")]
+            elif value.isidentifier():
+                out[key] = value  # a bare word is a string: action_head_input=goal
             else:
                 raise ValueError(f"--set {key}: {value!r} is not JSON") from None
         if isinstance(out[key], int) and key == "conv_channels":

@@ -60,6 +60,18 @@ class PolicyConfig(ConfigFile):
     # a point relative to where the block *was*; from the current frame alone that point moves
     # with the block and the push never ends.
     goal_memory: bool = True
+    # What the action head sees: "features" (image features, block slots, latent projection,
+    # proprioception, the goal head's points and the goal memory) or "goal" (a goal-conditioned
+    # controller: proprioception and the goal head's points only). With "features" the head
+    # leans on image features and, fed the exact goal in closed loop, still solves only 0.61 of
+    # LT5 episodes; a controller trained on exact goals solves 0.95 with them and 0.87 with the
+    # goal head's predictions (20 episodes per family; docs/architecture.md, "The policy's design").
+    action_head_input: str = "features"
+    # Training only, "goal" head: probability that a row's head input is the expert's goal (the
+    # batch's aux_target) instead of the goal head's prediction. 1.0 = always when known.
+    goal_teacher_forcing: float = 0.0
+    # Training only: std (metres) of Gaussian noise added to the teacher-forced goal points.
+    goal_input_noise_m: float = 0.0
     # Width of the MLP head and of the latent projection.
     hidden_dim: int = 256
     # Layers of the MLP head.
@@ -111,6 +123,16 @@ class PolicyConfig(ConfigFile):
             raise ValueError(f"aux_dim must be 0 (no goal head) or 4 (block xy + goal xy), got {self.aux_dim!r}")
         if self.goal_memory and self.aux_dim != 4:
             raise ValueError(f"goal_memory needs the goal head (aux_dim=4), got aux_dim={self.aux_dim!r}")
+        if self.action_head_input not in ("features", "goal"):
+            raise ValueError(f"action_head_input must be 'features' or 'goal', got {self.action_head_input!r}")
+        if self.action_head_input == "goal" and (self.aux_dim != 4 or self.state_dim != 4 or self.goal_memory):
+            raise ValueError(f"action_head_input='goal' needs aux_dim=4, state_dim=4 and goal_memory=False, "
+                             f"got aux_dim={self.aux_dim!r}, state_dim={self.state_dim!r}, "
+                             f"goal_memory={self.goal_memory!r}")
+        if not 0.0 <= self.goal_teacher_forcing <= 1.0:
+            raise ValueError(f"goal_teacher_forcing must be in [0, 1], got {self.goal_teacher_forcing!r}")
+        if not self.goal_input_noise_m >= 0:
+            raise ValueError(f"goal_input_noise_m must be >= 0, got {self.goal_input_noise_m!r}")
         if not self.aux_weight >= 0:
             raise ValueError(f"aux_weight must be >= 0, got {self.aux_weight!r}")
         if self.shift_augment_px < 0:

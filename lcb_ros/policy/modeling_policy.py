@@ -14,7 +14,11 @@ Design (sized for 2 CPU cores, in the spirit of Language-Table's LAVA but much s
 - proprioception: effector xy and target xy (normalised with dataset stats), and the displacement
   of the effector over the last `history_length` steps (cheap frame history: it carries velocity);
 - an MLP head regresses the action in dataset-normalised units; `predict` undoes the
-  normalisation and clips to the valid range.
+  normalisation and clips to the valid range. With config.action_head_input = "goal" the head is
+  a goal-conditioned controller: it sees only proprioception and the goal head's points (in
+  training, the expert's own points: goal_teacher_forcing), so perception (image + z -> where
+  the block is and where it must go) and control (how to push it there) are learned separately
+  and joined at run time; gradients still flow from the action to z through the goal head.
 
 Batch layout (dict of tensors, B = batch):
     rgb                (B, H, W, 3) uint8    camera at config.image_height x image_width (or an integer
@@ -33,6 +37,9 @@ Batch layout (dict of tensors, B = batch):
                                                  that first step's inputs (training: the memory is
                                                  computed from them without gradient);
       neither: the current frame is the first one (memory = this step's prediction)
+    goal_override      (B, 4) float32, optional     block xy + goal xy (m) used instead of the goal
+                                                 head's output (NaN rows keep the prediction):
+                                                 drive the policy by points, or test its control alone
 """
 from __future__ import annotations
 
@@ -47,6 +54,8 @@ from lcb_ros.policy.configuration_policy import PolicyConfig
 # Displacements effector -> block -> goal are fed to the head in units of this many metres (the
 # board is 0.45 x 0.61 m; a push is 0.05-0.25 m).
 DISPLACEMENT_SCALE = 0.1
+# The commanded target leads the measured effector by at most a few centimetres.
+TARGET_LEAD_SCALE = 0.02
 
 
 class SpatialSoftmax(nn.Module):
@@ -166,6 +175,8 @@ class PolicyModel(SafetensorsCheckpoint, nn.Module):
         # prediction and the displacements effector -> remembered goal, block -> remembered goal.
         in_dim = feat_dim + c.aux_dim + (4 if c.aux_dim and c.state_dim else 0)
         in_dim += (4 + 4) if c.goal_memory else 0
+        if c.action_head_input == "goal":
+            in_dim = c.state_dim + 2 * c.history_length + c.aux_dim + 4 + 2
         layers: list[nn.Module] = []
         for _ in range(c.head_layers - 1):
             layers += [nn.Linear(in_dim, c.hidden_dim), nn.ReLU()]
@@ -236,6 +247,13 @@ class PolicyModel(SafetensorsCheckpoint, nn.Module):
             slot_features, slot_xy, slot_logits = self.slots(keypoints, latent)
             parts.append(slot_features)
             slots = (slot_xy, slot_logits)
+        parts += self._proprioception(batch)
+        parts.append(self.latent_proj(latent))                             # (B, hidden)
+        return torch.cat(parts, dim=1), slots
+
+    def _proprioception(self, batch: dict) -> list[torch.Tensor]:
+        """[normalised effector + target xy (B, state_dim)], [history displacements (B, 2k)]."""
+        c, parts = self.config, []
         if c.state_dim:
             state = torch.cat([batch["effector_xy"], batch["effector_target_xy"]], -1).float()  # (B, 4)
             parts.append((state - self.state_mean) / self.state_std)
@@ -243,8 +261,7 @@ class PolicyModel(SafetensorsCheckpoint, nn.Module):
             hist = batch["effector_history"].float()                      # (B, k, 2)
             disp = (batch["effector_xy"].float()[:, None, :] - hist) / self.history_std  # (B, k, 2)
             parts.append(disp.flatten(1))                                  # (B, 2k)
-        parts.append(self.latent_proj(latent))                             # (B, hidden)
-        return torch.cat(parts, dim=1), slots
+        return parts
 
     def _heads(self, batch: dict, slots_out: list | None = None) -> tuple[torch.Tensor, torch.Tensor | None]:
         """(normalised action (B, action_dim), normalised goal prediction (B, aux_dim) or None);
@@ -255,6 +272,10 @@ class PolicyModel(SafetensorsCheckpoint, nn.Module):
         if self.aux_head is None:
             return self.head(features), None
         aux = self._goal_head(features, slots)                             # (B, aux_dim) normalised
+        if "goal_override" in batch:
+            aux = self._override_goal(aux, batch["goal_override"])
+        if self.config.action_head_input == "goal":
+            return self.head(self._controller_input(batch, aux)), aux
         parts = [features, aux]
         goal_m = aux * self.aux_std + self.aux_mean                        # (B, 4): block xy, goal xy
         ee = batch["effector_xy"].float() if self.config.state_dim else None  # (B, 2)
@@ -267,6 +288,39 @@ class PolicyModel(SafetensorsCheckpoint, nn.Module):
             parts.append((memory - self.aux_mean) / self.aux_std)
             parts.append(torch.cat([memory[:, 2:] - ref, memory[:, 2:] - goal_m[:, :2]], 1) / DISPLACEMENT_SCALE)
         return self.head(torch.cat(parts, dim=1)), aux
+
+    def _override_goal(self, aux: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        """aux (B, 4) normalised, with the rows where `goal` (B, 4) metres is finite replaced by it."""
+        goal = goal.float().to(aux.device)
+        if goal.shape != aux.shape:
+            raise ValueError(f"goal_override batch has shape {tuple(goal.shape)}, expected {tuple(aux.shape)}")
+        given = torch.isfinite(goal).all(1)                                # (B,)
+        return torch.where(given[:, None], (goal.nan_to_num() - self.aux_mean) / self.aux_std, aux)
+
+    def _controller_input(self, batch: dict, aux: torch.Tensor) -> torch.Tensor:
+        """The goal-conditioned head's input (B, in_dim): proprioception, the goal points (normalised),
+        the displacements effector -> block -> goal and the target's lead over the effector.
+
+        Training with goal_teacher_forcing > 0: rows with a known expert goal get that goal (plus
+        goal_input_noise_m of Gaussian noise) in place of the prediction, so the head learns the
+        expert's control law from exact points rather than around the goal head's early errors.
+        """
+        c = self.config
+        goal_n = aux                                                       # (B, 4) normalised
+        if self.training and c.goal_teacher_forcing > 0 and "aux_target" in batch:
+            target = batch["aux_target"].float()                           # (B, 4) metres, NaN = unknown
+            forced = torch.isfinite(target).all(1)                         # (B,)
+            forced &= torch.rand(len(target), device=target.device) < c.goal_teacher_forcing
+            target_n = (target.nan_to_num() - self.aux_mean) / self.aux_std  # (B, 4)
+            if c.goal_input_noise_m > 0:
+                target_n = target_n + c.goal_input_noise_m * torch.randn_like(target_n) / self.aux_std
+            goal_n = torch.where(forced[:, None], target_n, aux)           # (B, 4)
+        goal_m = goal_n * self.aux_std + self.aux_mean                     # (B, 4): block xy, goal xy
+        ee = batch["effector_xy"].float()                                  # (B, 2)
+        lead = batch["effector_target_xy"].float() - ee                    # (B, 2)
+        disp = torch.cat([goal_m[:, :2] - ee, goal_m[:, 2:] - goal_m[:, :2]], 1)  # (B, 4)
+        return torch.cat(self._proprioception(batch) + [goal_n, disp / DISPLACEMENT_SCALE,
+                                                        lead / TARGET_LEAD_SCALE], dim=1)
 
     def _goal_head(self, features: torch.Tensor, slots: tuple | None) -> torch.Tensor:
         """The goal head's normalised output (B, 4). With block slots the named block is the slot z

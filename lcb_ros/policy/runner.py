@@ -173,18 +173,27 @@ class PolicyRunner(LatentRunner):
             batch["effector_history"] = torch.from_numpy(np.stack(hist))[None].to(dev)  # (1, k, 2)
         return batch
 
-    def act(self, obs, latent, latent_age: float | None = None) -> ActResult:
+    def act(self, obs, latent, latent_age: float | None = None, goal=None) -> ActResult:
         """One control step. obs: dict (or Observation) with rgb, effector_xy, effector_target_xy.
 
         latent: (latent_dim,) array or None; latent_age: seconds since the latent was produced
         (None = fresh). Missing/stale/non-finite latent -> held zero action. The history is
         updated either way, so it reflects the real motion when acting resumes.
+        goal: optional (4,) block xy + goal xy (m) used in place of the goal head's prediction
+        (policies with a goal head; benchmarks/goal_injection.py uses it to test control alone).
         """
         batch = self._prepare(obs)
         z, reason = self.usable_latent(latent, latent_age)
         if z is None:
             return self._hold(reason)
         batch["latent"] = torch.from_numpy(z)[None].to(self.config.device)       # (1, latent_dim)
+        if goal is not None:
+            if not self.policy_config.aux_dim:
+                raise ValueError("goal given, but this policy has no goal head (aux_dim=0)")
+            g = np.asarray(goal, np.float32).reshape(-1)
+            if g.shape != (4,):
+                raise ValueError(f"goal must be 4 values (block xy, goal xy), got shape {np.asarray(goal).shape}")
+            batch["goal_override"] = torch.from_numpy(g)[None].to(self.config.device)  # (1, 4)
         if not self.policy_config.goal_memory:
             action = self.model.select_action(batch)[0].cpu().numpy().astype(np.float32)
             return ActResult(action, False, "ok")

@@ -1,0 +1,114 @@
+"""Is the pushing policy limited by what it sees or by how it pushes?
+
+    python benchmarks/goal_injection.py [--checkpoint DIR] [--episodes 20] [--workers 2] [--name goal_injection]
+
+Runs the oracle-language policy (ground-truth instruction -> text encoder -> policy) on the
+`lcb eval` seeds of the five LT families twice in one run:
+- `policy`: the goal head's own block and goal points (what `lcb eval` measures);
+- `expert`: the scripted expert's exact points given to the policy instead (`PolicyRunner.act(...,
+  goal=)`), so only the action head's control is tested.
+If `expert` is far above `policy`, perception (image + z -> points) limits the policy; if both are
+low, control does. Saves JSON + a markdown table under benchmarks/results/.
+"""
+from __future__ import annotations
+
+import argparse
+import multiprocessing as mp
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from sim_common import save  # noqa: E402
+
+SOURCES = ("policy", "expert")
+
+
+def run_shard(job: tuple[str, list[tuple[str, int]]]) -> list[dict]:
+    """Episodes (family, seed) with both goal sources, in one process."""
+    import numpy as np
+    import torch
+
+    from lcb_ros.policy import PolicyRunner
+    from lcb_ros.text_encoder import TextEncoder
+    from sim_bridge.experts import goal_points, make_expert
+    from sim_bridge.pushing_env import PushingEnv, PushingEnvConfig
+
+    policy_dir, specs = job
+    torch.set_num_threads(1)
+    encoder, runner = TextEncoder.load(), PolicyRunner.from_pretrained(policy_dir, num_threads=1)
+    env = PushingEnv(PushingEnvConfig(num_blocks=8, max_steps=200))
+    rows = []
+    try:
+        for family, seed in specs:
+            for source in SOURCES:
+                obs = env.reset(seed=seed, family=family)
+                expert = make_expert(family, "named")  # the routes the policy was trained on
+                expert.reset(env)
+                runner.reset()
+                success, steps = False, 0
+                for steps in range(1, env.max_steps + 1):
+                    goal = goal_points(expert, env) if source == "expert" else None
+                    latent = encoder.encode_one(obs.low_level_instruction)
+                    obs, _, done, info = env.step(runner.act(obs, latent, 0.0, goal=goal).action)
+                    success = bool(info.get("success", False))
+                    if success or done:
+                        break
+                rows.append({"family": family, "seed": seed, "source": source, "success": success,
+                             "steps": steps})
+    finally:
+        env.close()
+    return rows
+
+
+def main(argv=None) -> int:
+    from lcb_ros.evaluation.loop import EvalConfig
+    from lcb_ros.evaluation.stats import summarise
+    from lcb_ros.policy import DEFAULT_CHECKPOINT
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--checkpoint", default=str(DEFAULT_CHECKPOINT), help="policy directory")
+    ap.add_argument("--episodes", type=int, default=20, help="per family")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--name", default="goal_injection", help="results file stem")
+    args = ap.parse_args(argv)
+    if not (Path(args.checkpoint) / "model.safetensors").exists():
+        raise SystemExit(f"no policy checkpoint in {args.checkpoint!r}")
+
+    cfg = EvalConfig(episodes=args.episodes)
+    specs = [(f, cfg.seed_for(f, i)) for f in cfg.families for i in range(cfg.episodes)]
+    t0 = time.perf_counter()
+    with mp.get_context("spawn").Pool(args.workers) as pool:
+        rows = [r for shard in pool.map(run_shard, [(args.checkpoint, specs[i::args.workers])
+                                                    for i in range(args.workers)]) for r in shard]
+    wall = time.perf_counter() - t0
+    results = {}
+    for source in SOURCES:
+        per_family = summarise([(r["family"], r["success"], r["steps"]) for r in rows if r["source"] == source])
+        results[source] = {f: per_family[f].to_json() for f in cfg.families}
+        results[source]["mean_lt5"] = round(sum(per_family[f].success_rate for f in cfg.families) / len(cfg.families), 4)
+
+    table = ["| family | policy's own goal | expert's goal |", "|---|---|---|"]
+    for f in cfg.families:
+        cells = [f"{results[s][f]['success_rate']:.2f} [{results[s][f]['ci95'][0]:.2f}, {results[s][f]['ci95'][1]:.2f}]"
+                 for s in SOURCES]
+        table.append(f"| {f} | " + " | ".join(cells) + " |")
+    table.append("| **mean** | " + " | ".join(f"**{results[s]['mean_lt5']:.2f}**" for s in SOURCES) + " |")
+    ckpt = Path(args.checkpoint).resolve()
+    shown = ckpt.relative_to(ROOT) if ckpt.is_relative_to(ROOT) else ckpt
+    md = (f"`python benchmarks/goal_injection.py --checkpoint {shown} --episodes {args.episodes}"
+          f" --workers {args.workers}`; oracle-language instructions, 8 blocks, <= 200 steps, the `lcb eval` "
+          f"seeds; {wall / 60:.1f} min.\n\n" + "\n".join(table) +
+          "\n\nSuccess rate [Wilson 95 %]. \"expert's goal\": the scripted expert's block and goal points "
+          "replace the goal head's, so the column measures the action head's control alone.\n")
+    print(md)
+    paths = save(args.name, {"checkpoint": str(shown), "episodes_per_family": args.episodes,
+                             "wall_s": round(wall, 1), "results": results, "episodes": rows}, md)
+    print("saved", *paths)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
