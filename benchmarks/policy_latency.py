@@ -8,6 +8,8 @@ Measures, in the same run:
 - `model_ms`: PolicyModel.select_action on a ready batch (the network alone).
 - baseline `model_no_inference_mode_ms`: the same forward under torch.no_grad in train() mode
   flags off; shows what the inference-mode path buys.
+- `traced_runner_ms`: PolicyRunner.act with `trace=True` (a frozen TorchScript trace of the
+  network), and `traced_over_eager_p50`, its p50 as a ratio of the eager runner's in the same run.
 Target (issue 3): p99 <= 2 ms. Saves JSON + a markdown table under benchmarks/results/.
 """
 from __future__ import annotations
@@ -92,6 +94,8 @@ def main(argv=None) -> int:
 
     runner.reset()
     runner_t = timed(lambda: runner.act(obs, latent, 0.0))
+    traced = PolicyRunner(model, PolicyRunnerConfig(num_threads=args.threads, trace=True))
+    traced_t = timed(lambda: traced.act(obs, latent, 0.0))
     batch = runner._prepare(obs)
     batch["latent"] = torch.from_numpy(latent)[None]
     model_t = timed(lambda: model.select_action(batch))
@@ -104,11 +108,14 @@ def main(argv=None) -> int:
     res = {"benchmark": "policy_latency", "checkpoint": source, "parameters": model.num_parameters(),
            "image": f"{cfg.image_width}x{cfg.image_height}", "camera": "320x180", "iters": args.iters,
            "runner_ms": percentiles(runner_t), "model_ms": percentiles(model_t),
-           "model_no_inference_mode_ms": percentiles(baseline_t), "machine": machine_info()}
+           "model_no_inference_mode_ms": percentiles(baseline_t), "traced_runner_ms": percentiles(traced_t),
+           "machine": machine_info()}
+    res["traced_over_eager_p50"] = res["traced_runner_ms"]["p50"] / res["runner_ms"]["p50"]
     res["p99_ms"] = res["runner_ms"]["p99"]
     res["target_p99_ms"] = 2.0
     res["meets_target"] = res["p99_ms"] <= 2.0
-    rows = [("PolicyRunner.act (320x180 frame)", res["runner_ms"]), ("model.select_action", res["model_ms"]),
+    rows = [("PolicyRunner.act (320x180 frame)", res["runner_ms"]),
+            ("PolicyRunner.act, trace=True", res["traced_runner_ms"]), ("model.select_action", res["model_ms"]),
             ("baseline: no_grad predict", res["model_no_inference_mode_ms"])]
     table = ["| path | p50 ms | p95 ms | p99 ms |", "|---|---|---|---|"]
     table += [f"| {name} | {r['p50']:.3f} | {r['p95']:.3f} | {r['p99']:.3f} |" for name, r in rows]
@@ -116,7 +123,8 @@ def main(argv=None) -> int:
           f"`{res['machine']['commit'][:10]}`; {source}, {res['parameters']:,} params, input {res['image']}, "
           f"batch 1, {args.iters} iters; {res['machine']['cpu']} ({res['machine']['cpu_count']} cores, "
           f"load {res['machine']['load_avg_1min']:.2f}).\n\n" + "\n".join(table) +
-          f"\n\np99 (runner) = {res['p99_ms']:.3f} ms; target <= 2 ms: {'met' if res['meets_target'] else 'NOT met'}.\n")
+          f"\n\np99 (runner) = {res['p99_ms']:.3f} ms; target <= 2 ms: {'met' if res['meets_target'] else 'NOT met'}. "
+          f"Traced runner p50 / eager runner p50 = {res['traced_over_eager_p50']:.2f}.\n")
     print(md)
     out = Path(args.json)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from lcb_ros.cli_models import _overrides
-from lcb_ros.policy import PolicyConfig, PolicyModel, PolicyRunner
+from lcb_ros.policy import PolicyConfig, PolicyModel, PolicyRunner, PolicyRunnerConfig
 from test_models_policy_goal import make_batch, obs
 
 
@@ -122,3 +122,21 @@ def test_a_given_goal_replaces_the_goal_heads_prediction():
     plain = PolicyRunner(PolicyModel(PolicyConfig.tiny(aux_dim=0, num_block_slots=0, goal_memory=False)))
     with pytest.raises(ValueError, match="aux_dim=0"):
         plain.act(obs(plain.policy_config, 100), z, 0.0, goal=[0.3, 0.0, 0.4, 0.1])
+
+
+@pytest.mark.parametrize("config", [controller_config(), PolicyConfig.tiny()], ids=["controller", "goal-memory"])
+def test_a_traced_runner_acts_as_the_eager_one(config):
+    torch.manual_seed(0)
+    model = PolicyModel(config).eval()
+    eager, traced = PolicyRunner(model), PolicyRunner(model, PolicyRunnerConfig(trace=True))
+    rng = np.random.default_rng(0)
+    z_a, z_b = rng.standard_normal((2, config.latent_dim)).astype(np.float32)
+    for step, (value, z, goal) in enumerate([(90, z_a, None), (120, z_a, None), (150, z_b, None),
+                                             (60, z_b, [0.3, 0.0, 0.4, 0.1])]):
+        frame = obs(config, value)
+        frame["effector_xy"] = frame["effector_xy"] + 0.01 * step
+        a, b = eager.act(frame, z, 0.0, goal=goal), traced.act(frame, z, 0.0, goal=goal)
+        np.testing.assert_allclose(a.action, b.action, atol=1e-5)
+        if config.goal_memory:
+            np.testing.assert_allclose(eager.goal_memory, traced.goal_memory, atol=1e-5)
+    assert len(traced._traced) >= 2  # one trace per input layout (memory given or not; a given goal)

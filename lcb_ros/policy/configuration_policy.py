@@ -62,10 +62,10 @@ class PolicyConfig(ConfigFile):
     goal_memory: bool = True
     # What the action head sees: "features" (image features, block slots, latent projection,
     # proprioception, the goal head's points and the goal memory) or "goal" (a goal-conditioned
-    # controller: proprioception and the goal head's points only). With "features" the head
-    # leans on image features and, fed the exact goal in closed loop, still solves only 0.61 of
-    # LT5 episodes; a controller trained on exact goals solves 0.95 with them and 0.87 with the
-    # goal head's predictions (20 episodes per family; docs/architecture.md, "The policy's design").
+    # controller: proprioception and the goal head's points only). Why "goal": a "features" head
+    # given the expert's exact points in closed loop does no better than with its own, so control,
+    # not perception, limited it (benchmarks/goal_injection.py; docs/architecture.md, "The
+    # policy's design").
     action_head_input: str = "features"
     # Training only, "goal" head: probability that a row's head input is the expert's goal (the
     # batch's aux_target) instead of the goal head's prediction. 1.0 = always when known.

@@ -9,6 +9,7 @@ goal is the safety rule of the two-rate design: the planner may be slow, the pol
 from __future__ import annotations
 
 import math
+import warnings
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,6 +38,12 @@ class PolicyRunnerConfig:
     # as the policy sees them) is below this counts as a new instruction, and the memory is taken
     # again on the current frame. The same instruction re-planned on a new frame stays above it.
     reanchor_cosine: float = 0.9
+    # Run the network as a frozen TorchScript trace on CPU (traced at the first step of each input
+    # layout: with or without goal memory, with or without a given goal). The same actions to
+    # float rounding, with less Python overhead per step (benchmarks/policy_latency.py measures
+    # both). Off by default: TorchScript is deprecated in torch 2.13, and the trace keeps the
+    # weights of its moment (a model trained further needs a new runner).
+    trace: bool = False
 
     def __post_init__(self):
         if not (self.latent_timeout > 0 and math.isfinite(self.latent_timeout)):
@@ -113,6 +120,31 @@ class LatentRunner:
         return z, "ok"
 
 
+class _PositionalPolicy(torch.nn.Module):
+    """PolicyModel.predict / predict_with_goal over a fixed tuple of batch keys (what tracing needs)."""
+
+    def __init__(self, model: PolicyModel, names: tuple[str, ...], return_goal: bool):
+        super().__init__()
+        self.model, self.names, self.return_goal = model, names, return_goal
+
+    def forward(self, *tensors):
+        batch = dict(zip(self.names, tensors))
+        return self.model.predict_with_goal(batch) if self.return_goal else self.model.predict(batch)
+
+
+def trace_policy(model: PolicyModel, batch: dict, return_goal: bool):
+    """A frozen TorchScript function of the batch's tensors (in sorted key order) -> what
+    select_action(batch, return_goal) returns. Shapes are fixed to this batch's."""
+    names = tuple(sorted(batch))
+    with torch.inference_mode(), warnings.catch_warnings():
+        # The model's shape checks turn into constants: the runner's shapes never change.
+        warnings.simplefilter("ignore", torch.jit.TracerWarning)
+        warnings.simplefilter("ignore", DeprecationWarning)  # chosen knowingly: see PolicyRunnerConfig.trace
+        traced = torch.jit.trace(_PositionalPolicy(model, names, return_goal).eval(),
+                                 tuple(batch[n] for n in names), check_trace=False)
+        return torch.jit.optimize_for_inference(torch.jit.freeze(traced))
+
+
 class PolicyRunner(LatentRunner):
     """Stateful wrapper: `reset()` at episode start, then `act(obs, latent, latent_age)` per step."""
 
@@ -124,6 +156,7 @@ class PolicyRunner(LatentRunner):
         self._history: deque = deque(maxlen=max(1, self.policy_config.history_length))
         self._memory: torch.Tensor | None = None  # (1, 4) goal head output at the anchor frame
         self._memory_latent: torch.Tensor | None = None  # (latent_dim,) standardised latent then
+        self._traced: dict = {}  # (batch keys, return_goal) -> frozen trace (config.trace)
 
     def reset(self) -> None:
         """Forget the effector history and the goal memory (call at every episode start)."""
@@ -195,12 +228,22 @@ class PolicyRunner(LatentRunner):
                 raise ValueError(f"goal must be 4 values (block xy, goal xy), got shape {np.asarray(goal).shape}")
             batch["goal_override"] = torch.from_numpy(g)[None].to(self.config.device)  # (1, 4)
         if not self.policy_config.goal_memory:
-            action = self.model.select_action(batch)[0].cpu().numpy().astype(np.float32)
+            action = self._network(batch, False)[0].cpu().numpy().astype(np.float32)
             return ActResult(action, False, "ok")
         if self._same_instruction(batch["latent"]):
             batch["goal_memory"] = self._memory
-        actions, goal = self.model.select_action(batch, return_goal=True)
+        actions, goal = self._network(batch, True)
         if "goal_memory" not in batch:  # a new instruction: this frame is its first
             self._memory = goal
             self._memory_latent = self.model.standardize_latent(batch["latent"])[0]
         return ActResult(actions[0].cpu().numpy().astype(np.float32), False, "ok")
+
+    def _network(self, batch: dict, return_goal: bool):
+        """model.select_action(batch, return_goal), through a frozen trace when config.trace on CPU."""
+        if not (self.config.trace and self.config.device == "cpu"):
+            return self.model.select_action(batch, return_goal=return_goal)
+        key = (tuple(sorted(batch)), return_goal)
+        if key not in self._traced:
+            self._traced[key] = trace_policy(self.model, batch, return_goal)
+        with torch.inference_mode():
+            return self._traced[key](*(batch[n] for n in key[0]))
