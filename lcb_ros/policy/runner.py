@@ -232,9 +232,9 @@ class PolicyRunner(LatentRunner):
             return ActResult(action, False, "ok")
         if self._same_instruction(batch["latent"]):
             batch["goal_memory"] = self._memory
-        actions, goal = self._network(batch, True)
+        actions, predicted = self._network(batch, True)
         if "goal_memory" not in batch:  # a new instruction: this frame is its first
-            self._memory = goal
+            self._memory = predicted
             self._memory_latent = self.model.standardize_latent(batch["latent"])[0]
         return ActResult(actions[0].cpu().numpy().astype(np.float32), False, "ok")
 
