@@ -86,6 +86,26 @@ def test_one_bag_per_episode_with_metadata(tmp_path):
     assert "storage_identifier: mcap" in meta and "version: 9" in meta
 
 
+def test_a_latched_message_that_arrives_after_its_episode_opened_is_still_carried(tmp_path):
+    """The instruction routes by receive time on the recorder's sim clock, which can lag the
+    bridge's: it may route before the episode's start yet arrive after the status that opened it."""
+    rec = EpisodeRecorder(tmp_path, latched_topics=("instruction",), reorder_window_s=0.0)
+    rec.on_status(info(0), 50 * 10**6, wall_s=0.0)
+    rec.on_message("instruction", "std_msgs/msg/String", 40 * 10**6, None, string_cdr("push 0"), LATCHED_QOS, 0.1)
+    rec.on_status(info(1), 150 * 10**6, wall_s=0.2)
+    rec.on_message("instruction", "std_msgs/msg/String", 140 * 10**6, None, string_cdr("push 1"), LATCHED_QOS, 0.3)
+    rec.close()
+
+    def instructions(path):
+        return [m.data for _, _, _, m in bags.iter_messages(path, topics=["instruction"])]
+
+    first, second = rec.stats.closed_paths
+    # episode 0 carries its own instruction; "push 1" routes before episode 1's start, so it is
+    # episode 0's last message too, and episode 1 carries it as its newest instruction
+    assert instructions(first) == ["push 0", "push 1"] and bags.read_bag_info(first).carried_over == ["instruction"]
+    assert instructions(second)[-1] == "push 1" and bags.read_bag_info(second).carried_over == ["instruction"]
+
+
 def test_messages_round_trip_with_rosbags_and_mcap(tmp_path):
     _, paths = record_two_episodes(tmp_path)
     msgs = [m for m in bags.iter_messages(paths[0], topics=["action"])]

@@ -173,9 +173,9 @@ def test_one_episode_rates_causality_and_complete_bag(tmp_path, tiny_checkpoint)
     stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, m in by_topic["action"]]
     assert all(s in image_log for s in stamps)
     assert all(b > a for a, b in zip(stamps, stamps[1:])), "an action answered an older observation"
-    # the recorder logs on receipt, and a camera frame may reach it after the (small) action that
-    # answered it; causality is in sim time: no action is logged before its observation was taken
-    assert all(s <= t for s, (t, _) in zip(stamps, by_topic["action"]))
+    # Log times are no test of causality: the recorder logs on receipt, stamped by its own sim
+    # clock, which lags the bridge's by the /clock messages still in flight. The two checks above
+    # are the causal ones: every action answers a published observation, never an older one.
     assert len(set(stamps)) >= 0.9 * len(image_log), "the policy skipped observations"
     assert np.isfinite([m.vector.x for _, m in by_topic["action"]]).all()
 

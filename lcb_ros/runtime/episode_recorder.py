@@ -48,7 +48,7 @@ class _Episode:
     start_ns: int
     opened_wall_s: float
     bag: EpisodeBagWriter | None
-    carried: list[str]
+    carried_ns: dict[str, int]  # latched topic -> route time of the newest copy carried in
 
 
 @dataclass
@@ -129,6 +129,7 @@ class EpisodeRecorder:
             old = self._latched.get(m.topic)
             if old is None or m.route_ns >= old.route_ns:
                 self._latched[m.topic] = m
+            self._carry_late(m)
         target = None
         for ep in reversed(self._episodes):
             if ep.start_ns <= m.route_ns:
@@ -158,10 +159,21 @@ class EpisodeRecorder:
                 carry[m.topic] = m
         for m in carry.values():
             bag.write(m.topic, m.msgtype, m.log_ns, m.cdr, m.qos)
-        self._episodes.append(_Episode(info, int(start_ns), wall_s, bag, sorted(carry)))
+        self._episodes.append(_Episode(info, int(start_ns), wall_s, bag,
+                                       {t: m.route_ns for t, m in carry.items()}))
+
+    def _carry_late(self, m: _Pending) -> None:
+        """A latched message that routes before an open episode's start but reached the recorder
+        after that episode opened: receive-time routing uses the recorder's own sim clock, which
+        can lag the bridge's, so the episode's instruction may arrive after the status that began
+        it. The episode should have carried it: copy it in now, unless it carried something newer."""
+        for ep in self._episodes:
+            if m.route_ns < ep.start_ns and m.route_ns > ep.carried_ns.get(m.topic, -1):
+                ep.bag.write(m.topic, m.msgtype, m.log_ns, m.cdr, m.qos)
+                ep.carried_ns[m.topic] = m.route_ns
 
     def _close(self, ep: _Episode) -> Path:
-        ep.bag.close(ep.info, {CUSTOM_PREFIX + "carried_over": json.dumps(ep.carried)})
+        ep.bag.close(ep.info, {CUSTOM_PREFIX + "carried_over": json.dumps(sorted(ep.carried_ns))})
         self.stats.bags_closed += 1
         self.stats.closed_paths.append(str(ep.bag.path))
         return ep.bag.path
