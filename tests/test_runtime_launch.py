@@ -27,6 +27,7 @@ from lcb_ros.runtime.ros_env import pick_domain_id, private_graph_env  # noqa: E
 CAMERA = ("image_width:=64", "image_height:=36")
 STEP_S = 0.1                  # control period of the pushing sim (10 Hz)
 REPLAN_EVERY = 10             # planner period = 1.0 s of ROS time
+PLAN_SLACK_STEPS = 4          # a plan may be stamped this many frames after the one it asked for (< N/2)
 POLICY_HZ = 10.0
 STARTUP_S = 180.0             # four python processes importing torch on two shared cores
 
@@ -149,12 +150,15 @@ def test_one_episode_rates_causality_and_complete_bag(tmp_path, tiny_checkpoint)
     # that step's observation); an instruction arriving with the episode may add one extra plan.
     from lcb_msgs_py.latent import latent_from_msg
 
+    # The worker plans from the newest image once it is free, so under load a plan requested at
+    # step kN can be stamped a frame or two later: a plan counts for period k if its stamp is
+    # within PLAN_SLACK_STEPS of kN.
     latents = [(t, latent_from_msg(m)) for t, m in by_topic["planner/act_latent"]]
     period_ns = round(REPLAN_EVERY * STEP_S * 1e9)
     scheduled = {}
     for t, lat in latents:
         k, rem = divmod(lat.stamp_ns - s0, period_ns)
-        if rem == 0:
+        if rem <= round(PLAN_SLACK_STEPS * STEP_S * 1e9):
             scheduled.setdefault(k, t)
     last_k = (final.stamp_ns - s0) // period_ns
     assert sorted(scheduled) == list(range(last_k + (final.value.step % REPLAN_EVERY != 0))), latents
