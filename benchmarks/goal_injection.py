@@ -64,8 +64,8 @@ def run_shard(job: tuple[str, list[tuple[str, int]]]) -> list[dict]:
 
 
 def main(argv=None) -> int:
-    from lcb_ros.evaluation.loop import EvalConfig
-    from lcb_ros.evaluation.stats import summarise
+    from lcb_ros.evaluation.loop import EvalConfig, episode_specs
+    from lcb_ros.evaluation.stats import mean_rate, summarise
     from lcb_ros.policy import DEFAULT_CHECKPOINT
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -78,7 +78,7 @@ def main(argv=None) -> int:
         raise SystemExit(f"no policy checkpoint in {args.checkpoint!r}")
 
     cfg = EvalConfig(episodes=args.episodes)
-    specs = [(f, cfg.seed_for(f, i)) for f in cfg.families for i in range(cfg.episodes)]
+    specs = episode_specs(cfg)
     t0 = time.perf_counter()
     with mp.get_context("spawn").Pool(args.workers) as pool:
         rows = [r for shard in pool.map(run_shard, [(args.checkpoint, specs[i::args.workers])
@@ -88,7 +88,7 @@ def main(argv=None) -> int:
     for source in SOURCES:
         per_family = summarise([(r["family"], r["success"], r["steps"]) for r in rows if r["source"] == source])
         results[source] = {f: per_family[f].to_json() for f in cfg.families}
-        results[source]["mean_lt5"] = round(sum(per_family[f].success_rate for f in cfg.families) / len(cfg.families), 4)
+        results[source]["mean_lt5"] = round(mean_rate(per_family, cfg.families), 4)
 
     table = ["| family | policy's own goal | expert's goal |", "|---|---|---|"]
     for f in cfg.families:

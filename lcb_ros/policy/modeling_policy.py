@@ -58,6 +58,11 @@ DISPLACEMENT_SCALE = 0.1
 TARGET_LEAD_SCALE = 0.02
 
 
+def goal_displacements(goal_m: torch.Tensor, effector_xy: torch.Tensor) -> torch.Tensor:
+    """(B, 4) effector -> block and block -> goal, in DISPLACEMENT_SCALE units; goal_m (B, 4) metres."""
+    return torch.cat([goal_m[:, :2] - effector_xy, goal_m[:, 2:] - goal_m[:, :2]], 1) / DISPLACEMENT_SCALE
+
+
 class SpatialSoftmax(nn.Module):
     """(B, K, h, w) feature maps -> (B, 2K) expected (x, y) in [-1, 1] under a per-map softmax;
     with init_scale > 0 the maps are multiplied by a learned positive scale first."""
@@ -280,8 +285,7 @@ class PolicyModel(SafetensorsCheckpoint, nn.Module):
         goal_m = aux * self.aux_std + self.aux_mean                        # (B, 4): block xy, goal xy
         ee = batch["effector_xy"].float() if self.config.state_dim else None  # (B, 2)
         if ee is not None:
-            disp = torch.cat([goal_m[:, :2] - ee, goal_m[:, 2:] - goal_m[:, :2]], 1)  # (B, 4)
-            parts.append(disp / DISPLACEMENT_SCALE)
+            parts.append(goal_displacements(goal_m, ee))
         if self.config.goal_memory:
             memory = self._goal_memory(batch, goal_m)                      # (B, 4) metres, no gradient
             ref = ee if ee is not None else goal_m[:, :2]
@@ -318,8 +322,7 @@ class PolicyModel(SafetensorsCheckpoint, nn.Module):
         goal_m = goal_n * self.aux_std + self.aux_mean                     # (B, 4): block xy, goal xy
         ee = batch["effector_xy"].float()                                  # (B, 2)
         lead = batch["effector_target_xy"].float() - ee                    # (B, 2)
-        disp = torch.cat([goal_m[:, :2] - ee, goal_m[:, 2:] - goal_m[:, :2]], 1)  # (B, 4)
-        return torch.cat(self._proprioception(batch) + [goal_n, disp / DISPLACEMENT_SCALE,
+        return torch.cat(self._proprioception(batch) + [goal_n, goal_displacements(goal_m, ee),
                                                         lead / TARGET_LEAD_SCALE], dim=1)
 
     def _goal_head(self, features: torch.Tensor, slots: tuple | None) -> torch.Tensor:
