@@ -2,6 +2,7 @@
 
     lcb train policy --data /work/data/lt5 --out runs/policy --steps 20000 --eval-episodes 20
     lcb train policy --collect-episodes 300 --dagger-rounds 2 --out runs/policy   # no dataset needed
+    lcb train controller --policy runs/policy --data /work/data/lt5 --out runs/policy_refit
     lcb train eval-policy --checkpoint lcb_ros/checkpoints/default/policy --episodes 50
 
 Import-light: torch, pybullet and transformers are imported inside the handlers.
@@ -52,6 +53,17 @@ def cmd_train_policy(args) -> int:
         eval_seed=args.eval_seed, max_minutes=args.max_minutes, resume=args.resume,
         policy=_overrides(args.set))
     train_policy(cfg)
+    return 0
+
+
+def cmd_train_controller(args) -> int:
+    from lcb_ros.training.train_controller import TrainControllerConfig, train_controller
+
+    train_controller(TrainControllerConfig(
+        policy=args.policy, data=tuple(args.data), out=args.out, steps=args.steps, batch_size=args.batch_size,
+        lr=args.lr, weight_decay=args.weight_decay, warmup_steps=args.warmup_steps, reinit=args.reinit,
+        seed=args.seed, threads=args.threads, log_every=args.log_every, eval_episodes=args.eval_episodes,
+        eval_seed=args.eval_seed))
     return 0
 
 
@@ -109,6 +121,24 @@ def register(top, groups) -> None:
     p.add_argument("--resume", action="store_true", help="continue from OUT/train_state")
     p.add_argument("--set", nargs="*", metavar="KEY=VALUE", help="PolicyConfig overrides, e.g. hidden_dim=128")
     p.set_defaults(func=cmd_train_policy)
+
+    c = train.add_parser("controller", help="refit a goal-conditioned policy's action head on state alone "
+                         "(lcb_ros/training/train_controller.py)", formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    c.add_argument("--policy", required=True, help="trained policy directory (action_head_input=goal)")
+    c.add_argument("--data", nargs="+", required=True, help="dataset directories with expert goal points")
+    c.add_argument("--out", required=True, help="output policy directory (the input policy, head refit)")
+    c.add_argument("--steps", type=int, default=5_000)
+    c.add_argument("--batch-size", type=int, default=512)
+    c.add_argument("--lr", type=float, default=1e-3)
+    c.add_argument("--weight-decay", type=float, default=1e-4)
+    c.add_argument("--warmup-steps", type=int, default=200)
+    c.add_argument("--reinit", action="store_true", help="start from fresh head weights")
+    c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--threads", type=int, default=2, help="torch threads")
+    c.add_argument("--log-every", type=int, default=500)
+    c.add_argument("--eval-episodes", type=int, default=0, help="episodes per family after the fit (0 = none)")
+    c.add_argument("--eval-seed", type=int, default=1_000_000)
+    c.set_defaults(func=cmd_train_controller)
 
     e = train.add_parser("eval-policy", help="oracle-language success of a policy checkpoint in the simulator",
                          formatter_class=argparse.ArgumentDefaultsHelpFormatter)

@@ -301,7 +301,7 @@ class PolicyModel(SafetensorsCheckpoint, nn.Module):
         given = torch.isfinite(goal).all(1)                                # (B,)
         return torch.where(given[:, None], (goal.nan_to_num() - self.aux_mean) / self.aux_std, aux)
 
-    def _controller_input(self, batch: dict, aux: torch.Tensor) -> torch.Tensor:
+    def _controller_input(self, batch: dict, aux: torch.Tensor, force: bool = True) -> torch.Tensor:
         """The goal-conditioned head's input (B, in_dim): proprioception, the goal points (normalised),
         the displacements effector -> block -> goal and the target's lead over the effector.
 
@@ -311,7 +311,7 @@ class PolicyModel(SafetensorsCheckpoint, nn.Module):
         """
         c = self.config
         goal_n = aux                                                       # (B, 4) normalised
-        if self.training and c.goal_teacher_forcing > 0 and "aux_target" in batch:
+        if force and self.training and c.goal_teacher_forcing > 0 and "aux_target" in batch:
             target = batch["aux_target"].float()                           # (B, 4) metres, NaN = unknown
             forced = torch.isfinite(target).all(1)                         # (B,)
             forced &= torch.rand(len(target), device=target.device) < c.goal_teacher_forcing
@@ -396,6 +396,31 @@ class PolicyModel(SafetensorsCheckpoint, nn.Module):
                 s_logs["slot_err_cm"] = 100 * float(s_logs["slot_mse"] ** 0.5 * std.mean())
             logs.update(s_logs)
         return loss, logs
+
+    def controller_forward(self, batch: dict) -> tuple[torch.Tensor, dict]:
+        """The goal-conditioned head's behaviour-cloning loss on state alone: `(loss, loss_dict)`.
+
+        The head is fed the batch's expert points (aux_target, every row finite; in training plus
+        goal_input_noise_m of noise) and no image, as goal_teacher_forcing = 1 does inside
+        forward(); `lcb train controller` refits the head this way.
+        batch: effector_xy, effector_target_xy, effector_history, aux_target, action (no rgb, no latent).
+        """
+        if self.config.action_head_input != "goal":
+            raise ValueError(f"controller_forward needs action_head_input='goal', this policy has "
+                             f"{self.config.action_head_input!r}")
+        goal = batch["aux_target"].float()                                 # (B, 4) metres
+        if goal.shape != (len(goal), 4) or not torch.isfinite(goal).all():
+            raise ValueError(f"aux_target must be (B, 4) and finite for every row, got shape "
+                             f"{tuple(goal.shape)} with {int((~torch.isfinite(goal)).any(-1).sum())} unknown rows")
+        goal_n = (goal - self.aux_mean) / self.aux_std                     # (B, 4)
+        if self.training and self.config.goal_input_noise_m > 0:
+            goal_n = goal_n + self.config.goal_input_noise_m * torch.randn_like(goal_n) / self.aux_std
+        pred = self.head(self._controller_input(batch, goal_n, force=False))  # (B, action_dim)
+        target = (batch["action"].float() - self.action_mean) / self.action_std  # (B, action_dim)
+        mse = F.mse_loss(pred, target)
+        with torch.no_grad():
+            l1_m = ((pred - target) * self.action_std).abs().mean()
+        return mse, {"mse": mse.detach().item(), "l1_m": l1_m.item()}
 
     def predict_with_goal(self, batch: dict) -> tuple[torch.Tensor, torch.Tensor | None]:
         """(actions (B, action_dim) as predict(), goal head output (B, aux_dim) in metres or None)."""

@@ -131,12 +131,24 @@ class StepDataset(torch.utils.data.Dataset):
 
     def get_batch(self, rows) -> dict:
         """Batch of the given flat step indices, one gather per field (fast with preload=True)."""
+        batch = self.get_state_batch(rows)
+        rows = np.asarray(rows, np.int64)
+        batch["rgb"] = self._rgb(rows)                                           # (B, H, W, 3) uint8
+        if self.config.anchors:
+            a = self.anchor_rows[torch.from_numpy(rows)]
+            batch["anchor_rgb"] = self._rgb(a.numpy())                            # (B, H, W, 3) uint8
+            batch["anchor_effector_xy"] = self.effector_xy[a]                     # (B, 2)
+            batch["anchor_effector_target_xy"] = self.effector_target_xy[a]       # (B, 2)
+            batch["anchor_effector_history"] = self.effector_xy[self._history_rows[a]]  # (B, k, 2)
+        return batch
+
+    def get_state_batch(self, rows) -> dict:
+        """get_batch without frames or anchors: what a state-only head trains on (no image is read)."""
         rows = np.asarray(rows, np.int64)
         if rows.ndim != 1 or len(rows) == 0 or rows.min() < 0 or rows.max() >= len(self):
             raise ValueError(f"row indices must be a non-empty 1-D array within [0, {len(self)}), got {rows!r}")
         r = torch.from_numpy(rows)
         batch = {
-            "rgb": self._rgb(rows),                                              # (B, H, W, 3) uint8
             "effector_xy": self.effector_xy[r],                                  # (B, 2)
             "effector_target_xy": self.effector_target_xy[r],                    # (B, 2)
             "effector_history": self.effector_xy[self._history_rows[r]],         # (B, k, 2)
@@ -151,12 +163,6 @@ class StepDataset(torch.utils.data.Dataset):
             batch["aux_target"] = self.goal_xy[r]                                # (B, 4)
         if self.blocks_xy is not None:
             batch["blocks_target"] = self.blocks_xy[r]                           # (B, 8, 2)
-        if self.config.anchors:
-            a = self.anchor_rows[r]
-            batch["anchor_rgb"] = self._rgb(a.numpy())                            # (B, H, W, 3) uint8
-            batch["anchor_effector_xy"] = self.effector_xy[a]                     # (B, 2)
-            batch["anchor_effector_target_xy"] = self.effector_target_xy[a]       # (B, 2)
-            batch["anchor_effector_history"] = self.effector_xy[self._history_rows[a]]  # (B, k, 2)
         return batch
 
     def __getitem__(self, i: int) -> dict:
