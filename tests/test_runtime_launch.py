@@ -9,6 +9,7 @@ recorder, sim time), each node in its own process as `lcb launch` starts them.
 """
 import os
 import signal
+import subprocess
 import time
 from pathlib import Path
 
@@ -97,7 +98,12 @@ def stop_nodes_then_recorder(group):
     for name in ("planner_node", "policy_node", "sim_bridge_node"):
         group.signal_one(name, signal.SIGINT)
     for name in ("planner_node", "policy_node", "sim_bridge_node"):
-        group.procs[name].wait(timeout=20)
+        try:
+            group.procs[name].wait(timeout=20)
+        except subprocess.TimeoutExpired:  # say where it is stuck (run_node dumps stacks on SIGUSR1)
+            group.signal_one(name, signal.SIGUSR1)
+            time.sleep(1.0)
+            raise AssertionError(f"{name} still running 20 s after SIGINT:\n{group.log_tail(name, 60)}") from None
     time.sleep(1.5)  # longer than the recorder's reorder window: everything in flight is routed
     return group.stop(grace_s=15.0)
 
@@ -261,7 +267,6 @@ def test_demo_without_checkpoint_fails_with_a_clear_message(tmp_path, capsys):
 
 
 def test_lcb_launch_starts_separate_processes_and_ctrl_c_stops_all(tmp_path, tiny_checkpoint):
-    import subprocess
     import sys
 
     env = private_graph_env(pick_domain_id(seed=os.getpid() + 37))

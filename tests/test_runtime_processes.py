@@ -148,3 +148,32 @@ def test_launch_overrides_win_over_node_sections_of_the_shipped_params(tmp_path)
         parse_param_overrides(["policy:rate_hz:=1"])
     with pytest.raises(ValueError, match="nowhere"):
         system_specs(["policy_node"], config_dir=tmp_path / "nowhere")
+
+
+# A real node main (run_node) with an idle node: how every lcb_ros node starts and stops.
+IDLE_NODE = ("import rclpy\n"
+             "from lcb_ros.nodes.common import run_node\n"
+             "def make():\n"
+             "    node = rclpy.create_node('idle')\n"
+             "    print('up', flush=True)\n"
+             "    return node\n"
+             "raise SystemExit(run_node(make))\n")
+
+
+def test_a_node_prints_its_stacks_on_sigusr1_and_still_stops_cleanly(tmp_path):
+    pytest.importorskip("rclpy")
+    from lcb_ros.runtime.ros_env import pick_domain_id, private_graph_env
+
+    env = private_graph_env(pick_domain_id(seed=41))
+    group = ProcessGroup([NodeSpec("idle", [sys.executable, "-c", IDLE_NODE], env=env)], log_dir=tmp_path)
+    try:
+        group.start()
+        assert wait_for(lambda: "up" in group.log_tail("idle"), timeout=30.0), group.log_tail("idle")
+        group.signal_one("idle", signal.SIGUSR1)
+        # what a user sends to a node that seems stuck: where each thread is, and the node goes on
+        assert wait_for(lambda: "Current thread" in group.log_tail("idle", 60)), group.log_tail("idle", 60)
+        assert group.running() == ["idle"]
+        codes = group.stop(grace_s=10.0)
+    finally:
+        group.stop(grace_s=2.0)
+    assert codes == {"idle": 0}, group.log_tail("idle", 60)

@@ -6,7 +6,9 @@ Nothing here knows about models or physics; it is the plumbing every node needs 
 from __future__ import annotations
 
 import dataclasses
+import faulthandler
 import math
+import signal
 import sys
 from collections import Counter, deque
 
@@ -18,6 +20,9 @@ from rcl_interfaces.msg import ParameterDescriptor
 from lcb_msgs_py import codecs, status, topics
 
 _PARAM_TYPES = (bool, int, float, str)
+# Clean-up after spin (close, destroy_node, shutdown) normally takes well under a second; if it takes
+# longer than this, every thread's stack goes to stderr (the node's log) so a stuck stop says where.
+SHUTDOWN_REPORT_S = 10.0
 
 
 def declare_config(node, config_cls, prefix: str = ""):
@@ -212,8 +217,11 @@ def run_node(make_node, args=None, executor=None) -> int:
 
     rclpy's default signal handling covers SIGINT and SIGTERM (both shut the context down, which
     ends spin with ExternalShutdownException). A bad parameter exits with code 2 and says which.
+    SIGUSR1 prints every thread's stack to stderr; so does a clean-up that takes over SHUTDOWN_REPORT_S.
     """
     rclpy.init(args=args)
+    if hasattr(signal, "SIGUSR1"):  # `kill -USR1 <pid>`: every thread's stack to stderr, the node goes on
+        faulthandler.register(signal.SIGUSR1, all_threads=True)
     node = None
     try:
         try:
@@ -236,12 +244,16 @@ def run_node(make_node, args=None, executor=None) -> int:
         if rclpy.ok():
             raise
     finally:
-        if node is not None:
-            close = getattr(node, "close", None)
-            if close:
-                close()
-            node.destroy_node()
-        rclpy.try_shutdown()
+        faulthandler.dump_traceback_later(SHUTDOWN_REPORT_S, exit=False)
+        try:
+            if node is not None:
+                close = getattr(node, "close", None)
+                if close:
+                    close()
+                node.destroy_node()
+            rclpy.try_shutdown()
+        finally:
+            faulthandler.cancel_dump_traceback_later()
     return 0
 
 

@@ -68,8 +68,8 @@ class OracleLatentPublisher:
         rclpy.init(context=self.context, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
         self.node = rclpy.create_node("oracle_latent", context=self.context)
         self.pub = self.node.create_publisher(topics.LATENT.msg_class(), topics.LATENT.name, topics.qos_for(topics.LATENT))
-        self.node.create_subscription(topics.TASK_STATUS.msg_class(), topics.TASK_STATUS.name, self.on_status,
-                                      topics.qos_for(topics.TASK_STATUS))
+        self.sub = self.node.create_subscription(topics.TASK_STATUS.msg_class(), topics.TASK_STATUS.name,
+                                                 self.on_status, topics.qos_for(topics.TASK_STATUS))
         self.seq = 0
         self._executor = SingleThreadedExecutor(context=self.context)
         self._executor.add_node(self.node)
@@ -80,6 +80,12 @@ class OracleLatentPublisher:
     def _spin(self):
         while not self._stop.is_set() and self.context.ok():
             self._executor.spin_once(timeout_sec=0.05)
+
+    def connected(self, latent_subscribers: int = 2) -> bool:
+        """Matched with the simulator's status publisher and with the policy's and recorder's latent
+        subscriptions: before that, a chain's first latents would reach nobody (discovery takes a
+        moment in a fresh process; a short chain can end before it completes)."""
+        return self.sub.get_publisher_count() >= 1 and self.pub.get_subscription_count() >= latent_subscribers
 
     def on_status(self, msg):
         st, stamp = self._status.status_from_msg(msg)
@@ -173,7 +179,8 @@ def run_panda_demo(config: PandaDemoConfig) -> dict:
             oracle = OracleLatentPublisher(env)
         probe = GraphProbe(env)
         nodes = ["sim_bridge", "policy", "recorder"] + (["planner"] if config.method == "lcb" else [])
-        if not probe.wait_for(lambda: all(f"lcb_ros/{n}" in probe.diagnostics for n in nodes)
+        if not probe.wait_for(lambda: (all(f"lcb_ros/{n}" in probe.diagnostics for n in nodes)
+                                       and (oracle is None or oracle.connected()))
                               or len(group.running()) < len(specs), min(STARTUP_TIMEOUT_S, deadline - time.monotonic())) \
                 or len(group.running()) < len(specs):
             raise RuntimeError(f"nodes did not come up (running: {group.running()})")
