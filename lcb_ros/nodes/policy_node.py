@@ -46,6 +46,9 @@ class PolicyNodeConfig:
     image_width: int = field(default=320, metadata={"doc": "expected camera width (others are dropped)"})
     image_height: int = field(default=180, metadata={"doc": "expected camera height"})
     num_threads: int = field(default=1, metadata={"doc": "torch threads for inference"})
+    trace: bool = field(default=False, metadata={
+        "doc": "pushing: run the network as a frozen TorchScript trace (same actions, less overhead per "
+               "step; benchmarks/policy_latency.py)"})
     diagnostics_period: float = field(default=1.0, metadata={"doc": "wall seconds between /diagnostics"})
 
     def __post_init__(self):
@@ -57,6 +60,8 @@ class PolicyNodeConfig:
         for name in ("image_width", "image_height"):
             common.require(getattr(self, name) > 0, f"{name} must be > 0, got {getattr(self, name)!r}")
         common.require(self.num_threads >= 0, f"num_threads must be >= 0, got {self.num_threads!r}")
+        common.require(not (self.trace and self.robot == "panda"),
+                       f"trace is for the pushing policy; robot is {self.robot!r}")
 
 
 def load_runner(config: PolicyNodeConfig):
@@ -69,8 +74,8 @@ def load_runner(config: PolicyNodeConfig):
         return load_panda(config.checkpoint or PANDA_CHECKPOINT / "policy",
                           latent_timeout=config.latent_timeout, num_threads=config.num_threads)
 
-    return PolicyRunner.from_pretrained(config.checkpoint or DEFAULT_CHECKPOINT,
-                                        latent_timeout=config.latent_timeout, num_threads=config.num_threads)
+    return PolicyRunner.from_pretrained(config.checkpoint or DEFAULT_CHECKPOINT, latent_timeout=config.latent_timeout,
+                                        num_threads=config.num_threads, trace=config.trace)
 
 
 class PolicyNode(Node):
