@@ -112,3 +112,21 @@ def test_lr_schedule_anneals_over_the_step_or_time_budget(tmp_path):
     # half the steps but the full minute used: the schedule is at its end
     assert budget_fraction(500, 60.0, cfg) == 1.0
     assert lr_at(500, cfg, budget_fraction(500, 60.0, cfg)) == pytest.approx(5e-5)
+
+
+def test_a_policy_trains_on_frames_twice_its_input_size(tmp_path):
+    from lcb_ros.policy import PolicyModel
+    from lcb_ros.training.train_policy import TrainPolicyConfig, train_policy
+    from sim_bridge.dataset import generate
+
+    generate(tmp_path / "data", ["separate"], 2, 7, workers=1, image_size=(64, 36), progress=False, routes="named")
+    tiny = {"conv_channels": [4, 8], "conv_strides": [2, 1], "hidden_dim": 16, "num_keypoints": 8}
+    cfg = TrainPolicyConfig(data=(str(tmp_path / "data"),), out=str(tmp_path / "policy"), steps=2, batch_size=4,
+                            warmup_steps=1, log_every=1, save_every=2,
+                            policy={**tiny, "image_width": 32, "image_height": 18})
+    train_policy(cfg)
+    config = PolicyModel.from_pretrained(tmp_path / "policy").config
+    assert (config.image_width, config.image_height) == (32, 18)  # the input size, not the frames'
+    cfg.policy = {**tiny, "image_width": 30, "image_height": 18}
+    with pytest.raises(ValueError, match="30x18"):
+        train_policy(cfg)

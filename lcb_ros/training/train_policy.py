@@ -192,8 +192,9 @@ def train_policy(cfg: TrainPolicyConfig) -> dict:
 
     overrides = dict(cfg.policy)
     history = overrides.get("history_length", PolicyConfig.history_length)
-    image_w = overrides.pop("image_width", 160)
-    image_h = overrides.pop("image_height", 90)
+    # --set image_width/height is the policy's input size. Frames may be stored at an integer
+    # multiple of it (the model box-averages them down: 160x90 datasets train an 80x45 policy).
+    input_size = (overrides.pop("image_width", None), overrides.pop("image_height", None))
     episodes = []
     for d in cfg.data:
         ds = EpisodeDataset(d)
@@ -203,15 +204,22 @@ def train_policy(cfg: TrainPolicyConfig) -> dict:
                              f"{cfg.expert_routes!r}: DAgger labels would come from another expert")
         episodes += [ds[i] for i in range(len(ds))]
     if cfg.collect_episodes:
+        # collected frames match the datasets' (one frame tensor), else the policy's input size
+        frame_w, frame_h = ((episodes[0].rgb.shape[2], episodes[0].rgb.shape[1]) if episodes else
+                            (input_size[0] or 160, input_size[1] or 90))
         episodes += collect(CollectConfig(families=cfg.eval_families, episodes_per_family=cfg.collect_episodes,
                                           seed=cfg.collect_seed, noise_std=cfg.collect_noise_std,
-                                          image_width=image_w, image_height=image_h,
+                                          image_width=frame_w, image_height=frame_h,
                                           expert_routes=cfg.expert_routes))
     step_cfg = StepDatasetConfig(history_length=history, preload=True,
                                  anchors=overrides.get("goal_memory", PolicyConfig.goal_memory))
     steps_ds = StepDataset(episodes, step_cfg, encoder=encoder)
     width, height = steps_ds.image_size
-    policy_cfg = PolicyConfig(image_width=width, image_height=height, latent_dim=encoder.dim,
+    input_w, input_h = input_size[0] or width, input_size[1] or height
+    if width % input_w or height % input_h or width // input_w != height // input_h:
+        raise ValueError(f"policy input {input_w}x{input_h} (--set image_width/image_height) is not the frames' "
+                         f"{width}x{height} divided by one integer")
+    policy_cfg = PolicyConfig(image_width=input_w, image_height=input_h, latent_dim=encoder.dim,
                               notes={"data": list(cfg.data), "seed": cfg.seed, "steps": cfg.steps},
                               **overrides)
     model = PolicyModel(policy_cfg)
@@ -221,7 +229,7 @@ def train_policy(cfg: TrainPolicyConfig) -> dict:
     (out / "train_config.json").write_text(json.dumps(asdict(cfg), indent=2) + "\n")
     print(f"policy: {model.num_parameters():,} parameters; {len(steps_ds):,} steps from "
           f"{len(steps_ds.episode_ids)} episodes, {len(steps_ds.unique_instructions)} instructions, "
-          f"image {width}x{height}", flush=True)
+          f"frames {width}x{height}, policy input {input_w}x{input_h}", flush=True)
 
     def evaluate(tag: str) -> dict:
         runner = PolicyRunner(model, PolicyRunnerConfig(num_threads=0))
