@@ -1,6 +1,6 @@
 """Policy inference latency per control step, batch 1, CPU.
 
-    python benchmarks/policy_latency.py [--checkpoint DIR] [--iters 2000] [--threads 1] [--json PATH]
+    python benchmarks/policy_latency.py [--checkpoint DIR] [--baseline DIR] [--iters 2000] [--threads 1] [--json PATH]
 
 Measures, in the same run:
 - `runner_ms`: PolicyRunner.act on a 320x180 camera frame (resize + tensors + forward + clip):
@@ -10,6 +10,8 @@ Measures, in the same run:
   flags off; shows what the inference-mode path buys.
 - `traced_runner_ms`: PolicyRunner.act with `trace=True` (a frozen TorchScript trace of the
   network), and `traced_over_eager_p50`, its p50 as a ratio of the eager runner's in the same run.
+- with `--baseline DIR`: `baseline_runner_ms`, that checkpoint's PolicyRunner.act timed in the
+  same loop (the two runners alternate step by step), and `runner_over_baseline_p50`.
 Target (issue 3): p99 <= 2 ms. Saves JSON + a markdown table under benchmarks/results/.
 """
 from __future__ import annotations
@@ -64,6 +66,8 @@ def main(argv=None) -> int:
     ap.add_argument("--iters", type=int, default=2000)
     ap.add_argument("--warmup", type=int, default=200)
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--baseline", default=None,
+                    help="another policy dir, timed in the same loop (alternating steps) as a baseline")
     ap.add_argument("--json", default=str(ROOT / "benchmarks" / "results" / "policy_latency.json"))
     args = ap.parse_args(argv)
 
@@ -93,7 +97,18 @@ def main(argv=None) -> int:
         return out
 
     runner.reset()
-    runner_t = timed(lambda: runner.act(obs, latent, 0.0))
+    base_t: list[float] = []
+    if args.baseline:
+        # Alternate the two runners step by step, so load bursts hit both alike.
+        base = PolicyRunner.from_pretrained(args.baseline, num_threads=args.threads)
+        stamps: dict = {0: [], 1: []}
+        for i in range(2 * (args.iters + args.warmup)):
+            t = time.perf_counter()
+            (runner if i % 2 == 0 else base).act(obs, latent, 0.0)
+            stamps[i % 2].append(time.perf_counter() - t)
+        runner_t, base_t = stamps[0][args.warmup:], stamps[1][args.warmup:]
+    else:
+        runner_t = timed(lambda: runner.act(obs, latent, 0.0))
     traced = PolicyRunner(model, PolicyRunnerConfig(num_threads=args.threads, trace=True))
     traced_t = timed(lambda: traced.act(obs, latent, 0.0))
     batch = runner._prepare(obs)
@@ -111,12 +126,18 @@ def main(argv=None) -> int:
            "model_no_inference_mode_ms": percentiles(baseline_t), "traced_runner_ms": percentiles(traced_t),
            "machine": machine_info()}
     res["traced_over_eager_p50"] = res["traced_runner_ms"]["p50"] / res["runner_ms"]["p50"]
+    if base_t:
+        res["baseline"] = args.baseline
+        res["baseline_runner_ms"] = percentiles(base_t)
+        res["runner_over_baseline_p50"] = res["runner_ms"]["p50"] / res["baseline_runner_ms"]["p50"]
     res["p99_ms"] = res["runner_ms"]["p99"]
     res["target_p99_ms"] = 2.0
     res["meets_target"] = res["p99_ms"] <= 2.0
     rows = [("PolicyRunner.act (320x180 frame)", res["runner_ms"]),
             ("PolicyRunner.act, trace=True", res["traced_runner_ms"]), ("model.select_action", res["model_ms"]),
             ("baseline: no_grad predict", res["model_no_inference_mode_ms"])]
+    if base_t:
+        rows.insert(1, (f"baseline checkpoint {args.baseline}: PolicyRunner.act", res["baseline_runner_ms"]))
     table = ["| path | p50 ms | p95 ms | p99 ms |", "|---|---|---|---|"]
     table += [f"| {name} | {r['p50']:.3f} | {r['p95']:.3f} | {r['p99']:.3f} |" for name, r in rows]
     md = (f"# policy_latency\n\n`python benchmarks/policy_latency.py --threads {args.threads}` at commit "
@@ -124,7 +145,9 @@ def main(argv=None) -> int:
           f"batch 1, {args.iters} iters; {res['machine']['cpu']} ({res['machine']['cpu_count']} cores, "
           f"load {res['machine']['load_avg_1min']:.2f}).\n\n" + "\n".join(table) +
           f"\n\np99 (runner) = {res['p99_ms']:.3f} ms; target <= 2 ms: {'met' if res['meets_target'] else 'NOT met'}. "
-          f"Traced runner p50 / eager runner p50 = {res['traced_over_eager_p50']:.2f}.\n")
+          f"Traced runner p50 / eager runner p50 = {res['traced_over_eager_p50']:.2f}."
+          + (f" Runner p50 / baseline checkpoint's runner p50 (alternating steps) = "
+             f"{res['runner_over_baseline_p50']:.2f}." if base_t else "") + "\n")
     print(md)
     out = Path(args.json)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -1,7 +1,5 @@
 """`lcb train controller`: the goal-conditioned head refit on state alone, the rest of the policy untouched."""
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -92,10 +90,3 @@ def test_bad_controller_runs_name_the_value(tmp_path, demos, field, value, named
     with pytest.raises(ValueError, match=named):
         TrainControllerConfig(**args)
 
-
-def test_the_command_is_registered_without_importing_torch():
-    code = ("import sys; import lcb_ros.cli as c; p = c.build_parser(); "
-            "a = p.parse_args(['train', 'controller', '--policy', 'p', '--data', 'd', '--out', 'o']); "
-            "print(a.batch_size, a.steps, 'torch' in sys.modules)")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip().splitlines()[-1] == "512 5000 False"

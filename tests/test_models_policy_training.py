@@ -93,12 +93,15 @@ def test_train_policy_end_to_end_writes_a_loadable_checkpoint(tmp_path):
         TrainPolicyConfig(data=("/does/not/exist",), out=str(out))
 
 
-def test_cli_registration_is_import_light():
+@pytest.mark.parametrize("argv, parsed", [
+    (["train", "policy", "--out", "x", "--collect-episodes", "1"], ("steps", 20000)),
+    (["train", "controller", "--policy", "p", "--data", "d", "--out", "o"], ("batch_size", 512)),
+])
+def test_cli_registration_is_import_light(argv, parsed):
     code = ("import sys; import lcb_ros.cli as c; p = c.build_parser(); "
-            "p.parse_args(['train', 'policy', '--out', 'x', '--collect-episodes', '1']); "
-            "print('torch' in sys.modules)")
+            f"a = p.parse_args({argv!r}); print(getattr(a, {parsed[0]!r}), 'torch' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip().splitlines()[-1] == "False"
+    assert out.stdout.strip().splitlines()[-1] == f"{parsed[1]} False"
 
 
 def test_lr_schedule_anneals_over_the_step_or_time_budget(tmp_path):
