@@ -183,7 +183,8 @@ def run_panda_demo(config: PandaDemoConfig) -> dict:
                                        and (oracle is None or oracle.connected()))
                               or len(group.running()) < len(specs), min(STARTUP_TIMEOUT_S, deadline - time.monotonic())) \
                 or len(group.running()) < len(specs):
-            raise RuntimeError(f"nodes did not come up (running: {group.running()})")
+            unmatched = "; the oracle latent publisher has not matched" if oracle and not oracle.connected() else ""
+            raise RuntimeError(f"nodes did not come up (running: {group.running()}{unmatched})")
         startup_s = time.monotonic() - t_start
         for i, seed in enumerate(config.seeds):
             t0 = time.monotonic()
