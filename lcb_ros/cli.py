@@ -6,7 +6,7 @@ that `lcb --help` is instant; handlers import what they need.
 
     lcb sim ...      simulator: oracle runs, renders            (sim_bridge/cli.py)
     lcb data ...     datasets: generate, from-bags              (sim_bridge/cli.py, lcb_ros/cli_runtime.py)
-    lcb train ...    policy, lcb, language-planner              (lcb_ros/cli_models.py)
+    lcb train ...    policy, controller, lcb, language-planner  (lcb_ros/cli_models.py)
     lcb eval ...     evaluation and reports                     (lcb_ros/cli_eval.py)
     lcb run/launch/topic/bag/demo   the ROS 2 runtime           (lcb_ros/cli_runtime.py)
 """
