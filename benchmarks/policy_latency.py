@@ -3,15 +3,15 @@
     python benchmarks/policy_latency.py [--checkpoint DIR] [--baseline DIR] [--iters 2000] [--threads 1] [--json PATH]
 
 Measures, in the same run:
-- `runner_ms`: PolicyRunner.act on a 320x180 camera frame (resize + tensors + forward + clip):
-  what the policy node pays per step. This is the headline (`p99_ms`).
-- `model_ms`: PolicyModel.select_action on a ready batch (the network alone).
-- baseline `model_no_inference_mode_ms`: the same forward under torch.no_grad in train() mode
-  flags off; shows what the inference-mode path buys.
-- `traced_runner_ms`: PolicyRunner.act with `trace=True` (a frozen TorchScript trace of the
-  network), and `traced_over_eager_p50`, its p50 as a ratio of the eager runner's in the same run.
-- with `--baseline DIR`: `baseline_runner_ms`, that checkpoint's PolicyRunner.act timed in the
-  same loop (the two runners alternate step by step), and `runner_over_baseline_p50`.
+- `runner_ms`: PolicyRunner.act on a 320x180 camera frame (resize + tensors + forward + clip) as
+  the policy node runs it (its default `trace: true`: a frozen TorchScript trace of the network):
+  what the node pays per step. This is the headline (`p99_ms`).
+- baseline `eager_runner_ms`: the same with `trace=False`, timed in the same loop (the runners
+  alternate step by step, so load bursts hit both alike), and `traced_over_eager_p50`.
+- `model_ms`: PolicyModel.select_action on a ready batch (the eager network alone), and
+  `model_no_inference_mode_ms`: the same forward under torch.no_grad (what inference mode buys).
+- with `--baseline DIR`: `baseline_runner_ms`, that checkpoint's traced PolicyRunner.act in the
+  same alternating loop, and `runner_over_baseline_p50`.
 Target (issue 3): p99 <= 2 ms. Saves JSON + a markdown table under benchmarks/results/.
 """
 from __future__ import annotations
@@ -78,7 +78,8 @@ def main(argv=None) -> int:
         raise SystemExit(f"no policy checkpoint in {args.checkpoint!r}")
     else:
         model, source = PolicyModel(PolicyConfig()).eval(), "untrained default PolicyConfig()"
-    runner = PolicyRunner(model, PolicyRunnerConfig(num_threads=args.threads))
+    runner = PolicyRunner(model, PolicyRunnerConfig(num_threads=args.threads, trace=True))
+    eager = PolicyRunner(model, PolicyRunnerConfig(num_threads=args.threads))
     cfg = model.config
     rng = np.random.default_rng(0)
     obs = {"rgb": rng.integers(0, 256, (180, 320, 3), dtype=np.uint8),
@@ -96,21 +97,18 @@ def main(argv=None) -> int:
             out.append(time.perf_counter() - t)
         return out
 
-    runner.reset()
-    base_t: list[float] = []
+    runners = {"runner": runner, "eager": eager}
     if args.baseline:
-        # Alternate the two runners step by step, so load bursts hit both alike.
-        base = PolicyRunner.from_pretrained(args.baseline, num_threads=args.threads)
-        stamps: dict = {0: [], 1: []}
-        for i in range(2 * (args.iters + args.warmup)):
+        runners["baseline"] = PolicyRunner.from_pretrained(args.baseline, num_threads=args.threads, trace=True)
+    # Round robin over the runners, step by step, so load bursts hit them alike.
+    stamps: dict = {name: [] for name in runners}
+    for i in range(args.warmup + args.iters):
+        for name, r in runners.items():
             t = time.perf_counter()
-            (runner if i % 2 == 0 else base).act(obs, latent, 0.0)
-            stamps[i % 2].append(time.perf_counter() - t)
-        runner_t, base_t = stamps[0][args.warmup:], stamps[1][args.warmup:]
-    else:
-        runner_t = timed(lambda: runner.act(obs, latent, 0.0))
-    traced = PolicyRunner(model, PolicyRunnerConfig(num_threads=args.threads, trace=True))
-    traced_t = timed(lambda: traced.act(obs, latent, 0.0))
+            r.act(obs, latent, 0.0)
+            if i >= args.warmup:
+                stamps[name].append(time.perf_counter() - t)
+    runner_t, eager_t, base_t = stamps["runner"], stamps["eager"], stamps.get("baseline", [])
     batch = runner._prepare(obs)
     batch["latent"] = torch.from_numpy(latent)[None]
     model_t = timed(lambda: model.select_action(batch))
@@ -123,9 +121,9 @@ def main(argv=None) -> int:
     res = {"benchmark": "policy_latency", "checkpoint": source, "parameters": model.num_parameters(),
            "image": f"{cfg.image_width}x{cfg.image_height}", "camera": "320x180", "iters": args.iters,
            "runner_ms": percentiles(runner_t), "model_ms": percentiles(model_t),
-           "model_no_inference_mode_ms": percentiles(baseline_t), "traced_runner_ms": percentiles(traced_t),
+           "model_no_inference_mode_ms": percentiles(baseline_t), "eager_runner_ms": percentiles(eager_t),
            "machine": machine_info()}
-    res["traced_over_eager_p50"] = res["traced_runner_ms"]["p50"] / res["runner_ms"]["p50"]
+    res["traced_over_eager_p50"] = res["runner_ms"]["p50"] / res["eager_runner_ms"]["p50"]
     if base_t:
         res["baseline"] = args.baseline
         res["baseline_runner_ms"] = percentiles(base_t)
@@ -133,11 +131,12 @@ def main(argv=None) -> int:
     res["p99_ms"] = res["runner_ms"]["p99"]
     res["target_p99_ms"] = 2.0
     res["meets_target"] = res["p99_ms"] <= 2.0
-    rows = [("PolicyRunner.act (320x180 frame)", res["runner_ms"]),
-            ("PolicyRunner.act, trace=True", res["traced_runner_ms"]), ("model.select_action", res["model_ms"]),
+    rows = [("PolicyRunner.act (320x180 frame), traced as the node runs it", res["runner_ms"]),
+            ("baseline: PolicyRunner.act, eager (trace=False)", res["eager_runner_ms"]),
+            ("model.select_action (eager network alone)", res["model_ms"]),
             ("baseline: no_grad predict", res["model_no_inference_mode_ms"])]
     if base_t:
-        rows.insert(1, (f"baseline checkpoint {args.baseline}: PolicyRunner.act", res["baseline_runner_ms"]))
+        rows.insert(2, (f"baseline checkpoint {args.baseline}: PolicyRunner.act, traced", res["baseline_runner_ms"]))
     table = ["| path | p50 ms | p95 ms | p99 ms |", "|---|---|---|---|"]
     table += [f"| {name} | {r['p50']:.3f} | {r['p95']:.3f} | {r['p99']:.3f} |" for name, r in rows]
     md = (f"# policy_latency\n\n`python benchmarks/policy_latency.py --threads {args.threads}` at commit "
@@ -145,7 +144,7 @@ def main(argv=None) -> int:
           f"batch 1, {args.iters} iters; {res['machine']['cpu']} ({res['machine']['cpu_count']} cores, "
           f"load {res['machine']['load_avg_1min']:.2f}).\n\n" + "\n".join(table) +
           f"\n\np99 (runner) = {res['p99_ms']:.3f} ms; target <= 2 ms: {'met' if res['meets_target'] else 'NOT met'}. "
-          f"Traced runner p50 / eager runner p50 = {res['traced_over_eager_p50']:.2f}."
+          f"Traced runner p50 / eager runner p50 (alternating steps) = {res['traced_over_eager_p50']:.2f}."
           + (f" Runner p50 / baseline checkpoint's runner p50 (alternating steps) = "
              f"{res['runner_over_baseline_p50']:.2f}." if base_t else "") + "\n")
     print(md)

@@ -27,7 +27,7 @@
     latent_deadline: 10.0       # wall seconds of planner silence counted as a missed deadline
     image_width: 320
     image_height: 180
-    trace: false                # true = frozen TorchScript trace of the network (benchmarks/policy_latency.py)
+    trace: true                 # frozen TorchScript trace of the network; false = eager (benchmarks/policy_latency.py)
 
 /**/planner:
   ros__parameters:

@@ -140,3 +140,25 @@ def test_a_traced_runner_acts_as_the_eager_one(config):
         if config.goal_memory:
             np.testing.assert_allclose(eager.goal_memory, traced.goal_memory, atol=1e-5)
     assert len(traced._traced) >= 2  # one trace per input layout (memory given or not; a given goal)
+
+
+def test_a_runner_whose_trace_fails_warns_once_and_acts_eager(monkeypatch):
+    import warnings
+
+    import lcb_ros.policy.runner as runner_module
+
+    def no_torchscript(*args, **kwargs):
+        raise RuntimeError("TorchScript is not available")
+    monkeypatch.setattr(runner_module, "trace_policy", no_torchscript)
+    torch.manual_seed(0)
+    model = PolicyModel(controller_config()).eval()
+    eager, traced = PolicyRunner(model), PolicyRunner(model, PolicyRunnerConfig(trace=True))
+    z = np.random.default_rng(0).standard_normal(model.config.latent_dim).astype(np.float32)
+    with pytest.warns(RuntimeWarning, match="TorchScript is not available"):
+        first = traced.act(obs(model.config, 90), z, 0.0)
+    np.testing.assert_array_equal(first.action, eager.act(obs(model.config, 90), z, 0.0).action)
+    assert not traced.config.trace and not first.held
+    with warnings.catch_warnings(record=True) as later:
+        warnings.simplefilter("always")
+        traced.act(obs(model.config, 120), z, 0.0)
+    assert not [w for w in later if issubclass(w.category, RuntimeWarning)]

@@ -73,9 +73,8 @@ def test_bad_parameter_exits_with_code_2_naming_the_value():
     assert out.returncode == 2 and "-3.0" in out.stderr
 
 
-def test_the_trace_parameter_gives_a_traced_runner_with_the_same_actions(tmp_path):
+def test_the_node_traces_the_policy_by_default_with_the_eager_actions(tmp_path):
     import numpy as np
-    import pytest
     import torch
 
     from lcb_ros.nodes.policy_node import PolicyNodeConfig, load_runner
@@ -83,8 +82,8 @@ def test_the_trace_parameter_gives_a_traced_runner_with_the_same_actions(tmp_pat
 
     torch.manual_seed(0)
     PolicyModel(PolicyConfig.tiny()).save_pretrained(tmp_path)
-    eager = load_runner(PolicyNodeConfig(checkpoint=str(tmp_path)))
-    traced = load_runner(PolicyNodeConfig(checkpoint=str(tmp_path), trace=True))
+    traced = load_runner(PolicyNodeConfig(checkpoint=str(tmp_path)))   # the node's default
+    eager = load_runner(PolicyNodeConfig(checkpoint=str(tmp_path), trace=False))
     assert traced.config.trace and not eager.config.trace
     rng = np.random.default_rng(0)
     z = rng.standard_normal(eager.latent_dim).astype(np.float32)
@@ -93,5 +92,3 @@ def test_the_trace_parameter_gives_a_traced_runner_with_the_same_actions(tmp_pat
                "effector_xy": rng.uniform(0.2, 0.4, 2).astype(np.float32),
                "effector_target_xy": rng.uniform(0.2, 0.4, 2).astype(np.float32)}
         np.testing.assert_allclose(traced.act(obs, z, 0.0).action, eager.act(obs, z, 0.0).action, atol=1e-5)
-    with pytest.raises(ValueError, match="'panda'"):
-        PolicyNodeConfig(robot="panda", trace=True)

@@ -46,9 +46,10 @@ class PolicyNodeConfig:
     image_width: int = field(default=320, metadata={"doc": "expected camera width (others are dropped)"})
     image_height: int = field(default=180, metadata={"doc": "expected camera height"})
     num_threads: int = field(default=1, metadata={"doc": "torch threads for inference"})
-    trace: bool = field(default=False, metadata={
-        "doc": "pushing: run the network as a frozen TorchScript trace (same actions, less overhead per "
-               "step; benchmarks/policy_latency.py)"})
+    trace: bool = field(default=True, metadata={
+        "doc": "pushing: run the network as a frozen TorchScript trace (same actions to float rounding, "
+               "less time per step: benchmarks/policy_latency.py); false = eager. The Panda policy "
+               "always runs eager"})
     diagnostics_period: float = field(default=1.0, metadata={"doc": "wall seconds between /diagnostics"})
 
     def __post_init__(self):
@@ -60,8 +61,6 @@ class PolicyNodeConfig:
         for name in ("image_width", "image_height"):
             common.require(getattr(self, name) > 0, f"{name} must be > 0, got {getattr(self, name)!r}")
         common.require(self.num_threads >= 0, f"num_threads must be >= 0, got {self.num_threads!r}")
-        common.require(not (self.trace and self.robot == "panda"),
-                       f"trace is for the pushing policy; robot is {self.robot!r}")
 
 
 def load_runner(config: PolicyNodeConfig):

@@ -41,8 +41,9 @@ class PolicyRunnerConfig:
     # Run the network as a frozen TorchScript trace on CPU (traced at the first step of each input
     # layout: with or without goal memory, with or without a given goal). The same actions to
     # float rounding, with less Python overhead per step (benchmarks/policy_latency.py measures
-    # both). Off by default: TorchScript is deprecated in torch 2.13, and the trace keeps the
-    # weights of its moment (a model trained further needs a new runner).
+    # both). The policy node turns it on; off here because the trace keeps the weights of its
+    # moment (a model trained further needs a new runner). TorchScript is deprecated in torch
+    # 2.13: if tracing fails, the runner warns once and runs eager.
     trace: bool = False
 
     def __post_init__(self):
@@ -142,7 +143,9 @@ def trace_policy(model: PolicyModel, batch: dict, return_goal: bool):
         warnings.simplefilter("ignore", DeprecationWarning)  # chosen knowingly: see PolicyRunnerConfig.trace
         traced = torch.jit.trace(_PositionalPolicy(model, names, return_goal).eval(),
                                  tuple(batch[n] for n in names), check_trace=False)
-        return torch.jit.optimize_for_inference(torch.jit.freeze(traced))
+        # freeze alone: optimize_for_inference's MKLDNN layout conversions cost more than they
+        # save at batch 1 (benchmarks/policy_latency.py, traced_runner_ms, measured both ways).
+        return torch.jit.freeze(traced)
 
 
 class PolicyRunner(LatentRunner):
@@ -244,6 +247,12 @@ class PolicyRunner(LatentRunner):
             return self.model.select_action(batch, return_goal=return_goal)
         key = (tuple(sorted(batch)), return_goal)
         if key not in self._traced:
-            self._traced[key] = trace_policy(self.model, batch, return_goal)
+            try:
+                self._traced[key] = trace_policy(self.model, batch, return_goal)
+            except Exception as err:  # noqa: BLE001 -- any tracing failure: eager is always correct
+                warnings.warn(f"PolicyRunner: tracing the policy failed ({type(err).__name__}: {err}); "
+                              f"running eager from now on", RuntimeWarning, stacklevel=2)
+                self.config.trace = False
+                return self.model.select_action(batch, return_goal=return_goal)
         with torch.inference_mode():
             return self._traced[key](*(batch[n] for n in key[0]))
