@@ -67,6 +67,17 @@ def cmd_train_controller(args) -> int:
     return 0
 
 
+def cmd_adapt_policy(args) -> int:
+    from lcb_ros.training.adapt_policy import AdaptPolicyConfig, adapt_policy
+
+    adapt_policy(AdaptPolicyConfig(
+        policy=args.policy, planner=args.planner, data=tuple(args.data), out=args.out, steps=args.steps,
+        batch_size=args.batch_size, planner_share=args.planner_share, train_parts=args.train_parts, replan_every=args.replan_every, lr=args.lr,
+        weight_decay=args.weight_decay, warmup_steps=args.warmup_steps, seed=args.seed, threads=args.threads,
+        log_every=args.log_every, eval_episodes=args.eval_episodes, eval_seed=args.eval_seed))
+    return 0
+
+
 def cmd_eval_policy(args) -> int:
     import torch
 
@@ -140,6 +151,29 @@ def register(top, groups) -> None:
     c.add_argument("--eval-seed", type=int, default=1_000_000)
     c.set_defaults(func=cmd_train_controller)
 
+    a = train.add_parser("adapt-policy", help="teach a policy to read a frozen planner's z_ACT: the policy's half "
+                         "of LCB's joint phase (lcb_ros/training/adapt_policy.py)",
+                         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    a.add_argument("--policy", required=True, help="trained policy directory")
+    a.add_argument("--planner", default="", help="LCB planner directory ('' = the shipped default)")
+    a.add_argument("--data", nargs="+", required=True, help="dataset directories (lcb data generate --out)")
+    a.add_argument("--out", required=True, help="output policy directory")
+    a.add_argument("--steps", type=int, default=2_000)
+    a.add_argument("--batch-size", type=int, default=64)
+    a.add_argument("--planner-share", type=float, default=0.5, help="fraction of each batch on z_ACT")
+    a.add_argument("--train-parts", choices=("readers", "all"), default="readers",
+                   help="readers = only the layers z enters through (FiLM, slot choice, latent_proj); all = all but the action head")
+    a.add_argument("--replan-every", type=int, default=40, help="demonstration steps between plans")
+    a.add_argument("--lr", type=float, default=2e-4)
+    a.add_argument("--weight-decay", type=float, default=1e-4)
+    a.add_argument("--warmup-steps", type=int, default=100)
+    a.add_argument("--seed", type=int, default=0)
+    a.add_argument("--threads", type=int, default=2, help="torch threads")
+    a.add_argument("--log-every", type=int, default=100)
+    a.add_argument("--eval-episodes", type=int, default=0, help="oracle-language episodes per family after (0 = none)")
+    a.add_argument("--eval-seed", type=int, default=1_000_000)
+    a.set_defaults(func=cmd_adapt_policy)
+
     e = train.add_parser("eval-policy", help="oracle-language success of a policy checkpoint in the simulator",
                          formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     e.add_argument("--checkpoint", default=None, help="policy directory (default: the shipped one)")
@@ -161,5 +195,6 @@ def register(top, groups) -> None:
             raise
         return
     planner_cli.register_commands(train)
+    importlib.import_module("lcb_ros.training.refit_act_head").register_commands(train)
     # The 7-DoF arm's policy: `lcb train panda-policy`.
     importlib.import_module("lcb_ros.training.train_panda_policy").register_commands(train)

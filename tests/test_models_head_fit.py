@@ -30,6 +30,25 @@ def test_ridge_fit_recovers_a_linear_map_and_reports_its_choice():
     assert fit["heldout_error"] == min(fit["heldout_errors"].values()) < 1e-3
 
 
+def test_the_policy_aware_refinement_makes_z_choose_the_blocks_the_text_chooses():
+    import torch.nn.functional as F
+
+    from lcb_ros.policy import PolicyConfig, PolicyModel
+    from lcb_ros.training.head_fit import fit_ridge_head, refine_for_policy, slot_choice
+
+    torch.manual_seed(0)
+    policy = PolicyModel(PolicyConfig.tiny(latent_dim=6)).eval()   # 8 block slots
+    h, g = _linear_problem(n_instructions=60, per=4, hidden=30, noise=3.0)
+    fit = fit_ridge_head(h, g)
+    want = slot_choice(policy, g).softmax(-1)
+    kl_ridge = float(F.kl_div(slot_choice(policy, h @ fit["weight"] + fit["bias"]).log_softmax(-1), want,
+                              reduction="batchmean") / 2)
+    out = refine_for_policy(fit, h, g, policy, weight=50.0, normalize=False, steps=300, lr=1e-2)
+    assert out["choice_kl"] < kl_ridge
+    assert out["choice_agreement_before"] < out["choice_agreement_after"]
+    assert out["weight"].shape == fit["weight"].shape and not any(p.grad is not None for p in policy.parameters())
+
+
 def test_noisy_features_choose_a_stronger_ridge():
     from lcb_ros.training.head_fit import fit_ridge_head
 

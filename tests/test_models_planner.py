@@ -149,6 +149,19 @@ def test_save_load_is_bit_exact(trained, tmp_path):
     assert adapter < 200_000  # no embedding matrix in the adapter
 
 
+def test_weights_rewritten_without_the_token_metadata_are_refused_by_name(trained, tmp_path):
+    from safetensors.torch import load_file, save_file
+
+    from lcb_ros.planner.modeling_planner import LCBPlanner
+
+    planner, _, _ = trained
+    planner.save_pretrained(tmp_path / "ckpt")
+    weights = tmp_path / "ckpt" / "planner.safetensors"
+    save_file(load_file(weights), weights)   # e.g. a hand-edited head, saved without metadata=
+    with pytest.raises(ValueError, match=r"planner.safetensors has no act_id/base_vocab metadata"):
+        LCBPlanner.from_pretrained(tmp_path / "ckpt")
+
+
 def test_bad_inputs_name_the_value(trained):
     from lcb_ros.planner import PlannerConfig
     from lcb_ros.planner.inference import Planner

@@ -173,7 +173,10 @@ class LCBPlanner(nn.Module):
         model = cls.build(config, dtype=dtype, lora=False)
         tensors = load_file(str(directory / WEIGHTS_NAME))
         with safe_open(str(directory / WEIGHTS_NAME), "pt") as f:
-            meta = f.metadata()
+            meta = f.metadata() or {}
+        if not {"act_id", "base_vocab"} <= set(meta):
+            raise ValueError(f"{directory / WEIGHTS_NAME} has no act_id/base_vocab metadata (metadata: {meta!r}); "
+                             f"write planner checkpoints with LCBPlanner.save_pretrained")
         if int(meta["act_id"]) != model.act_id or int(meta["base_vocab"]) != model.base_vocab:
             raise ValueError(f"checkpoint {directory} was made for a tokenizer with act_id={meta['act_id']} "
                              f"base_vocab={meta['base_vocab']}; the base LLM {config.llm!r} gives "

@@ -21,6 +21,9 @@ from lcb_ros.training.losses import alignment_loss
 
 RIDGE_GRID = (1e-4, 1e-3, 1e-2, 1e-1, 1.0)
 HOLDOUT_SHARE = 0.2
+# refine_for_policy: Adam from the ridge solution (its weights are ~1e-3: larger steps leave it).
+REFINE_STEPS = 1500
+REFINE_LR = 1e-5
 
 
 @torch.no_grad()
@@ -83,11 +86,61 @@ def fit_ridge_head(hidden: torch.Tensor, targets: torch.Tensor, scale: torch.Ten
             "heldout_errors": {str(k): v for k, v in errors.items()}, "rows": len(hidden), "instructions": n_ids}
 
 
+def slot_choice(policy, z: torch.Tensor) -> torch.Tensor:
+    """(N, 2, S) logits of the policy's block-slot choice (moved block, reference block) for latents
+    z; gradients reach z only (the policy's weights are read detached: it may be in a joint phase)."""
+    select = policy.slots.select
+    zs = (z.float() - policy.latent_mean.detach()) / policy.latent_std.detach()     # (N, D) standardised
+    return F.linear(zs, select.weight.detach(), select.bias.detach()).view(len(z), 2, -1)
+
+
+def refine_for_policy(fit: dict, hidden: torch.Tensor, targets: torch.Tensor, policy, weight: float,
+                      normalize: bool, steps: int = REFINE_STEPS, lr: float = REFINE_LR) -> dict:
+    """Gradient steps from the ridge solution on the standardised error + weight x KL(the policy's
+    block-slot choice on g_txt || on z_ACT). Returns the refined W, b and both choice agreements.
+
+    Why: an instruction and its role swap ("the blue cube to the green star" / "the green star to
+    the blue cube") are about as close in the policy's standardised space as the ridge head's error
+    (benchmarks/latent_choice.py measures both), so least squares alone leaves z_ACT choosing the
+    reference block as the one to move on a few per cent of rows. The choice is a softmax over 8
+    slots: a KL on it spends the head's error where the policy is sensitive (docs/architecture.md,
+    "Training the planner", has the measured effect).
+    """
+    h, g = hidden.float(), targets.float().to(hidden.device)
+    policy = policy.to(h.device)
+    with torch.no_grad():
+        want = slot_choice(policy, g).softmax(-1)                      # (N, 2, S) the choice on g_txt
+
+    def latent(w, b):
+        z = h @ w + b                                                   # (N, D)
+        return F.normalize(z, dim=-1) if normalize else z
+
+    def agreement(w, b) -> float:
+        with torch.no_grad():
+            return float((slot_choice(policy, latent(w, b)).argmax(-1)[:, 0] == want.argmax(-1)[:, 0]).float().mean())
+
+    w = fit["weight"].clone().to(h.device).requires_grad_(True)
+    b = fit["bias"].clone().to(h.device).requires_grad_(True)
+    before = agreement(w, b)
+    opt = torch.optim.Adam([w, b], lr=lr)
+    scale = policy.latent_std.detach()
+    for _ in range(steps):
+        z = latent(w, b)
+        kl = F.kl_div(slot_choice(policy, z).log_softmax(-1), want, reduction="batchmean") / 2
+        loss = alignment_loss(z, g, scale) + weight * kl
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    return {"weight": w.detach(), "bias": b.detach(), "choice_agreement_before": before,
+            "choice_agreement_after": agreement(w, b), "choice_kl": float(kl.detach())}
+
+
 @torch.no_grad()
 def warm_start_act_head(planner, sampler, rows: int, batch_size: int, device, autocast,
-                        scale: torch.Tensor | None, seed: int) -> dict:
+                        scale: torch.Tensor | None, seed: int, policy=None, slot_weight: float = 0.0) -> dict:
     """Fit planner.act_head in place; returns what to log (errors in the policy's standardised
-    latent space when `scale` is its latent std)."""
+    latent space when `scale` is its latent std). With a policy that has block slots and
+    slot_weight > 0, the ridge solution is refined by refine_for_policy."""
     was_training = planner.training
     planner.eval()
     hidden, targets = collect_act_states(planner, sampler, rows, batch_size, device, autocast)
@@ -100,9 +153,16 @@ def warm_start_act_head(planner, sampler, rows: int, batch_size: int, device, au
 
     before, _ = z_error()
     fit = fit_ridge_head(hidden, targets, scale_cpu, seed)
+    logs = {}
+    if slot_weight > 0 and policy is not None and getattr(policy, "slots", None) is not None:
+        with torch.enable_grad():
+            refined = refine_for_policy(fit, hidden, targets, policy, slot_weight, planner.config.normalize_latent)
+        fit.update(weight=refined["weight"].cpu(), bias=refined["bias"].cpu())
+        logs = {"slot_weight": slot_weight, **{k: v for k, v in refined.items() if k not in ("weight", "bias")}}
     head.weight.copy_(fit["weight"].T.to(head.weight))
     head.bias.copy_(fit["bias"].to(head.bias))
     planner.train(was_training)
     after, cosine = z_error()
     return {"head_init": "ridge", "rows": fit["rows"], "instructions": fit["instructions"], "ridge": fit["ridge"],
-            "error_before": before, "error_after": after, "heldout_error": fit["heldout_error"], "fit_cosine": cosine}
+            "error_before": before, "error_after": after, "heldout_error": fit["heldout_error"], "fit_cosine": cosine,
+            **logs}

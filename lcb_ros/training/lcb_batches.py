@@ -22,8 +22,10 @@ from lcb_ros.planner.tokens import ACT_TOKEN
 
 STOP_REPLY = "The task is complete."
 STOP_PROB = 0.1   # share of long-horizon rows taken at the episode's last (task complete) step
+# blocks_target: with it the policy term includes the block-slot choice's cross-entropy, the one
+# place role ("the blue cube to the green star", not the reverse) reaches z_ACT directly.
 POLICY_KEYS = ("rgb", "effector_xy", "effector_target_xy", "effector_history", "action", "latent",
-               "aux_target", "anchor_rgb", "anchor_effector_xy", "anchor_effector_target_xy",
+               "aux_target", "blocks_target", "anchor_rgb", "anchor_effector_xy", "anchor_effector_target_xy",
                "anchor_effector_history")
 PANDA_POLICY_KEYS = ("rgb_static", "rgb_gripper", "proprio", "action", "latent")
 

@@ -1,0 +1,120 @@
+"""Which block does the policy move when z_ACT, not the text embedding, conditions it?
+
+    python benchmarks/latent_choice.py [--checkpoint DIR] [--episodes 50] [--name latent_choice]
+
+On the first frame of the `lcb eval` episodes of the two-block families (block to block, block
+next to block), the pushing policy's block-slot choice (its `slots.select` softmax over the 8
+blocks) is read for three latents:
+- `text`: the text embedding of the ground-truth instruction (what oracle-language feeds);
+- `z_act`: the planner's z_ACT for the request, as `lcb eval --methods lcb` builds it;
+- `z_act_swapped`: z_ACT for the same request with the two block names swapped (it must choose
+  the other block).
+It reports how often each choice is the block the task moves, and, in the policy's standardised
+latent space (mean squared), z_ACT's error to the text embedding against the distance between an
+instruction's embedding and its role swap's. An error larger than that distance is why z_ACT can
+move the wrong one of the two named blocks. Saves JSON + a markdown table under benchmarks/results/.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from sim_common import save  # noqa: E402
+
+FAMILIES = ("block_to_block", "block_next_to_block")
+
+
+def swap_names(text: str, a: str, b: str) -> str:
+    return text.replace(a, "\0").replace(b, a).replace("\0", b)
+
+
+def main(argv=None) -> int:
+    import numpy as np
+    import torch
+
+    from lcb_ros.chat_data import request_message
+    from lcb_ros.evaluation.loop import EvalConfig
+    from lcb_ros.planner import Planner
+    from lcb_ros.policy import PolicyModel
+    from lcb_ros.text_encoder import TextEncoder
+    from lcb_ros.training.head_fit import slot_choice
+    from sim_bridge.constants import BLOCKS_8
+    from sim_bridge.pushing_env import PushingEnv, PushingEnvConfig
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--checkpoint", default=str(ROOT / "lcb_ros" / "checkpoints" / "default"),
+                    help="directory with planner/ and policy/")
+    ap.add_argument("--episodes", type=int, default=50, help="per family")
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--name", default="latent_choice", help="results file stem")
+    args = ap.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    ckpt = Path(args.checkpoint)
+    planner = Planner.from_pretrained(ckpt / "planner")
+    policy = PolicyModel.from_pretrained(ckpt / "policy").eval()
+    if policy.slots is None:
+        raise SystemExit(f"policy {ckpt / 'policy'} has no block slots (num_block_slots=0): no choice to read")
+    encoder = TextEncoder.load()
+    env = PushingEnv(PushingEnvConfig(num_blocks=8, max_steps=200))
+    cfg = EvalConfig(families=FAMILIES, episodes=args.episodes)
+
+    def z_act(obs, family, request):
+        content = request_message(family, request, None)
+        return planner.plan(obs.rgb, [{"role": "user", "content": content}], mode="short").z_act
+
+    def standardised(v):
+        return policy.standardize_latent(torch.as_tensor(np.asarray(v, np.float32))[None])[0]
+
+    t0 = time.perf_counter()
+    results = {}
+    try:
+        for family in FAMILIES:
+            right = dict.fromkeys(("text", "z_act", "z_act_swapped"), 0)
+            error, swap = [], []
+            for i in range(args.episodes):
+                obs = env.reset(seed=cfg.seed_for(family, i), family=family)
+                goal, request = env.task_info.goal, env.task_info.instruction
+                moved, other = goal["block"], goal["target_block"]
+                text = encoder.encode_one(obs.low_level_instruction)
+                latents = {"text": text, "z_act": z_act(obs, family, request),
+                           "z_act_swapped": z_act(obs, family, swap_names(request, moved, other))}
+                wants = {"text": moved, "z_act": moved, "z_act_swapped": other}
+                for key, z in latents.items():
+                    if z is not None:
+                        choice = int(slot_choice(policy, torch.as_tensor(z, dtype=torch.float32)[None])[0, 0].argmax())
+                        right[key] += BLOCKS_8[choice] == wants[key]
+                if latents["z_act"] is not None:
+                    error.append(float((standardised(latents["z_act"]) - standardised(text)).pow(2).mean()))
+                swapped_text = encoder.encode_one(swap_names(obs.low_level_instruction, moved, other))
+                swap.append(float((standardised(swapped_text) - standardised(text)).pow(2).mean()))
+            results[family] = {"episodes": args.episodes, **{f"{k}_right": v / args.episodes for k, v in right.items()},
+                               "z_act_error": float(np.mean(error)), "role_swap_distance": float(np.mean(swap))}
+    finally:
+        env.close()
+    wall = time.perf_counter() - t0
+
+    table = ["| family | text chooses the moved block | z_ACT | z_ACT, names swapped (the other block) | "
+             "z_ACT error | role-swap distance |", "|---|---|---|---|---|---|"]
+    for f, r in results.items():
+        table.append(f"| {f} | {r['text_right']:.2f} | {r['z_act_right']:.2f} | {r['z_act_swapped_right']:.2f} | "
+                     f"{r['z_act_error']:.3f} | {r['role_swap_distance']:.3f} |")
+    shown = ckpt.resolve().relative_to(ROOT) if ckpt.resolve().is_relative_to(ROOT) else ckpt
+    md = (f"`python benchmarks/latent_choice.py --checkpoint {shown} --episodes {args.episodes}`; the first "
+          f"frame of the `lcb eval` episodes (seed 0), {wall:.0f} s.\n\n" + "\n".join(table) +
+          "\n\nShare of episodes whose first-frame block-slot choice is the block the task moves (for the "
+          "swapped request: the other named block). Errors and distances: mean squared, in the policy's "
+          "standardised latent units.\n")
+    print(md)
+    paths = save(args.name, {"checkpoint": str(shown), "episodes_per_family": args.episodes,
+                             "wall_s": round(wall, 1), "results": results}, md)
+    print("saved", *paths)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,124 @@
+"""`lcb train act-head`: fit the z_ACT head of a trained planner again, and change nothing else.
+
+Why a separate command: z_ACT = Linear(`<ACT>` state), and for fixed LoRA weights the best head is
+a closed-form ridge solve plus the policy-aware refinement (head_fit.refine_for_policy), which
+`lcb train lcb` also runs before its first and after its last step. Refitting alone needs only the
+`<ACT>` states of `rows` samples (one forward pass each, no LoRA step), so more rows, another
+policy or another block-choice weight costs minutes instead of a training run. The LoRA adapter,
+the `<ACT>` row, the vision encoder and the projector are copied unchanged.
+
+    lcb train act-head --planner lcb_ros/checkpoints/default/planner --data DATA/planner_l DATA/planner_train_n \\
+        --out runs/planner_refit --rows 3072 --seed 0
+"""
+from __future__ import annotations
+
+import json
+import time
+from contextlib import nullcontext
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+
+@dataclass
+class RefitActHeadConfig:
+    """Which planner's head is refit, against which policy, on which demonstrations."""
+
+    planner: str = ""  # trained LCB planner directory
+    data: tuple[str, ...] = ()  # dataset directories (lcb data generate) the conversations come from
+    out: str = ""  # output planner directory (the input planner with the new head)
+    policy: str = ""  # policy the latent is for ('' = the shipped default)
+    rows: int = 3_072  # actionable samples whose <ACT> states the head is fit on
+    slot_weight: float = 1.0  # block-choice weight of the refinement (0 = the plain ridge solve)
+    batch_size: int = 8  # samples per forward pass while collecting states
+    explain_first_prob: float = 0.2  # conversation forms, as in lcb train lcb
+    short_prob: float = 0.5
+    seed: int = 0  # sampling and ridge hold-out seed
+    threads: int = 2  # torch intra-op threads
+
+    def __post_init__(self):
+        self.data = tuple(self.data)
+        if not self.planner or not (Path(self.planner) / "config.json").is_file():
+            raise ValueError(f"planner must be a planner checkpoint directory (with config.json), got {self.planner!r}")
+        if self.policy and not (Path(self.policy) / "config.json").is_file():
+            raise ValueError(f"policy must be a policy checkpoint directory (with config.json), got {self.policy!r}")
+        if not self.data:
+            raise ValueError("give at least one dataset directory (data), got none")
+        for d in self.data:
+            if not Path(d).is_dir():
+                raise ValueError(f"dataset directory {d!r} does not exist")
+        if not self.out:
+            raise ValueError(f"out must be a directory path, got {self.out!r}")
+        if Path(self.out).resolve() == Path(self.planner).resolve():
+            raise ValueError(f"out {self.out!r} is the input planner: write the refit planner elsewhere")
+        for name in ("rows", "batch_size", "threads"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)!r}")
+        if not self.slot_weight >= 0:
+            raise ValueError(f"slot_weight must be >= 0, got {self.slot_weight!r}")
+
+
+def refit_act_head(cfg: RefitActHeadConfig) -> dict:
+    import torch
+
+    from lcb_ros.chat_data import ChatDataConfig
+    from lcb_ros.planner.modeling_planner import LCBPlanner
+    from lcb_ros.text_encoder import TextEncoder
+    from lcb_ros.training.head_fit import warm_start_act_head
+    from lcb_ros.training.lcb_batches import PlannerBatchSampler, layout_for
+
+    torch.set_num_threads(cfg.threads)
+    torch.manual_seed(cfg.seed)
+    t0 = time.perf_counter()
+    planner = LCBPlanner.from_pretrained(cfg.planner)
+    if planner.config.interface != "act":
+        raise ValueError(f"planner {cfg.planner!r} has interface {planner.config.interface!r}: only an "
+                         f"LCB ('act') planner has a z_ACT head")
+    layout = layout_for("pushing")
+    policy = layout.load_policy(cfg.policy or layout.default_policy()).eval().requires_grad_(False)
+    encoder = TextEncoder.load()
+    steps_ds = layout.step_datasets(cfg.data, policy, encoder)
+    layout.check(steps_ds, planner.config)
+    sampler = PlannerBatchSampler(steps_ds, planner.tokenizer, planner.config,
+                                  ChatDataConfig(explain_first_prob=cfg.explain_first_prob, short_prob=cfg.short_prob),
+                                  {}, 0.0, cfg.seed + 7919, step_sample=layout.step_sample)
+    # fp32 states: what Planner.plan computes at run time
+    fit = warm_start_act_head(planner, sampler, cfg.rows, cfg.batch_size, torch.device("cpu"), nullcontext,
+                              policy.latent_std, cfg.seed, policy=policy, slot_weight=cfg.slot_weight)
+    out = Path(cfg.out)
+    planner.save_pretrained(out)
+    source = Path(cfg.planner) / "training.json"
+    if source.is_file():   # the LoRA's own training record still describes the rest of the weights
+        (out / "training.json").write_text(source.read_text())
+    summary = {"config": asdict(cfg), "seconds": round(time.perf_counter() - t0, 1), **fit}
+    (out / "head_fit.json").write_text(json.dumps(summary, indent=2) + "\n")
+    print(f"act-head: {fit['rows']} rows of {fit['instructions']} instructions, standardised error "
+          f"{fit['error_before']:.4f} -> {fit['error_after']:.4f}"
+          + (f", block choice agreement {fit['choice_agreement_before']:.3f} -> {fit['choice_agreement_after']:.3f}"
+             if "choice_agreement_after" in fit else "") + f" ({summary['seconds']} s) -> {out}", flush=True)
+    return summary
+
+
+def register_commands(train_subparsers) -> None:
+    import argparse
+
+    d = RefitActHeadConfig.__dataclass_fields__
+    p = train_subparsers.add_parser("act-head", help="refit only the z_ACT head of a trained LCB planner "
+                                    "(lcb_ros/training/refit_act_head.py)",
+                                    formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--planner", required=True, help="trained LCB planner directory")
+    p.add_argument("--data", nargs="+", required=True, help="dataset directories (lcb data generate --out)")
+    p.add_argument("--out", required=True, help="output planner directory")
+    p.add_argument("--policy", default="", help="policy checkpoint ('' = the shipped default)")
+    for arg in ("rows", "batch_size", "seed", "threads"):
+        p.add_argument("--" + arg.replace("_", "-"), type=int, default=d[arg].default)
+    for arg in ("slot_weight", "explain_first_prob", "short_prob"):
+        p.add_argument("--" + arg.replace("_", "-"), type=float, default=d[arg].default)
+    p.set_defaults(func=_cmd)
+
+
+def _cmd(args) -> int:
+    refit_act_head(RefitActHeadConfig(
+        planner=args.planner, data=tuple(args.data), out=args.out, policy=args.policy, rows=args.rows,
+        slot_weight=args.slot_weight, batch_size=args.batch_size, explain_first_prob=args.explain_first_prob,
+        short_prob=args.short_prob, seed=args.seed, threads=args.threads))
+    return 0
