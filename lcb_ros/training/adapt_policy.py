@@ -26,6 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
+from lcb_ros.training import config_checks as checks
+
 
 TRAIN_PARTS = ("readers", "all")
 # The policy's parameters that read the latent (train_parts="readers").
@@ -59,22 +61,11 @@ class AdaptPolicyConfig:
 
     def __post_init__(self):
         self.data = tuple(self.data)
-        if not self.policy or not (Path(self.policy) / "config.json").is_file():
-            raise ValueError(f"policy must be a policy checkpoint directory (with config.json), got {self.policy!r}")
-        if self.planner and not (Path(self.planner) / "config.json").is_file():
-            raise ValueError(f"planner must be a planner checkpoint directory (with config.json), got {self.planner!r}")
-        if not self.data:
-            raise ValueError("give at least one dataset directory (data), got none")
-        for d in self.data:
-            if not Path(d).is_dir():
-                raise ValueError(f"dataset directory {d!r} does not exist")
-        if not self.out:
-            raise ValueError(f"out must be a directory path, got {self.out!r}")
-        if Path(self.out).resolve() == Path(self.policy).resolve():
-            raise ValueError(f"out {self.out!r} is the input policy: write the adapted policy elsewhere")
-        for name in ("steps", "batch_size", "replan_every", "threads", "log_every"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)!r}")
+        checks.checkpoint_dir("policy", self.policy)
+        checks.checkpoint_dir("planner", self.planner, required=False)
+        checks.dataset_dirs(self.data)
+        checks.output_dir(self.out, self.policy, "policy")
+        checks.positive(self, "steps", "batch_size", "replan_every", "threads", "log_every")
         if self.train_parts not in TRAIN_PARTS:
             raise ValueError(f"train_parts must be one of {TRAIN_PARTS}, got {self.train_parts!r}")
         if not 0.0 < self.planner_share <= 1.0:
@@ -131,7 +122,7 @@ def adapt_policy(cfg: AdaptPolicyConfig, planner=None) -> dict:
     from lcb_ros.policy import PolicyModel
     from lcb_ros.text_encoder import TextEncoder
     from lcb_ros.training.step_dataset import StepDataset, StepDatasetConfig
-    from lcb_ros.training.train_policy import lr_at
+    from lcb_ros.training.train_policy import lr_at, optimizer_step
     from sim_bridge.dataset import EpisodeDataset
 
     torch.set_num_threads(cfg.threads)
@@ -162,7 +153,7 @@ def adapt_policy(cfg: AdaptPolicyConfig, planner=None) -> dict:
     if not len(planned):
         raise ValueError("the planner emitted no <ACT> on any demonstration frame: nothing to adapt to")
     latent_seconds = time.perf_counter() - t0
-    del planner
+    planner = None   # free the LLM before training
 
     trainable = [p for name, p in model.named_parameters() if not name.startswith("head.") and
                  (cfg.train_parts == "all" or name.startswith(LATENT_READERS))]
@@ -181,20 +172,14 @@ def adapt_policy(cfg: AdaptPolicyConfig, planner=None) -> dict:
     logs: dict = {}
     for step in tqdm(range(cfg.steps), desc="adapt-policy", mininterval=5):
         lr = lr_at(step, cfg)
-        for g in optimizer.param_groups:
-            g["lr"] = lr
         rows = np.concatenate([planned[rng.integers(0, len(planned), n_planned)],
                                rng.integers(0, len(steps_ds), cfg.batch_size - n_planned)])
         batch = steps_ds.get_batch(rows)
         batch["latent"][:n_planned] = z_act[rows[:n_planned]]                  # (n_planned, D) z_ACT rows
-        loss, logs = model(batch)
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(trainable, cfg.grad_clip)
-        optimizer.step()
+        logs = optimizer_step(model, optimizer, batch, lr, cfg.grad_clip)
         if (step + 1) % cfg.log_every == 0 or step + 1 == cfg.steps:
             log.write(json.dumps({"step": step + 1, "lr": lr, "seconds": round(time.perf_counter() - t0, 1),
-                                  "loss": round(loss.item(), 5), **logs}) + "\n")
+                                  **logs}) + "\n")
             log.flush()
     log.close()
     model.eval()

@@ -18,6 +18,8 @@ from contextlib import nullcontext
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from lcb_ros.training import config_checks as checks
+
 
 @dataclass
 class RefitActHeadConfig:
@@ -37,22 +39,11 @@ class RefitActHeadConfig:
 
     def __post_init__(self):
         self.data = tuple(self.data)
-        if not self.planner or not (Path(self.planner) / "config.json").is_file():
-            raise ValueError(f"planner must be a planner checkpoint directory (with config.json), got {self.planner!r}")
-        if self.policy and not (Path(self.policy) / "config.json").is_file():
-            raise ValueError(f"policy must be a policy checkpoint directory (with config.json), got {self.policy!r}")
-        if not self.data:
-            raise ValueError("give at least one dataset directory (data), got none")
-        for d in self.data:
-            if not Path(d).is_dir():
-                raise ValueError(f"dataset directory {d!r} does not exist")
-        if not self.out:
-            raise ValueError(f"out must be a directory path, got {self.out!r}")
-        if Path(self.out).resolve() == Path(self.planner).resolve():
-            raise ValueError(f"out {self.out!r} is the input planner: write the refit planner elsewhere")
-        for name in ("rows", "batch_size", "threads"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)!r}")
+        checks.checkpoint_dir("planner", self.planner)
+        checks.checkpoint_dir("policy", self.policy, required=False)
+        checks.dataset_dirs(self.data)
+        checks.output_dir(self.out, self.planner, "planner")
+        checks.positive(self, "rows", "batch_size", "threads")
         if not self.slot_weight >= 0:
             raise ValueError(f"slot_weight must be >= 0, got {self.slot_weight!r}")
 

@@ -20,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from lcb_ros.training import config_checks as checks
+
 
 @dataclass
 class TrainControllerConfig:
@@ -43,20 +45,10 @@ class TrainControllerConfig:
 
     def __post_init__(self):
         self.data = tuple(self.data)
-        if not self.policy or not (Path(self.policy) / "config.json").is_file():
-            raise ValueError(f"policy must be a policy checkpoint directory (with config.json), got {self.policy!r}")
-        if not self.data:
-            raise ValueError("give at least one dataset directory (data), got none")
-        for d in self.data:
-            if not Path(d).is_dir():
-                raise ValueError(f"dataset directory {d!r} does not exist")
-        if not self.out:
-            raise ValueError(f"out must be a directory path, got {self.out!r}")
-        if Path(self.out).resolve() == Path(self.policy).resolve():
-            raise ValueError(f"out {self.out!r} is the input policy: write the refit policy elsewhere")
-        for name in ("steps", "batch_size", "threads", "log_every"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)!r}")
+        checks.checkpoint_dir("policy", self.policy)
+        checks.dataset_dirs(self.data)
+        checks.output_dir(self.out, self.policy, "policy")
+        checks.positive(self, "steps", "batch_size", "threads", "log_every")
         if self.warmup_steps < 0 or self.eval_episodes < 0:
             raise ValueError(f"warmup_steps and eval_episodes must be >= 0, got "
                              f"{self.warmup_steps!r}, {self.eval_episodes!r}")
