@@ -82,7 +82,10 @@ def test_async_pipeline_replans_every_n_steps_and_answers_the_newest_observation
     after = [a for (_, a), n in zip(rec.actions, rec.latents_at_action) if n >= 2]
     assert before and all(np.all(a == 0) for a in before)
     assert after and any(np.any(a != 0) for a in after)
-    assert policy.holds["no_latent"] == len(before)
+    # the policy holds until *it* has the first latent; the recorder may get that latent a moment
+    # before or after the policy does, so the holds lie between the two counts
+    zero_until_second = [a for (_, a), n in zip(rec.actions, rec.latents_at_action) if n <= 1 and np.all(a == 0)]
+    assert len(before) <= policy.holds["no_latent"] <= len(zero_until_second)
     # diagnostics from all three, with the policy's latent age in sim time
     assert graph.spin_until(lambda: {"lcb_ros/policy", "lcb_ros/planner", "lcb_ros/sim_bridge"}
                             <= set(rec.diagnostics), timeout=5)
