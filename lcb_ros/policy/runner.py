@@ -143,8 +143,8 @@ def trace_policy(model: PolicyModel, batch: dict, return_goal: bool):
         warnings.simplefilter("ignore", DeprecationWarning)  # chosen knowingly: see PolicyRunnerConfig.trace
         traced = torch.jit.trace(_PositionalPolicy(model, names, return_goal).eval(),
                                  tuple(batch[n] for n in names), check_trace=False)
-        # freeze alone: optimize_for_inference's MKLDNN layout conversions cost more than they
-        # save at batch 1 (benchmarks/policy_latency.py, traced_runner_ms, measured both ways).
+        # freeze alone: at batch 1, optimize_for_inference's MKLDNN layout conversions cost more
+        # than they save (it was slower when the two were timed in one loop on the 2-core CPU).
         return torch.jit.freeze(traced)
 
 

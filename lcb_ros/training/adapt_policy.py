@@ -101,11 +101,9 @@ def _cached_latents(path: Path, key: dict, compute):
     import torch
     from safetensors.torch import load_file, save_file
 
-    if path.exists():
-        stored = load_file(path)
-        meta = json.loads((path.with_suffix(".json")).read_text()) if path.with_suffix(".json").exists() else None
-        if meta == key:
-            return stored["latents"].numpy()
+    meta_path = path.with_suffix(".json")
+    if path.exists() and meta_path.exists() and json.loads(meta_path.read_text()) == key:
+        return load_file(path)["latents"].numpy()
     latents = compute()
     save_file({"latents": torch.from_numpy(latents)}, path)
     path.with_suffix(".json").write_text(json.dumps(key, indent=2) + "\n")
@@ -132,9 +130,6 @@ def adapt_policy(cfg: AdaptPolicyConfig, planner=None) -> dict:
     encoder = TextEncoder.load()
     if encoder.dim != model.config.latent_dim:
         raise ValueError(f"policy {cfg.policy!r} takes {model.config.latent_dim}-d latents, the text encoder gives {encoder.dim}")
-    planner = planner or Planner.from_pretrained(cfg.planner or None)
-    if planner.latent_dim != model.config.latent_dim:
-        raise ValueError(f"planner z_ACT has {planner.latent_dim} values, the policy takes {model.config.latent_dim}")
     episodes = []
     for d in cfg.data:
         ds = EpisodeDataset(d)
@@ -147,13 +142,17 @@ def adapt_policy(cfg: AdaptPolicyConfig, planner=None) -> dict:
     key = {"planner": str(Path(cfg.planner).resolve()) if cfg.planner else "shipped", "data": list(cfg.data),
            "replan_every": cfg.replan_every, "rows": len(steps_ds)}
     t0 = time.perf_counter()
-    z_act = torch.from_numpy(_cached_latents(out / "planner_latents.safetensors", key,
-                                             lambda: planner_latents(planner, steps_ds, cfg.replan_every)))
+
+    def plan_all():   # the LLM is loaded only when the cache cannot answer
+        p = planner or Planner.from_pretrained(cfg.planner or None)
+        if p.latent_dim != model.config.latent_dim:
+            raise ValueError(f"planner z_ACT has {p.latent_dim} values, the policy takes {model.config.latent_dim}")
+        return planner_latents(p, steps_ds, cfg.replan_every)
+    z_act = torch.from_numpy(_cached_latents(out / "planner_latents.safetensors", key, plan_all))
     planned = torch.isfinite(z_act).all(1).nonzero()[:, 0].numpy()   # rows with a z_ACT
     if not len(planned):
         raise ValueError("the planner emitted no <ACT> on any demonstration frame: nothing to adapt to")
     latent_seconds = time.perf_counter() - t0
-    planner = None   # free the LLM before training
 
     trainable = [p for name, p in model.named_parameters() if not name.startswith("head.") and
                  (cfg.train_parts == "all" or name.startswith(LATENT_READERS))]

@@ -89,9 +89,9 @@ def fit_ridge_head(hidden: torch.Tensor, targets: torch.Tensor, scale: torch.Ten
 def slot_choice(policy, z: torch.Tensor) -> torch.Tensor:
     """(N, 2, S) logits of the policy's block-slot choice (moved block, reference block) for latents
     z; gradients reach z only (the policy's weights are read detached: it may be in a joint phase)."""
-    select = policy.slots.select
-    zs = (z.float() - policy.latent_mean.detach()) / policy.latent_std.detach()     # (N, D) standardised
-    return F.linear(zs, select.weight.detach(), select.bias.detach()).view(len(z), 2, -1)
+    select, dev = policy.slots.select, z.device
+    zs = (z.float() - policy.latent_mean.detach().to(dev)) / policy.latent_std.detach().to(dev)  # (N, D)
+    return F.linear(zs, select.weight.detach().to(dev), select.bias.detach().to(dev)).view(len(z), 2, -1)
 
 
 def refine_for_policy(fit: dict, hidden: torch.Tensor, targets: torch.Tensor, policy, weight: float,
@@ -106,8 +106,7 @@ def refine_for_policy(fit: dict, hidden: torch.Tensor, targets: torch.Tensor, po
     slots: a KL on it spends the head's error where the policy is sensitive (docs/architecture.md,
     "Training the planner", has the measured effect).
     """
-    h, g = hidden.float(), targets.float().to(hidden.device)
-    policy = policy.to(h.device)
+    h, g = hidden.float(), targets.float().to(hidden.device)   # the policy stays where it is (slot_choice)
     with torch.no_grad():
         want = slot_choice(policy, g).softmax(-1)                      # (N, 2, S) the choice on g_txt
 
@@ -123,7 +122,7 @@ def refine_for_policy(fit: dict, hidden: torch.Tensor, targets: torch.Tensor, po
     b = fit["bias"].clone().to(h.device).requires_grad_(True)
     before = agreement(w, b)
     opt = torch.optim.Adam([w, b], lr=lr)
-    scale = policy.latent_std.detach()
+    scale = policy.latent_std.detach().to(h.device)
     for _ in range(steps):
         z = latent(w, b)
         kl = F.kl_div(slot_choice(policy, z).log_softmax(-1), want, reduction="batchmean") / 2
