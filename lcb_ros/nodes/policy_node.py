@@ -1,7 +1,10 @@
 """policy_node: the fast loop. Newest observation + newest latent -> PolicyRunner.act -> action.
 
 Async mode (default): a timer at `rate_hz` of ROS time acts once per new observation, with the
-newest latent; it never waits for the planner. No latent, a latent older than `latent_timeout`
+newest latent; it never waits for the planner. A tick that finds no new observation stays due and
+acts on the next one the moment it is complete: the camera and the timer tick at the same instants
+of sim time, and the executor may run the timer before the frame's callbacks, which would
+otherwise drop that frame's action. No latent, a latent older than `latent_timeout`
 (ROS time since the image it was planned from) or one planned for another instruction gives a
 safe hold (zero motion), reported on /diagnostics. The latent topic is transient-local, so a
 restarted planner's (or a restarted policy's) newest latent is picked up at once.
@@ -94,6 +97,7 @@ class PolicyNode(Node):
         self.instruction_id = None    # id of the newest instruction
         self.episode = None
         self.last_acted_ns = None     # stamp of the observation of the last action
+        self.tick_due = False         # async: a timer tick found nothing new to answer
         self.holds = dict.fromkeys(HOLD_REASONS, 0)
         self.last_reason = "starting"
         self.counts = {"actions": 0, "sync_waits": 0, "deadline_missed": 0, "errors": 0}
@@ -104,7 +108,7 @@ class PolicyNode(Node):
         action_topic = topics.ARM_ACTION if self.panda else topics.ACTION
         self.pub_action = self.create_publisher(action_topic.msg_class(), action_topic.name,
                                                 topics.qos_for(action_topic))
-        on_obs = self.try_act if c.sync_every else None
+        on_obs = self.try_act if c.sync_every else self.on_observation
         if self.panda:
             panda_observation.subscribe(self, self.obs, self.drops, on_complete=on_obs)
         else:
@@ -151,10 +155,16 @@ class PolicyNode(Node):
     def on_deadline_missed(self, info) -> None:
         self.counts["deadline_missed"] = info.total_count
 
+    def on_observation(self) -> None:
+        if self.tick_due:
+            self.try_act()
+
     # -- acting --------------------------------------------------------------------------------
     def try_act(self) -> None:
         if self.obs.latest is None or self.obs.latest[0] == self.last_acted_ns:
+            self.tick_due = not self.config.sync_every
             return  # one action per observation; nothing new to answer
+        self.tick_due = False
         stamp, obs = self.obs.latest
         if self.panda:
             from lcb_ros.nodes.panda_observation import observation

@@ -1,0 +1,47 @@
+"""The policy node's timer and the camera tick at the same instants of sim time, and the executor
+may run the timer before that frame's callbacks. A tick that finds nothing new must then act on
+the frame as soon as it is complete (once), instead of losing that frame's action."""
+import numpy as np
+import pytest
+
+import nodes_support as ns
+from lcb_msgs_py import codecs, topics
+from lcb_ros.nodes.policy_node import PolicyNode
+
+
+@pytest.fixture
+def graph():
+    g = ns.Graph()
+    yield g
+    g.close()
+
+
+def publish_frame(pubs, stamp_ns):
+    image, pose, target = pubs
+    image.publish(codecs.image_to_msg(np.zeros((36, 64, 3), np.uint8), stamp_ns))
+    pose.publish(codecs.pose_to_msg(np.array([0.3, 0.0]), stamp_ns))
+    target.publish(codecs.pose_to_msg(np.array([0.3, 0.0]), stamp_ns))
+
+
+def test_a_tick_with_no_new_frame_acts_once_on_the_next_complete_frame(graph):
+    # 0.01 Hz: the node's own timer never fires during the test; the test is the timer
+    node = graph.add(PolicyNode, ns.tiny_runner(), overrides=ns.params(rate_hz=0.01, **ns.SMALL_CAMERA))
+    probe = graph.probe()
+    actions = []
+    probe.create_subscription(topics.ACTION.msg_class(), topics.ACTION.name,
+                              lambda m: actions.append(codecs.stamp_to_ns(m.header.stamp)), topics.qos_for(topics.ACTION))
+    pubs = [probe.create_publisher(t.msg_class(), t.name, topics.qos_for(t))
+            for t in (topics.IMAGE, topics.EE_POSE, topics.EE_TARGET)]
+    assert graph.spin_until(lambda: all(p.get_subscription_count() for p in pubs), timeout=5)
+
+    node.try_act()                      # the tick comes first: nothing to answer yet
+    assert node.counts["actions"] == 0
+    publish_frame(pubs, 1_000_000_000)  # ... then its frame
+    assert graph.spin_until(lambda: actions == [1_000_000_000], timeout=5)
+
+    publish_frame(pubs, 1_100_000_000)  # a frame with no tick due: no action until the next tick
+    graph.spin_for(0.3)
+    assert node.obs.latest[0] == 1_100_000_000 and actions == [1_000_000_000]
+    node.try_act()                      # the tick answers it at once
+    assert graph.spin_until(lambda: actions == [1_000_000_000, 1_100_000_000], timeout=5)
+    assert node.counts["actions"] == 2
