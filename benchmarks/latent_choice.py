@@ -12,7 +12,11 @@ blocks) is read for three latents:
 It reports how often each choice is the block the task moves, and, in the policy's standardised
 latent space (mean squared), z_ACT's error to the text embedding against the distance between an
 instruction's embedding and its role swap's. An error larger than that distance is why z_ACT can
-move the wrong one of the two named blocks. Saves JSON + a markdown table under benchmarks/results/.
+move the wrong one of the two named blocks. It also reads the policy's goal head on that frame
+(where the named block is and where it must go, metres): how far z_ACT's goal point lies from
+the text embedding's, and how often by more than 3 cm (a block-to-block push must end within
+5 cm), which is what is left when the choice is right. Saves JSON + a markdown table under
+benchmarks/results/.
 """
 from __future__ import annotations
 
@@ -27,6 +31,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 from sim_common import save  # noqa: E402
 
 FAMILIES = ("block_to_block", "block_next_to_block")
+GOAL_MISS_M = 0.03
 
 
 def swap_names(text: str, a: str, b: str) -> str:
@@ -40,7 +45,7 @@ def main(argv=None) -> int:
     from lcb_ros.chat_data import request_message
     from lcb_ros.evaluation.loop import EvalConfig
     from lcb_ros.planner import Planner
-    from lcb_ros.policy import PolicyModel
+    from lcb_ros.policy import PolicyModel, PolicyRunner
     from lcb_ros.text_encoder import TextEncoder
     from lcb_ros.training.head_fit import slot_choice
     from sim_bridge.constants import BLOCKS_8
@@ -60,12 +65,20 @@ def main(argv=None) -> int:
     if policy.slots is None:
         raise SystemExit(f"policy {ckpt / 'policy'} has no block slots (num_block_slots=0): no choice to read")
     encoder = TextEncoder.load()
+    batcher = PolicyRunner(policy)  # its _prepare builds the batch exactly as the runner does
     env = PushingEnv(PushingEnvConfig(num_blocks=8, max_steps=200))
     cfg = EvalConfig(families=FAMILIES, episodes=args.episodes)
 
     def z_act(obs, family, request):
         content = request_message(family, request, None)
         return planner.plan(obs.rgb, [{"role": "user", "content": content}], mode="short").z_act
+
+    def goal_point(obs, z):
+        """(4,) the goal head's block xy + goal xy (m) on this frame under latent z."""
+        batcher.reset()
+        batch = batcher._prepare(obs)
+        batch["latent"] = torch.as_tensor(np.asarray(z, np.float32))[None]
+        return policy.predict_goal(batch)[0].numpy()
 
     def standardised(v):
         return policy.standardize_latent(torch.as_tensor(np.asarray(v, np.float32))[None])[0]
@@ -75,7 +88,7 @@ def main(argv=None) -> int:
     try:
         for family in FAMILIES:
             right = dict.fromkeys(("text", "z_act", "z_act_swapped"), 0)
-            error, swap = [], []
+            error, swap, goal_gap = [], [], []
             for i in range(args.episodes):
                 obs = env.reset(seed=cfg.seed_for(family, i), family=family)
                 goal, request = env.task_info.goal, env.task_info.instruction
@@ -90,25 +103,33 @@ def main(argv=None) -> int:
                         right[key] += BLOCKS_8[choice] == wants[key]
                 if latents["z_act"] is not None:
                     error.append(float((standardised(latents["z_act"]) - standardised(text)).pow(2).mean()))
+                    g_text, g_act = goal_point(obs, text), goal_point(obs, latents["z_act"])
+                    goal_gap.append(float(np.linalg.norm(g_act[2:] - g_text[2:])))
                 swapped_text = encoder.encode_one(swap_names(obs.low_level_instruction, moved, other))
                 swap.append(float((standardised(swapped_text) - standardised(text)).pow(2).mean()))
             results[family] = {"episodes": args.episodes, **{f"{k}_right": v / args.episodes for k, v in right.items()},
-                               "z_act_error": float(np.mean(error)), "role_swap_distance": float(np.mean(swap))}
+                               "z_act_error": float(np.mean(error)), "role_swap_distance": float(np.mean(swap)),
+                               "goal_gap_m_mean": float(np.mean(goal_gap)),
+                               "goal_gap_m_p90": float(np.percentile(goal_gap, 90)),
+                               "goal_gap_over_3cm": float(np.mean(np.asarray(goal_gap) > GOAL_MISS_M))}
     finally:
         env.close()
     wall = time.perf_counter() - t0
 
     table = ["| family | text chooses the moved block | z_ACT | z_ACT, names swapped (the other block) | "
-             "z_ACT error | role-swap distance |", "|---|---|---|---|---|---|"]
+             "z_ACT error | role-swap distance | goal point, z_ACT vs text: mean / p90 (cm) | > 3 cm |",
+             "|---|---|---|---|---|---|---|---|"]
     for f, r in results.items():
         table.append(f"| {f} | {r['text_right']:.2f} | {r['z_act_right']:.2f} | {r['z_act_swapped_right']:.2f} | "
-                     f"{r['z_act_error']:.3f} | {r['role_swap_distance']:.3f} |")
+                     f"{r['z_act_error']:.3f} | {r['role_swap_distance']:.3f} | "
+                     f"{100 * r['goal_gap_m_mean']:.1f} / {100 * r['goal_gap_m_p90']:.1f} | {r['goal_gap_over_3cm']:.2f} |")
     shown = ckpt.resolve().relative_to(ROOT) if ckpt.resolve().is_relative_to(ROOT) else ckpt
     md = (f"`python benchmarks/latent_choice.py --checkpoint {shown} --episodes {args.episodes}`; the first "
           f"frame of the `lcb eval` episodes (seed 0), {wall:.0f} s.\n\n" + "\n".join(table) +
           "\n\nShare of episodes whose first-frame block-slot choice is the block the task moves (for the "
           "swapped request: the other named block). Errors and distances: mean squared, in the policy's "
-          "standardised latent units.\n")
+          "standardised latent units. Goal point: the policy's goal head on the first frame (where the "
+          "named block must go), z_ACT's against the text embedding's.\n")
     print(md)
     paths = save(args.name, {"checkpoint": str(shown), "episodes_per_family": args.episodes,
                              "wall_s": round(wall, 1), "results": results}, md)
