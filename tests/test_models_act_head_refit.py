@@ -33,7 +33,7 @@ def test_only_the_head_changes_and_the_refit_planner_loads(workdir, saved_planne
     from lcb_ros.planner.inference import Planner
     from lcb_ros.training.refit_act_head import refit_act_head
 
-    summary = refit_act_head(_config(workdir, saved_planner, tmp_path / "out", goal_weight=1.0))
+    summary = refit_act_head(_config(workdir, saved_planner, tmp_path / "out"))
     old, new = load_file(saved_planner / "planner.safetensors"), load_file(tmp_path / "out" / "planner.safetensors")
     changed = {k for k in old if not torch.equal(old[k], new[k])}
     assert changed == {"act_head.weight", "act_head.bias"} and set(old) == set(new)
@@ -42,7 +42,6 @@ def test_only_the_head_changes_and_the_refit_planner_loads(workdir, saved_planne
     assert all(torch.equal(adapter_in[k], adapter_out[k]) for k in adapter_in)
     recorded = json.loads((tmp_path / "out" / "head_fit.json").read_text())
     assert recorded["rows"] == summary["rows"] == 12 and "choice_agreement_after" in recorded
-    assert recorded["goal_weight"] == 1.0 and recorded["goal_gap_m_after"] >= 0  # the goal term ran
     loaded = Planner.from_pretrained(tmp_path / "out")
     assert torch.equal(loaded.model.act_head.weight.detach(), new["act_head.weight"])
 
@@ -56,7 +55,5 @@ def test_slot_weight_zero_is_the_plain_ridge_and_bad_settings_name_the_value(wor
         _config(workdir, saved_planner, saved_planner)
     with pytest.raises(ValueError, match="-1.0"):
         _config(workdir, saved_planner, tmp_path / "x", slot_weight=-1.0)
-    with pytest.raises(ValueError, match="goal_weight 2.0 needs the refinement"):
-        _config(workdir, saved_planner, tmp_path / "x", slot_weight=0.0, goal_weight=2.0)
     with pytest.raises(ValueError, match="'nowhere'"):
         _config(workdir, "nowhere", tmp_path / "x")

@@ -49,35 +49,6 @@ def test_the_policy_aware_refinement_makes_z_choose_the_blocks_the_text_chooses(
     assert out["weight"].shape == fit["weight"].shape and not any(p.grad is not None for p in policy.parameters())
 
 
-def test_the_goal_point_term_brings_the_goal_head_under_z_to_where_the_text_puts_it():
-    from lcb_ros.policy import PolicyConfig, PolicyModel
-    from lcb_ros.training.head_fit import _GoalPoints, fit_ridge_head, refine_for_policy
-
-    torch.manual_seed(0)
-    policy = PolicyModel(PolicyConfig.tiny(latent_dim=6)).eval()   # goal head + 8 block slots
-    with torch.no_grad():   # an untrained FiLM is zero: make the goal head depend on z
-        policy.encoder.film.weight.normal_(0, 1.0)
-    h, g = _linear_problem(n_instructions=30, per=4, hidden=30, noise=3.0)
-    n = len(h)
-    inputs = {"rgb": torch.randint(0, 256, (n, 24, 32, 3), dtype=torch.uint8),
-              "effector_xy": torch.rand(n, 2) * 0.3, "effector_target_xy": torch.rand(n, 2) * 0.3,
-              "effector_history": torch.rand(n, 2, 2) * 0.3}
-    fit = fit_ridge_head(h, g)
-    with_goal = refine_for_policy(fit, h, g, policy, weight=1.0, normalize=False, steps=300, lr=1e-2,
-                                  goal_weight=20.0, inputs=inputs)
-    without = refine_for_policy(fit, h, g, policy, weight=1.0, normalize=False, steps=300, lr=1e-2)
-    gap = _GoalPoints(policy, inputs, g).gap
-    assert with_goal["goal_gap_m_after"] == pytest.approx(gap(h @ with_goal["weight"] + with_goal["bias"]), rel=1e-4)
-    assert with_goal["goal_gap_m_after"] < with_goal["goal_gap_m_before"]
-    assert with_goal["goal_gap_m_after"] < 0.95 * gap(h @ without["weight"] + without["bias"])
-    # the policy's weights get no gradient, even when they would take one (a joint phase)
-    policy.requires_grad_(True)
-    refine_for_policy(fit, h, g, policy, weight=1.0, normalize=False, steps=3, lr=1e-2, goal_weight=1.0, inputs=inputs)
-    assert all(p.grad is None for p in policy.parameters())
-    with pytest.raises(ValueError, match="goal head"):
-        refine_for_policy(fit, h, g, policy, weight=1.0, normalize=False, steps=1, goal_weight=1.0)
-
-
 def test_noisy_features_choose_a_stronger_ridge():
     from lcb_ros.training.head_fit import fit_ridge_head
 

@@ -24,18 +24,12 @@ HOLDOUT_SHARE = 0.2
 # refine_for_policy: Adam from the ridge solution (its weights are ~1e-3: larger steps leave it).
 REFINE_STEPS = 1500
 REFINE_LR = 1e-5
-# Rows per refinement step of the goal-point term (a frozen policy forward + backward on frames).
-GOAL_BATCH = 32
-# The policy inputs kept with each <ACT> state for the goal-point term (pushing policies).
-GOAL_INPUT_KEYS = ("rgb", "effector_xy", "effector_target_xy", "effector_history")
 
 
 @torch.no_grad()
-def collect_act_states(planner, sampler, rows: int, batch_size: int, device, autocast,
-                       keep_inputs: tuple[str, ...] = ()) -> tuple:
-    """(hidden (N, H), g_txt (N, D)) for `rows` actionable samples drawn from `sampler`; with
-    keep_inputs, also {key: (N, ...)} of those samples' policy batch fields (a third item)."""
-    hidden, targets, inputs, step = [], [], {k: [] for k in keep_inputs}, 0
+def collect_act_states(planner, sampler, rows: int, batch_size: int, device, autocast) -> tuple:
+    """(hidden (N, H), g_txt (N, D)) for >= `rows` actionable samples drawn from `sampler`."""
+    hidden, targets, step = [], [], 0
     while sum(len(h) for h in hidden) < rows:
         batch = sampler.sample(step, batch_size)
         step += 1
@@ -47,10 +41,6 @@ def collect_act_states(planner, sampler, rows: int, batch_size: int, device, aut
                           batch["images"].to(device), None, need_logits=False)
         hidden.append(out["act_hidden"][acts.to(device)].float().cpu())   # (A, H)
         targets.append(batch["policy"]["latent"][acts].float())           # (A, D)
-        for k in keep_inputs:
-            inputs[k].append(batch["policy"][k][acts])
-    if keep_inputs:
-        return torch.cat(hidden)[:rows], torch.cat(targets)[:rows], {k: torch.cat(v)[:rows] for k, v in inputs.items()}
     return torch.cat(hidden)[:rows], torch.cat(targets)[:rows]
 
 
@@ -105,23 +95,16 @@ def slot_choice(policy, z: torch.Tensor) -> torch.Tensor:
 
 
 def refine_for_policy(fit: dict, hidden: torch.Tensor, targets: torch.Tensor, policy, weight: float,
-                      normalize: bool, steps: int = REFINE_STEPS, lr: float = REFINE_LR,
-                      goal_weight: float = 0.0, inputs: dict | None = None, seed: int = 0) -> dict:
+                      normalize: bool, steps: int = REFINE_STEPS, lr: float = REFINE_LR) -> dict:
     """Gradient steps from the ridge solution on the standardised error + weight x KL(the policy's
-    block-slot choice on g_txt || on z_ACT) [+ goal_weight x the squared difference of the policy's
-    goal head (block and goal points, normalised units) under z_ACT and under g_txt, on each row's
-    frame `inputs`, GOAL_BATCH rows per step]. Returns the refined W, b and both choice agreements
-    (and the goal-point gaps before/after, metres, with the goal term).
+    block-slot choice on g_txt || on z_ACT). Returns the refined W, b and both choice agreements.
 
     Why: an instruction and its role swap ("the blue cube to the green star" / "the green star to
     the blue cube") are about as close in the policy's standardised space as the ridge head's error
     (benchmarks/latent_choice.py measures both), so least squares alone leaves z_ACT choosing the
     reference block as the one to move on a few per cent of rows. The choice is a softmax over 8
     slots: a KL on it spends the head's error where the policy is sensitive (docs/architecture.md,
-    "Training the planner", has the measured effect). With the choice right, the goal point is what
-    is left: z_ACT put the goal of a block-next-to-block push more than 3 cm from where the text
-    embedding puts it on 38 % of first frames (benchmarks/latent_choice.py), and the goal term
-    spends the head's error there too.
+    "Training the planner", has the measured effect).
     """
     h, g = hidden.float(), targets.float().to(hidden.device)   # the policy stays where it is (slot_choice)
     with torch.no_grad():
@@ -138,78 +121,28 @@ def refine_for_policy(fit: dict, hidden: torch.Tensor, targets: torch.Tensor, po
     w = fit["weight"].clone().to(h.device).requires_grad_(True)
     b = fit["bias"].clone().to(h.device).requires_grad_(True)
     before = agreement(w, b)
-    goals = _GoalPoints(policy, inputs, g) if goal_weight > 0 else None
-    goal_before = goals.gap(latent(w, b).detach()) if goals else None
-    gen = torch.Generator().manual_seed(seed)
     opt = torch.optim.Adam([w, b], lr=lr)
     scale = policy.latent_std.detach().to(h.device)
     for _ in range(steps):
         z = latent(w, b)
         kl = F.kl_div(slot_choice(policy, z).log_softmax(-1), want, reduction="batchmean") / 2
         loss = alignment_loss(z, g, scale) + weight * kl
-        if goals:
-            rows = torch.randint(len(z), (min(GOAL_BATCH, len(z)),), generator=gen)
-            loss = loss + goal_weight * goals.loss(z[rows], rows)
-        # autograd.grad, not backward: no gradient may land on the policy's weights (a joint phase
-        # trains them, and stray .grad would join its next step)
-        w.grad, b.grad = torch.autograd.grad(loss, [w, b])
+        opt.zero_grad()
+        loss.backward()
         opt.step()
-    out = {"weight": w.detach(), "bias": b.detach(), "choice_agreement_before": before,
-           "choice_agreement_after": agreement(w, b), "choice_kl": float(kl.detach())}
-    if goals:
-        out.update(goal_gap_m_before=goal_before, goal_gap_m_after=goals.gap(latent(w, b).detach()))
-    return out
-
-
-class _GoalPoints:
-    """The frozen policy's goal head on the rows' frames: targets under g_txt, loss and gap under z."""
-
-    def __init__(self, policy, inputs: dict | None, g: torch.Tensor, chunk: int = 128):
-        if not inputs or getattr(policy, "aux_head", None) is None:
-            raise ValueError("the goal-point term needs a policy with a goal head (aux_dim > 0) and the rows' "
-                             f"policy inputs ({', '.join(GOAL_INPUT_KEYS)})")
-        self.policy, self.chunk = policy, chunk
-        self.device = policy.aux_std.device   # the policy runs where it is; z and the losses move
-        self.inputs = {k: v.to(self.device) for k, v in inputs.items()}
-        self.target = self._goal(g).detach()                            # (N, 4) normalised, under g_txt
-
-    def _goal(self, z: torch.Tensor, rows: torch.Tensor | None = None) -> torch.Tensor:
-        z = z.to(self.device)
-        was_training = self.policy.training
-        self.policy.eval()  # no shift augmentation or latent noise: the run-time goal head
-        try:
-            if rows is not None:
-                return self.policy._goal_only({**{k: v[rows] for k, v in self.inputs.items()}, "latent": z})
-            with torch.no_grad():
-                return torch.cat([self.policy._goal_only({**{k: v[i:i + self.chunk] for k, v in self.inputs.items()},
-                                                          "latent": z[i:i + self.chunk]})
-                                  for i in range(0, len(z), self.chunk)])
-        finally:
-            self.policy.train(was_training)
-
-    def loss(self, z_rows: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
-        rows = rows.to(self.device)
-        return F.mse_loss(self._goal(z_rows, rows), self.target[rows]).to(z_rows.device)
-
-    def gap(self, z: torch.Tensor) -> float:
-        """Mean distance (m) between the goal points (last two of four) under z and under g_txt."""
-        d = (self._goal(z) - self.target) * self.policy.aux_std.detach()  # (N, 4) metres
-        return float(d[:, 2:].norm(dim=-1).mean())
+    return {"weight": w.detach(), "bias": b.detach(), "choice_agreement_before": before,
+            "choice_agreement_after": agreement(w, b), "choice_kl": float(kl.detach())}
 
 
 @torch.no_grad()
 def warm_start_act_head(planner, sampler, rows: int, batch_size: int, device, autocast,
-                        scale: torch.Tensor | None, seed: int, policy=None, slot_weight: float = 0.0,
-                        goal_weight: float = 0.0) -> dict:
+                        scale: torch.Tensor | None, seed: int, policy=None, slot_weight: float = 0.0) -> dict:
     """Fit planner.act_head in place; returns what to log (errors in the policy's standardised
     latent space when `scale` is its latent std). With a policy that has block slots and
-    slot_weight > 0, the ridge solution is refined by refine_for_policy (with its goal-point term
-    when goal_weight > 0)."""
+    slot_weight > 0, the ridge solution is refined by refine_for_policy."""
     was_training = planner.training
     planner.eval()
-    refine = slot_weight > 0 and policy is not None and getattr(policy, "slots", None) is not None
-    keep = GOAL_INPUT_KEYS if refine and goal_weight > 0 else ()
-    hidden, targets, *inputs = collect_act_states(planner, sampler, rows, batch_size, device, autocast, keep)
+    hidden, targets = collect_act_states(planner, sampler, rows, batch_size, device, autocast)
     head = planner.act_head
     scale_cpu = torch.ones(targets.shape[1]) if scale is None else scale.float().cpu()
 
@@ -220,13 +153,11 @@ def warm_start_act_head(planner, sampler, rows: int, batch_size: int, device, au
     before, _ = z_error()
     fit = fit_ridge_head(hidden, targets, scale_cpu, seed)
     logs = {}
-    if refine:
+    if slot_weight > 0 and policy is not None and getattr(policy, "slots", None) is not None:
         with torch.enable_grad():
-            refined = refine_for_policy(fit, hidden, targets, policy, slot_weight, planner.config.normalize_latent,
-                                        goal_weight=goal_weight, inputs=inputs[0] if inputs else None, seed=seed)
+            refined = refine_for_policy(fit, hidden, targets, policy, slot_weight, planner.config.normalize_latent)
         fit.update(weight=refined["weight"].cpu(), bias=refined["bias"].cpu())
-        logs = {"slot_weight": slot_weight, "goal_weight": goal_weight,
-                **{k: v for k, v in refined.items() if k not in ("weight", "bias")}}
+        logs = {"slot_weight": slot_weight, **{k: v for k, v in refined.items() if k not in ("weight", "bias")}}
     head.weight.copy_(fit["weight"].T.to(head.weight))
     head.bias.copy_(fit["bias"].to(head.bias))
     planner.train(was_training)

@@ -157,8 +157,7 @@ def run(cfg: TrainLCBConfig) -> dict:
                                           cfg.seed + 7919, step_sample=layout.step_sample)
         return warm_start_act_head(planner, fit_sampler, cfg.head_init_rows, cfg.batch_size, device, autocast,
                                    None if policy is None else policy.latent_std, cfg.seed,
-                                   policy=policy, slot_weight=cfg.head_slot_weight,
-                                   goal_weight=cfg.head_goal_weight)
+                                   policy=policy, slot_weight=cfg.head_slot_weight)
 
     head_fit = None
     if cfg.interface == "act" and cfg.head_init == "ridge" and not resuming and rank == 0:

@@ -31,7 +31,6 @@ class RefitActHeadConfig:
     policy: str = ""  # policy the latent is for ('' = the shipped default)
     rows: int = 3_072  # actionable samples whose <ACT> states the head is fit on
     slot_weight: float = 1.0  # block-choice weight of the refinement (0 = the plain ridge solve)
-    goal_weight: float = 0.0  # goal-point weight of the refinement (head_fit.refine_for_policy; needs slot_weight > 0)
     batch_size: int = 8  # samples per forward pass while collecting states
     explain_first_prob: float = 0.2  # conversation forms, as in lcb train lcb
     short_prob: float = 0.5
@@ -45,11 +44,8 @@ class RefitActHeadConfig:
         checks.dataset_dirs(self.data)
         checks.output_dir(self.out, self.planner, "planner")
         checks.positive(self, "rows", "batch_size", "threads")
-        for name in ("slot_weight", "goal_weight"):
-            if not getattr(self, name) >= 0:
-                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
-        if self.goal_weight > 0 and self.slot_weight == 0:
-            raise ValueError(f"goal_weight {self.goal_weight!r} needs the refinement: slot_weight must be > 0, got 0")
+        if not self.slot_weight >= 0:
+            raise ValueError(f"slot_weight must be >= 0, got {self.slot_weight!r}")
 
 
 def refit_act_head(cfg: RefitActHeadConfig) -> dict:
@@ -78,8 +74,7 @@ def refit_act_head(cfg: RefitActHeadConfig) -> dict:
                                   {}, 0.0, cfg.seed + 7919, step_sample=layout.step_sample)
     # fp32 states: what Planner.plan computes at run time
     fit = warm_start_act_head(planner, sampler, cfg.rows, cfg.batch_size, torch.device("cpu"), nullcontext,
-                              policy.latent_std, cfg.seed, policy=policy, slot_weight=cfg.slot_weight,
-                              goal_weight=cfg.goal_weight)
+                              policy.latent_std, cfg.seed, policy=policy, slot_weight=cfg.slot_weight)
     out = Path(cfg.out)
     planner.save_pretrained(out)
     source = Path(cfg.planner) / "training.json"
@@ -90,9 +85,7 @@ def refit_act_head(cfg: RefitActHeadConfig) -> dict:
     print(f"act-head: {fit['rows']} rows of {fit['instructions']} instructions, standardised error "
           f"{fit['error_before']:.4f} -> {fit['error_after']:.4f}"
           + (f", block choice agreement {fit['choice_agreement_before']:.3f} -> {fit['choice_agreement_after']:.3f}"
-             if "choice_agreement_after" in fit else "")
-          + (f", goal-point gap {100 * fit['goal_gap_m_before']:.2f} -> {100 * fit['goal_gap_m_after']:.2f} cm"
-             if "goal_gap_m_after" in fit else "") + f" ({summary['seconds']} s) -> {out}", flush=True)
+             if "choice_agreement_after" in fit else "") + f" ({summary['seconds']} s) -> {out}", flush=True)
     return summary
 
 
@@ -109,7 +102,7 @@ def register_commands(train_subparsers) -> None:
     p.add_argument("--policy", default="", help="policy checkpoint ('' = the shipped default)")
     for arg in ("rows", "batch_size", "seed", "threads"):
         p.add_argument("--" + arg.replace("_", "-"), type=int, default=d[arg].default)
-    for arg in ("slot_weight", "goal_weight", "explain_first_prob", "short_prob"):
+    for arg in ("slot_weight", "explain_first_prob", "short_prob"):
         p.add_argument("--" + arg.replace("_", "-"), type=float, default=d[arg].default)
     p.set_defaults(func=_cmd)
 
@@ -117,6 +110,6 @@ def register_commands(train_subparsers) -> None:
 def _cmd(args) -> int:
     refit_act_head(RefitActHeadConfig(
         planner=args.planner, data=tuple(args.data), out=args.out, policy=args.policy, rows=args.rows,
-        slot_weight=args.slot_weight, goal_weight=args.goal_weight, batch_size=args.batch_size, explain_first_prob=args.explain_first_prob,
+        slot_weight=args.slot_weight, batch_size=args.batch_size, explain_first_prob=args.explain_first_prob,
         short_prob=args.short_prob, seed=args.seed, threads=args.threads))
     return 0

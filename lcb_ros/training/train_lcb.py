@@ -92,9 +92,6 @@ class TrainLCBConfig:
     """Weight of the policy's block choice in each head fit: after the ridge solve, gradient steps on
     the standardised error + this x KL(the policy's block-slot choice on g_txt || on z_ACT)
     (head_fit.refine_for_policy; policies with block slots). 0 = the plain ridge solve."""
-    head_goal_weight: float = 0.0
-    """Weight of the policy's goal point in each refinement (needs head_slot_weight > 0): the squared
-    difference of the goal head's output under z_ACT and under g_txt on the rows' frames."""
     lambda_align: float = 1.0
     """λ4 (this project's addition, 0 = the paper's three terms): MSE between z_ACT and g_txt in the
     policy's standardised latent space (losses.alignment_loss)."""
@@ -151,8 +148,7 @@ class TrainLCBConfig:
                 raise ValueError(f"{name} must be a positive int, got {getattr(self, name)!r}")
         if self.joint_steps < 0 or self.warmup_steps < 0:
             raise ValueError(f"joint_steps and warmup_steps must be >= 0, got {self.joint_steps}, {self.warmup_steps}")
-        for name in ("lambda_policy", "lambda_lm", "lambda_clip", "lambda_align", "max_minutes", "head_slot_weight",
-                     "head_goal_weight"):
+        for name in ("lambda_policy", "lambda_lm", "lambda_clip", "lambda_align", "max_minutes", "head_slot_weight"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
         if self.lambda_policy + self.lambda_lm + self.lambda_clip + self.lambda_align == 0:
@@ -196,8 +192,7 @@ def _cmd_train(args, interface: str) -> int:
         data=tuple(args.data), out=args.out, policy=args.policy, interface=interface, robot=args.robot,
         planner=planner,
         init=args.init, head_init=args.head_init, head_refit=not args.no_head_refit,
-        head_init_rows=args.head_init_rows, head_slot_weight=args.head_slot_weight,
-        head_goal_weight=args.head_goal_weight, steps=args.steps,
+        head_init_rows=args.head_init_rows, head_slot_weight=args.head_slot_weight, steps=args.steps,
         joint_steps=args.joint_steps, batch_size=args.batch_size,
         lr=args.lr, lr_act_row=args.lr_act_row, lr_vision=args.lr_vision, lr_policy=args.lr_policy,
         warmup_steps=args.warmup_steps,
@@ -238,7 +233,7 @@ def register_commands(train_subparsers) -> None:
             p.add_argument("--" + arg.replace("_", "-"), type=int, default=d[arg].default)
         for arg in ("lr", "lr_act_row", "lr_vision", "lr_policy", "lambda_policy", "lambda_lm", "lambda_clip",
                     "lambda_align", "clip_temperature", "replay_prob", "explain_first_prob", "short_prob", "max_minutes",
-                    "head_slot_weight", "head_goal_weight"):
+                    "head_slot_weight"):
             p.add_argument("--" + arg.replace("_", "-"), type=float, default=d[arg].default)
         p.add_argument("--replay-file", default=None, help="replay answers JSON {mode: {prompt: answer}}")
         p.add_argument("--bf16", choices=("auto", "on", "off"), default="auto")
