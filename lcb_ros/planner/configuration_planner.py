@@ -53,6 +53,11 @@ class PlannerConfig:
     """L2-normalise z_ACT: the policy was trained on unit-norm text embeddings."""
     inference_dtype: str = "float32"
     """dtype of the merged LLM at inference: float32 or bfloat16."""
+    object_tokens: bool = False
+    """Also splice one embedding per block from a frozen copy of a pushing policy's block detector
+    (planner/object_tokens.py) after the grid's; the detector's PolicyConfig is `detector`."""
+    detector: dict = field(default_factory=dict)
+    """PolicyConfig (as a dict) of the object-token detector; set by `lcb train lcb` from its policy."""
 
     def __post_init__(self):
         self.vision_channels = tuple(int(c) for c in self.vision_channels)
@@ -81,10 +86,21 @@ class PlannerConfig:
             raise ValueError(f"interface must be 'act' or 'language', got {self.interface!r}")
         if self.inference_dtype not in ("float32", "bfloat16"):
             raise ValueError(f"inference_dtype must be float32 or bfloat16, got {self.inference_dtype!r}")
+        self.detector = dict(self.detector or {})
+        if self.object_tokens:
+            if not self.detector.get("num_block_slots"):
+                raise ValueError(f"object_tokens needs a detector config with block slots, got detector "
+                                 f"num_block_slots={self.detector.get('num_block_slots')!r}")
+            dh, dw = self.detector.get("image_height"), self.detector.get("image_width")
+            if not dh or not dw or self.image_height % dh or self.image_width % dw \
+                    or self.image_height // dh != self.image_width // dw:
+                raise ValueError(f"the planner's {self.image_width}x{self.image_height} images must be an integer "
+                                 f"multiple of the detector's {dw}x{dh}")
 
     @property
     def num_image_tokens(self) -> int:
-        return self.image_grid[0] * self.image_grid[1]
+        objects = int(self.detector["num_block_slots"]) if self.object_tokens else 0
+        return self.image_grid[0] * self.image_grid[1] + objects
 
     def system_prompt(self, mode: str) -> str:
         if mode not in MODES:

@@ -6,7 +6,8 @@ final-norm output (the last entry of `hidden_states`), the same vector the LM he
 Checkpoint directory (no pickle):
   config.json               PlannerConfig
   planner.safetensors       vision.*, projector.*, act_head.*, added_rows.* (base rows of the
-                            added tokens, so the adapter's `<ACT>` delta lands on the same values)
+                            added tokens, so the adapter's `<ACT>` delta lands on the same values),
+                            object_tokens.* (config.object_tokens: detector copy + embedding MLP)
   adapter/                  peft LoRA adapter saved without the embedding matrix (its trainable
                             token delta is only the `<ACT>` row)
 """
@@ -42,6 +43,12 @@ class LCBPlanner(nn.Module):
         self.vision = VisionEncoder(config.image_height, config.image_width, config.vision_channels, config.image_grid)
         self.projector = Projector(self.vision.out_dim, hidden)
         self.act_head = nn.Linear(hidden, config.latent_dim)
+        self.object_tokens = None
+        if config.object_tokens:
+            from .object_tokens import ObjectTokens
+            self.object_tokens = ObjectTokens(config.detector, hidden)
+        # False until the detector holds trained weights (a checkpoint's, or a policy's via load_detector)
+        self.detector_loaded = False
 
     # ---- construction -------------------------------------------------------------------------
     @classmethod
@@ -77,8 +84,21 @@ class LCBPlanner(nn.Module):
 
     # ---- forward ------------------------------------------------------------------------------
     def image_embeddings(self, images: torch.Tensor) -> torch.Tensor:
-        """images (B, 3, H, W) in [0, 1] -> (B, N, hidden)."""
-        return self.projector(self.vision(images))
+        """images (B, 3, H, W) in [0, 1] -> (B, N, hidden): the grid's, then the objects' (if any)."""
+        grid = self.projector(self.vision(images))                   # (B, rows*cols, hidden)
+        if self.object_tokens is None:
+            return grid
+        if not self.detector_loaded:
+            raise ValueError("the planner's object-token detector has no weights: load a checkpoint that has "
+                             "them, or call load_detector(policy, reference_latent)")
+        return torch.cat([grid, self.object_tokens(images).to(grid.dtype)], 1)  # (B, N, hidden)
+
+    def load_detector(self, policy, reference_latent) -> None:
+        """Give the object tokens a trained policy's block detector (a planner trained before them)."""
+        if self.object_tokens is None:
+            raise ValueError("this planner has object_tokens=False")
+        self.object_tokens.load_detector(policy, reference_latent)
+        self.detector_loaded = True
 
     def embed(self, input_ids: torch.Tensor, images: torch.Tensor | None) -> torch.Tensor:
         embeds = self.llm.get_input_embeddings()(input_ids)  # (B, T, hidden)
@@ -152,6 +172,10 @@ class LCBPlanner(nn.Module):
         tensors = {f"vision.{k}": v for k, v in self.vision.state_dict().items()}
         tensors.update({f"projector.{k}": v for k, v in self.projector.state_dict().items()})
         tensors.update({f"act_head.{k}": v for k, v in self.act_head.state_dict().items()})
+        if self.object_tokens is not None:
+            if not self.detector_loaded:
+                raise ValueError("refusing to save a planner whose object-token detector has no weights")
+            tensors.update({f"object_tokens.{k}": v for k, v in self.object_tokens.state_dict().items()})
         tensors.update(self.added_rows())
         save_file({k: v.detach().contiguous().cpu() for k, v in tensors.items()}, str(directory / WEIGHTS_NAME),
                   metadata={"act_id": str(self.act_id), "image_id": str(self.image_id),
@@ -190,6 +214,12 @@ class LCBPlanner(nn.Module):
         model.llm = PeftModel.from_pretrained(model.llm, str(directory / ADAPTER_DIR), is_trainable=True)
         for name, module in (("vision", model.vision), ("projector", model.projector), ("act_head", model.act_head)):
             module.load_state_dict({k[len(name) + 1:]: v for k, v in tensors.items() if k.startswith(name + ".")})
+        objects = {k[len("object_tokens."):]: v for k, v in tensors.items() if k.startswith("object_tokens.")}
+        if model.object_tokens is not None and objects:
+            model.object_tokens.load_state_dict(objects)
+            model.detector_loaded = True
+        elif model.object_tokens is not None and PlannerConfig.load(directory / CONFIG_NAME).object_tokens:
+            raise ValueError(f"{directory / WEIGHTS_NAME} has no object_tokens.* weights, but its config has object_tokens")
         return model
 
     def merged_llm(self):

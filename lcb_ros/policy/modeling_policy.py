@@ -451,6 +451,33 @@ class PolicyModel(SafetensorsCheckpoint, nn.Module):
         finally:
             self.train(was_training)
 
+    def block_slot_xy(self, rgb: torch.Tensor, latent: torch.Tensor) -> torch.Tensor:
+        """(B, S, 2) where the block slots put each block of the 8-block set (normalised table xy,
+        the goal head's block units; slot i = sim_bridge.constants.BLOCKS_8[i]). rgb (B, H, W, 3)
+        in 0..255 at the input size (or a multiple); latent (B, latent_dim) conditions the encoder.
+        Detection was trained on every block under every instruction, so any instruction's
+        embedding serves (the planner's object tokens use a fixed one)."""
+        if self.slots is None:
+            raise ValueError("this policy has no block slots (num_block_slots=0)")
+        c = self.config
+        was_training = self.training
+        self.eval()   # no shift augmentation, no latent noise
+        try:
+            latent_s = self.standardize_latent(latent.float())
+            image = rgb.permute(0, 3, 1, 2).float().div(255.0).sub(0.5)   # (B, 3, fH, fW)
+            factor = image.shape[2] // c.image_height
+            if factor < 1 or image.shape[2] != factor * c.image_height or image.shape[3] != factor * c.image_width:
+                raise ValueError(f"rgb batch has shape {tuple(rgb.shape)}, expected (B, {c.image_height}, "
+                                 f"{c.image_width}, 3) or an integer multiple of it")
+            if factor > 1:
+                image = F.avg_pool2d(image, factor)
+            encoded = self.encoder(image, latent_s)                         # (B, enc_out)
+            k, s = c.num_keypoints, c.num_block_slots
+            keypoints = torch.stack([encoded[:, :s], encoded[:, k:k + s]], -1)  # (B, S, 2) image coords
+            return self.slots.to_table(keypoints)                           # (B, S, 2)
+        finally:
+            self.train(was_training)
+
     def standardize_latent(self, latent: torch.Tensor) -> torch.Tensor:
         """z in the units FiLM sees (per-dimension standardised over the training instructions)."""
         return (latent.float() - self.latent_mean) / self.latent_std

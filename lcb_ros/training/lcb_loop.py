@@ -73,11 +73,17 @@ def load_optimizer(opt, directory: Path) -> dict:
     return meta
 
 
-def _build(cfg: TrainLCBConfig, latent_dim: int, dtype, out: Path, planner_defaults: dict):
+def _build(cfg: TrainLCBConfig, latent_dim: int, dtype, out: Path, planner_defaults: dict, policy=None,
+           encoder=None):
     from lcb_ros.planner import PlannerConfig
     from lcb_ros.planner.modeling_planner import LCBPlanner
 
     overrides = {**planner_defaults, **cfg.planner, "interface": cfg.interface, "latent_dim": latent_dim}
+    if overrides.get("object_tokens") and not overrides.get("detector"):
+        if policy is None or getattr(policy, "slots", None) is None:
+            raise ValueError("object_tokens needs a policy with block slots to copy the detector from; "
+                             f"policy={cfg.policy!r}")
+        overrides["detector"] = {k: v for k, v in policy.config.to_dict().items() if k != "notes"}
     torch.manual_seed(cfg.seed)
     if cfg.resume and (out / "planner" / "config.json").is_file():
         planner = LCBPlanner.from_pretrained(out / "planner", dtype=dtype)
@@ -85,6 +91,9 @@ def _build(cfg: TrainLCBConfig, latent_dim: int, dtype, out: Path, planner_defau
         planner = LCBPlanner.from_pretrained(cfg.init, dtype=dtype, config_overrides=overrides)
     else:
         planner = LCBPlanner.build(PlannerConfig(**overrides), dtype=dtype)
+    if planner.object_tokens is not None and not planner.detector_loaded:
+        from lcb_ros.planner.object_tokens import REFERENCE_INSTRUCTION
+        planner.load_detector(policy, torch.as_tensor(encoder.encode_one(REFERENCE_INSTRUCTION)))
     for p in planner.trainable_parameters():   # master weights in fp32 even over a bf16 base
         p.data = p.data.float()
     return planner
@@ -140,7 +149,7 @@ def run(cfg: TrainLCBConfig) -> dict:
             raise ValueError(f"policy latent_dim {policy.config.latent_dim} != text encoder dim {encoder.dim}")
     steps_ds = layout.step_datasets(cfg.data, policy, encoder)
 
-    planner = _build(cfg, encoder.dim, dtype, out, layout.planner_defaults)
+    planner = _build(cfg, encoder.dim, dtype, out, layout.planner_defaults, policy, encoder)
     layout.check(steps_ds, planner.config)
     replay = _replay(cfg, planner, dtype)
     chat_cfg = ChatDataConfig(explain_first_prob=cfg.explain_first_prob, short_prob=cfg.short_prob)
@@ -168,7 +177,7 @@ def run(cfg: TrainLCBConfig) -> dict:
     model = planner
     if world > 1:
         model = torch.nn.parallel.DistributedDataParallel(planner, find_unused_parameters=True)
-    side = [p for n, p in planner.named_parameters() if p.requires_grad and n.split(".")[0] in ("vision", "projector", "act_head")]
+    side = [p for n, p in planner.named_parameters() if p.requires_grad and n.split(".")[0] in ("vision", "projector", "act_head", "object_tokens")]
     llm_named = [(n, p) for n, p in planner.named_parameters() if p.requires_grad and n.startswith("llm.")]
     act_row = [p for n, p in llm_named if "trainable_tokens_delta" in n]
     lora = [p for n, p in llm_named if "trainable_tokens_delta" not in n]

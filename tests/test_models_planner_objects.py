@@ -1,0 +1,84 @@
+"""Object tokens: the planner's frozen copy of the policy's block detector. Training turns them on
+over a planner trained without them; the detector stays frozen and in eval mode; each block's token
+follows where the detector puts it; save -> load is exact; a missing detector is refused."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from test_models_train_lcb import _config, workdir  # noqa: F401  (module fixture)
+
+
+def test_training_turns_on_object_tokens_over_a_planner_without_them(workdir, tmp_path):  # noqa: F811
+    from lcb_ros.planner import Planner, PlannerConfig
+    from lcb_ros.planner.modeling_planner import LCBPlanner
+    from lcb_ros.policy import PolicyModel
+    from lcb_ros.training.train_lcb import train_lcb
+
+    plain = tmp_path / "plain"
+    train_lcb(_config(workdir, plain, steps=1, save_every=1, replay_prob=0.0))
+    out = tmp_path / "objects"
+    cfg = _config(workdir, out, steps=2, init=str(plain / "planner"), replay_prob=0.0)
+    cfg.planner = {**cfg.planner, "object_tokens": True}
+    train_lcb(cfg)
+
+    config = PlannerConfig.load(out / "planner" / "config.json")
+    assert config.object_tokens and config.num_image_tokens == 2 + 8   # 1x2 grid + 8 blocks
+    model = LCBPlanner.from_pretrained(out / "planner")
+    policy = PolicyModel.from_pretrained(workdir["policy"])
+    detector = model.object_tokens.detector.state_dict()
+    assert all(torch.equal(detector[k], v) for k, v in policy.state_dict().items())   # copied, then frozen
+    from lcb_ros.planner.object_tokens import REFERENCE_INSTRUCTION
+    from lcb_ros.text_encoder import TextEncoder
+    reference = torch.as_tensor(TextEncoder.load().encode_one(REFERENCE_INSTRUCTION))
+    assert torch.allclose(model.object_tokens.reference_latent, reference, atol=1e-4)
+
+    model.train()
+    assert not model.object_tokens.detector.training   # planner.train() leaves the detector in eval
+    assert not any(p.requires_grad for p in model.object_tokens.detector.parameters())
+    r = Planner.from_pretrained(out / "planner").plan(np.zeros((24, 32, 3), np.uint8),
+                                                      [{"role": "user", "content": "Can you push the red moon?"}])
+    assert isinstance(r.text, str)
+
+
+def test_a_blocks_token_follows_its_detection(workdir):  # noqa: F811
+    from lcb_ros.planner.object_tokens import ObjectTokens
+    from lcb_ros.policy import PolicyModel
+
+    policy = PolicyModel.from_pretrained(workdir["policy"])
+    tokens = ObjectTokens(policy.config.to_dict(), hidden_size=16)
+    tokens.load_detector(policy, torch.randn(384))
+    assert not tokens(torch.rand(1, 3, 24, 32)).any()   # fresh tokens are inert (zero output layer)
+    torch.nn.init.normal_(tokens.embed[2].weight)        # as trained
+    images = torch.rand(2, 3, 24, 32)
+    out = tokens(images)                                            # (2, 8, 16)
+    assert out.shape == (2, 8, 16)
+    slots = policy.block_slot_xy(images.permute(0, 2, 3, 1) * 255, tokens.reference_latent.expand(2, -1))
+    moved = slots.clone()
+    moved[:, 3] += 0.5                                              # block 3 detected elsewhere
+    ids = tokens.identity.expand(2, -1, -1)
+    again = tokens.embed(torch.cat([ids, moved], -1))
+    changed = (again - out).abs().amax(-1) > 1e-6                   # (2, 8)
+    assert changed[:, 3].all() and not changed[:, [0, 1, 2, 4, 5, 6, 7]].any()
+
+
+def test_a_planner_without_detector_weights_is_refused(workdir, tmp_path):  # noqa: F811
+    from lcb_ros.planner import PlannerConfig
+    from lcb_ros.planner.modeling_planner import LCBPlanner
+    from lcb_ros.policy import PolicyModel
+
+    policy = PolicyModel.from_pretrained(workdir["policy"])
+    with pytest.raises(ValueError, match="num_block_slots=None"):
+        PlannerConfig(object_tokens=True)
+    with pytest.raises(ValueError, match="64x48"):
+        PlannerConfig(object_tokens=True, image_width=64, image_height=48,
+                      detector={**policy.config.to_dict(), "image_width": 24, "image_height": 24})
+    config = PlannerConfig(llm=workdir["llm"], latent_dim=384, image_width=32, image_height=24, vision_channels=(8, 8),
+                           image_grid=(1, 2), lora_r=4, lora_alpha=8, object_tokens=True,
+                           detector=policy.config.to_dict())
+    model = LCBPlanner.build(config)
+    with pytest.raises(ValueError, match="no weights"):
+        model.image_embeddings(torch.rand(1, 3, 24, 32))
+    with pytest.raises(ValueError, match="refusing to save"):
+        model.save_pretrained(tmp_path / "p")
