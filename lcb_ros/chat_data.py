@@ -56,9 +56,13 @@ class ChatDataConfig:
     """Share of actionable samples in the explain-first form (the paper's ≈20 %)."""
     short_prob: float = 0.5
     """Share of the remaining actionable samples in short style (short system prompt + short answer)."""
+    scene_question_prob: float = 0.0
+    """Share of pushing samples replaced by a question about the frame itself ("Which block is
+    closest to the top left corner?"), answered from the simulator's block positions: it teaches
+    the planner to read where each block is (the first hop of the reasoning task)."""
 
     def __post_init__(self):
-        for name in ("explain_first_prob", "short_prob"):
+        for name in ("explain_first_prob", "short_prob", "scene_question_prob"):
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:
                 raise ValueError(f"{name} must be in [0, 1], got {value!r}")
@@ -183,6 +187,26 @@ def episode_step_sample(episode, t: int, rng: random.Random, config: ChatDataCon
     if episode.family in REASONING_FAMILIES:
         return actionable_sample(episode.instruction, low, rng, config, form="reasoning")
     return actionable_sample(low, low, rng, config)
+
+
+def scene_question_sample(blocks: dict, rng: random.Random, margin: float = 0.03) -> ChatSample | None:
+    """"Which block is closest to the {corner}?" answered from `blocks` {name: (x, y) metres} of the
+    frame; None when the two closest are within `margin` of each other (the reasoning task rejects
+    such boards too). A chat answer: no <ACT>, no latent."""
+    from sim_bridge.constants import CORNERS
+
+    if len(blocks) < 2:
+        return None
+    corner = rng.choice(sorted(CORNERS))
+    cx, cy = CORNERS[corner]
+    ranked = sorted(blocks, key=lambda n: (blocks[n][0] - cx) ** 2 + (blocks[n][1] - cy) ** 2)
+    d0, d1 = (((blocks[n][0] - cx) ** 2 + (blocks[n][1] - cy) ** 2) ** 0.5 for n in ranked[:2])
+    if d1 - d0 < margin:
+        return None
+    mode = rng.choice(("short", "full"))
+    return ChatSample([{"role": "user", "content": f"Which block is closest to the {corner}?"},
+                       {"role": "assistant", "content": f"The {ranked[0]} is closest to the {corner}."}],
+                      mode, "scene_question")
 
 
 def replay_sample(prompt: str, answer: str, mode: str) -> ChatSample:

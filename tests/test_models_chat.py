@@ -113,3 +113,24 @@ def test_inference_request_matches_the_training_forms():
     later = request_message("sort", "sort the blocks by color into corners",
                             "I will keep going: push the blue cube to the top right corner <ACT>.")
     assert later.endswith("The previous step was: push the blue cube to the top right corner.")
+
+
+def test_scene_questions_name_the_block_closest_to_the_corner_and_skip_ties():
+    import random
+
+    from lcb_ros.chat_data import scene_question_sample
+    from sim_bridge.constants import CORNERS
+
+    rng = random.Random(0)
+    corner_xy = dict(CORNERS)
+    for _ in range(20):
+        blocks = {"red moon": (0.20, -0.25), "blue cube": (0.55, 0.25)}
+        s = scene_question_sample(blocks, rng)
+        corner = next(c for c in corner_xy if c in s.conversation[0]["content"])
+        cx, cy = corner_xy[corner]
+        nearest = min(blocks, key=lambda n: (blocks[n][0] - cx) ** 2 + (blocks[n][1] - cy) ** 2)
+        assert s.conversation[1]["content"] == f"The {nearest} is closest to the {corner}."
+        assert s.form == "scene_question" and s.target is None and "<ACT>" not in s.conversation[1]["content"]
+    # two blocks at the same distance from every corner's point of view: no question
+    assert scene_question_sample({"red moon": (0.3, 0.0), "blue cube": (0.3, 0.0)}, rng) is None
+    assert scene_question_sample({"red moon": (0.3, 0.0)}, rng) is None

@@ -15,7 +15,7 @@ import numpy as np
 import torch
 
 from lcb_ros.chat_data import (LONG_HORIZON_FAMILIES, ChatDataConfig, ChatSample, episode_step_sample,
-                                replay_sample)
+                               replay_sample, scene_question_sample)
 from lcb_ros.image_ops import resize_rgb
 from lcb_ros.planner.prompting import pad_batch, training_example
 from lcb_ros.planner.tokens import ACT_TOKEN
@@ -86,9 +86,13 @@ class PlannerBatchSampler:
                 row = int(fam_rows[np.searchsorted(ds.index[fam_rows, 0], local, side="right") - 1])  # last step
             rows.append(row)
         rows = np.array(rows)
-        samples = []
+        samples, scene = [], []
         for i, r in enumerate(rows):
             local, t = ds.index[r]
+            if self.chat_config.scene_question_prob and rng.random() < self.chat_config.scene_question_prob:
+                scene.append(i)   # built below from this row's block positions
+                samples.append(None)
+                continue
             if self.replay and rng.random() < self.replay_prob:
                 mode = rng.choice(sorted(self.replay))
                 prompt, answer = rng.choice(self.replay[mode])
@@ -99,7 +103,24 @@ class PlannerBatchSampler:
             if self.config.interface == "language":
                 sample = as_language_sample(sample)
             samples.append(sample)
-        return self.collate(samples, ds.get_batch(rows))
+        policy_batch = ds.get_batch(rows)
+        for i in scene:
+            samples[i] = self._scene_question(policy_batch, i, rng) or \
+                self.step_sample(self.episodes[part][ds.index[rows[i], 0]], int(ds.index[rows[i], 1]), rng,
+                                 self.chat_config)[0]
+            if self.config.interface == "language":
+                samples[i] = as_language_sample(samples[i])
+        return self.collate(samples, policy_batch)
+
+    @staticmethod
+    def _scene_question(policy_batch: dict, i: int, rng: random.Random):
+        from sim_bridge.constants import BLOCKS_8
+
+        if "blocks_target" not in policy_batch:
+            raise ValueError("scene_question_prob > 0 needs block positions in the batch (pushing data)")
+        xy = policy_batch["blocks_target"][i].numpy()                          # (8, 2) metres, NaN = absent
+        blocks = {n: (float(x), float(y)) for n, (x, y) in zip(BLOCKS_8, xy) if np.isfinite(x)}
+        return scene_question_sample(blocks, rng)
 
     def collate(self, samples: list[ChatSample], policy_batch: dict) -> dict:
         cfg = self.config

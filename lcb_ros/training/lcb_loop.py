@@ -152,7 +152,8 @@ def run(cfg: TrainLCBConfig) -> dict:
     planner = _build(cfg, encoder.dim, dtype, out, layout.planner_defaults, policy, encoder)
     layout.check(steps_ds, planner.config)
     replay = _replay(cfg, planner, dtype)
-    chat_cfg = ChatDataConfig(explain_first_prob=cfg.explain_first_prob, short_prob=cfg.short_prob)
+    chat_cfg = ChatDataConfig(explain_first_prob=cfg.explain_first_prob, short_prob=cfg.short_prob,
+                              scene_question_prob=cfg.scene_question_prob)
     sampler = PlannerBatchSampler(steps_ds, planner.tokenizer, planner.config, chat_cfg, replay,
                                   cfg.replay_prob, cfg.seed, rank, layout.step_sample)
     planner.to(device).train()

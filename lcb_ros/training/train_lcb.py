@@ -106,6 +106,9 @@ class TrainLCBConfig:
     """Share of actionable samples in the explain-first form."""
     short_prob: float = 0.5
     """Share of the other actionable samples in short style."""
+    scene_question_prob: float = 0.0
+    """Share of samples replaced by a question about the frame's block positions
+    (chat_data.scene_question_sample; pushing data)."""
     grad_clip: float = 1.0
     """Max global gradient norm."""
     seed: int = 0
@@ -200,6 +203,7 @@ def _cmd_train(args, interface: str) -> int:
         lambda_clip=args.lambda_clip if interface == "act" else 0.0,
         lambda_align=args.lambda_align if interface == "act" else 0.0, clip_temperature=args.clip_temperature,
         replay_prob=args.replay_prob, replay_file=args.replay_file, explain_first_prob=args.explain_first_prob, short_prob=args.short_prob,
+        scene_question_prob=args.scene_question_prob,
         seed=args.seed, threads=args.threads, bf16=args.bf16, device=args.device, log_every=args.log_every,
         save_every=args.save_every, max_minutes=args.max_minutes, resume=args.resume,
         progress=not args.no_progress)
@@ -232,7 +236,7 @@ def register_commands(train_subparsers) -> None:
                     "save_every", "head_init_rows"):
             p.add_argument("--" + arg.replace("_", "-"), type=int, default=d[arg].default)
         for arg in ("lr", "lr_act_row", "lr_vision", "lr_policy", "lambda_policy", "lambda_lm", "lambda_clip",
-                    "lambda_align", "clip_temperature", "replay_prob", "explain_first_prob", "short_prob", "max_minutes",
+                    "lambda_align", "clip_temperature", "replay_prob", "explain_first_prob", "short_prob", "scene_question_prob", "max_minutes",
                     "head_slot_weight"):
             p.add_argument("--" + arg.replace("_", "-"), type=float, default=d[arg].default)
         p.add_argument("--replay-file", default=None, help="replay answers JSON {mode: {prompt: answer}}")
