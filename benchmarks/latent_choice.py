@@ -55,6 +55,10 @@ def main(argv=None) -> int:
     ap.add_argument("--checkpoint", default=str(ROOT / "lcb_ros" / "checkpoints" / "default"),
                     help="directory with planner/ and policy/")
     ap.add_argument("--episodes", type=int, default=50, help="per family")
+    ap.add_argument("--families", default=",".join(FAMILIES),
+                    help="comma list of families with a moved and a reference block: block_to_block, "
+                         "block_next_to_block, reasoning (its request names neither block: no swap)")
+    ap.add_argument("--seed", type=int, default=0, help="base seed of the lcb eval episodes (0 = the benchmark's)")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--name", default="latent_choice", help="results file stem")
     args = ap.parse_args(argv)
@@ -67,7 +71,11 @@ def main(argv=None) -> int:
     encoder = TextEncoder.load()
     batcher = PolicyRunner(policy)  # its _prepare builds the batch exactly as the runner does
     env = PushingEnv(PushingEnvConfig(num_blocks=8, max_steps=200))
-    cfg = EvalConfig(families=FAMILIES, episodes=args.episodes)
+    families = tuple(f for f in args.families.split(",") if f)
+    unknown = sorted(set(families) - {*FAMILIES, "reasoning"})
+    if unknown:
+        raise SystemExit(f"--families: {unknown} have no moved/reference block pair")
+    cfg = EvalConfig(families=families, episodes=args.episodes, seed=args.seed)
 
     def z_act(obs, family, request):
         content = request_message(family, request, None)
@@ -86,7 +94,7 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     results = {}
     try:
-        for family in FAMILIES:
+        for family in families:
             right = dict.fromkeys(("text", "z_act", "z_act_swapped"), 0)
             error, swap, goal_gap = [], [], []
             for i in range(args.episodes):
@@ -94,8 +102,9 @@ def main(argv=None) -> int:
                 goal, request = env.task_info.goal, env.task_info.instruction
                 moved, other = goal["block"], goal["target_block"]
                 text = encoder.encode_one(obs.low_level_instruction)
+                named = moved in request and other in request   # reasoning requests name neither
                 latents = {"text": text, "z_act": z_act(obs, family, request),
-                           "z_act_swapped": z_act(obs, family, swap_names(request, moved, other))}
+                           "z_act_swapped": z_act(obs, family, swap_names(request, moved, other)) if named else None}
                 wants = {"text": moved, "z_act": moved, "z_act_swapped": other}
                 for key, z in latents.items():
                     if z is not None:
@@ -107,7 +116,9 @@ def main(argv=None) -> int:
                     goal_gap.append(float(np.linalg.norm(g_act[2:] - g_text[2:])))
                 swapped_text = encoder.encode_one(swap_names(obs.low_level_instruction, moved, other))
                 swap.append(float((standardised(swapped_text) - standardised(text)).pow(2).mean()))
+            swapped_any = family != "reasoning"
             results[family] = {"episodes": args.episodes, **{f"{k}_right": v / args.episodes for k, v in right.items()},
+                               **({} if swapped_any else {"z_act_swapped_right": None}),
                                "z_act_error": float(np.mean(error)), "role_swap_distance": float(np.mean(swap)),
                                "goal_gap_m_mean": float(np.mean(goal_gap)),
                                "goal_gap_m_p90": float(np.percentile(goal_gap, 90)),
@@ -120,12 +131,14 @@ def main(argv=None) -> int:
              "z_ACT error | role-swap distance | goal point, z_ACT vs text: mean / p90 (cm) | > 3 cm |",
              "|---|---|---|---|---|---|---|---|"]
     for f, r in results.items():
-        table.append(f"| {f} | {r['text_right']:.2f} | {r['z_act_right']:.2f} | {r['z_act_swapped_right']:.2f} | "
+        swapped = "—" if r["z_act_swapped_right"] is None else f"{r['z_act_swapped_right']:.2f}"
+        table.append(f"| {f} | {r['text_right']:.2f} | {r['z_act_right']:.2f} | {swapped} | "
                      f"{r['z_act_error']:.3f} | {r['role_swap_distance']:.3f} | "
                      f"{100 * r['goal_gap_m_mean']:.1f} / {100 * r['goal_gap_m_p90']:.1f} | {r['goal_gap_over_3cm']:.2f} |")
     shown = ckpt.resolve().relative_to(ROOT) if ckpt.resolve().is_relative_to(ROOT) else ckpt
-    md = (f"`python benchmarks/latent_choice.py --checkpoint {shown} --episodes {args.episodes}`; the first "
-          f"frame of the `lcb eval` episodes (seed 0), {wall:.0f} s.\n\n" + "\n".join(table) +
+    extra = (f" --families {args.families}" if families != FAMILIES else "") + (f" --seed {args.seed}" if args.seed else "")
+    md = (f"`python benchmarks/latent_choice.py --checkpoint {shown} --episodes {args.episodes}{extra}`; the first "
+          f"frame of the `lcb eval` episodes (seed {args.seed}), {wall:.0f} s.\n\n" + "\n".join(table) +
           "\n\nShare of episodes whose first-frame block-slot choice is the block the task moves (for the "
           "swapped request: the other named block). Errors and distances: mean squared, in the policy's "
           "standardised latent units. Goal point: the policy's goal head on the first frame (where the "

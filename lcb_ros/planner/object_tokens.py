@@ -3,10 +3,14 @@
 Why: the from-scratch CNN's 2×4 pooled grid cannot say *which* block is nearest a corner, and the
 reasoning and sort tasks turn on exactly that. LLaVA gets such perception from a pretrained CLIP;
 the analogue here is the policy's block slots, trained on the simulator to put one keypoint on
-each block of the 8-block set (0.5 cm mean error on first frames under any instruction's
-embedding; `PolicyModel.block_slot_xy`). The planner keeps a frozen copy of that detector and
+each block of the 8-block set (`PolicyModel.block_slot_xy`; 0.4 cm mean error on the first
+frames of reasoning episodes, and the detected block nearest the task's corner is the task's block
+in 40 of 40: `benchmarks/block_detection.py`). The planner keeps a frozen copy of that detector and
 turns each detected block into one embedding: MLP([one-hot identity, table xy]) -> LLM space. These
 `num_block_slots` embeddings follow the grid's at the `<image>` placeholders.
+
+Status: an option, not in the shipped planner. Trained so far it has not learned to read the
+tokens well enough (docs/architecture.md, "Reasoning and the planner's perception").
 
 The copy is saved inside the planner checkpoint (`object_tokens.detector.*`), so a planner needs no
 policy at run time; its PolicyConfig is `PlannerConfig.detector`.
