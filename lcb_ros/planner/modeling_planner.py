@@ -192,6 +192,7 @@ class LCBPlanner(nn.Module):
         if not (directory / CONFIG_NAME).is_file():
             raise FileNotFoundError(f"no planner checkpoint at {directory} (missing {CONFIG_NAME})")
         data = PlannerConfig.load(directory / CONFIG_NAME).to_dict()
+        saved_object_tokens = data["object_tokens"]
         data.update(config_overrides or {})
         config = PlannerConfig.from_dict(data)
         model = cls.build(config, dtype=dtype, lora=False)
@@ -218,7 +219,7 @@ class LCBPlanner(nn.Module):
         if model.object_tokens is not None and objects:
             model.object_tokens.load_state_dict(objects)
             model.detector_loaded = True
-        elif model.object_tokens is not None and PlannerConfig.load(directory / CONFIG_NAME).object_tokens:
+        elif model.object_tokens is not None and saved_object_tokens:
             raise ValueError(f"{directory / WEIGHTS_NAME} has no object_tokens.* weights, but its config has object_tokens")
         return model
 

@@ -221,23 +221,11 @@ class PolicyModel(SafetensorsCheckpoint, nn.Module):
     def _features(self, batch: dict) -> tuple[torch.Tensor, tuple | None]:
         """(features (B, feat_dim), (slots (B, S, 2), selection logits (B, 2, S)) or None)."""
         c = self.config
-        rgb = batch["rgb"]
-        factor = 1
-        if rgb.ndim == 4 and rgb.shape[3] == 3 and rgb.shape[1] % c.image_height == 0 \
-                and rgb.shape[1] // c.image_height == rgb.shape[2] / c.image_width:
-            factor = rgb.shape[1] // c.image_height
-        if factor < 1 or rgb.ndim != 4 or rgb.shape[2] != factor * c.image_width:
-            raise ValueError(f"rgb batch has shape {tuple(rgb.shape)}, expected "
-                             f"(B, {c.image_height}, {c.image_width}, 3) or an integer multiple of it")
         latent = batch["latent"].float()
         if latent.ndim != 2 or latent.shape[1] != c.latent_dim:
             raise ValueError(f"latent batch has shape {tuple(latent.shape)}, expected (B, {c.latent_dim})")
         latent = self.standardize_latent(latent)                           # (B, latent_dim)
-        image = rgb.permute(0, 3, 1, 2).float().div(255.0).sub(0.5)      # (B, 3, fH, fW)
-        if factor > 1:
-            # Frames stored at a multiple of the input size (e.g. a 160x90 dataset for an 80x45
-            # policy): area-average, the same box filter resize_rgb applies at run time.
-            image = F.avg_pool2d(image, factor)                            # (B, 3, H, W)
+        image = self._image_input(batch["rgb"])                            # (B, 3, H, W)
         if self.training and c.shift_augment_px > 0:
             image = random_shift(image, c.shift_augment_px)
         if self.training and c.latent_noise_std > 0:
@@ -247,9 +235,7 @@ class PolicyModel(SafetensorsCheckpoint, nn.Module):
         encoded = self.encoder(image, latent)                              # (B, enc_out)
         parts, slots = [encoded], None
         if self.slots is not None:
-            k, s = c.num_keypoints, c.num_block_slots
-            keypoints = torch.stack([encoded[:, :s], encoded[:, k:k + s]], -1)  # (B, S, 2) image coords
-            slot_features, slot_xy, slot_logits = self.slots(keypoints, latent)
+            slot_features, slot_xy, slot_logits = self.slots(self._slot_keypoints(encoded), latent)
             parts.append(slot_features)
             slots = (slot_xy, slot_logits)
         parts += self._proprioception(batch)
@@ -459,24 +445,35 @@ class PolicyModel(SafetensorsCheckpoint, nn.Module):
         embedding serves (the planner's object tokens use a fixed one)."""
         if self.slots is None:
             raise ValueError("this policy has no block slots (num_block_slots=0)")
-        c = self.config
         was_training = self.training
         self.eval()   # no shift augmentation, no latent noise
         try:
-            latent_s = self.standardize_latent(latent.float())
-            image = rgb.permute(0, 3, 1, 2).float().div(255.0).sub(0.5)   # (B, 3, fH, fW)
-            factor = image.shape[2] // c.image_height
-            if factor < 1 or image.shape[2] != factor * c.image_height or image.shape[3] != factor * c.image_width:
-                raise ValueError(f"rgb batch has shape {tuple(rgb.shape)}, expected (B, {c.image_height}, "
-                                 f"{c.image_width}, 3) or an integer multiple of it")
-            if factor > 1:
-                image = F.avg_pool2d(image, factor)
-            encoded = self.encoder(image, latent_s)                         # (B, enc_out)
-            k, s = c.num_keypoints, c.num_block_slots
-            keypoints = torch.stack([encoded[:, :s], encoded[:, k:k + s]], -1)  # (B, S, 2) image coords
-            return self.slots.to_table(keypoints)                           # (B, S, 2)
+            encoded = self.encoder(self._image_input(rgb), self.standardize_latent(latent))  # (B, enc_out)
+            return self.slots.to_table(self._slot_keypoints(encoded))      # (B, S, 2)
         finally:
             self.train(was_training)
+
+    def _image_input(self, rgb: torch.Tensor) -> torch.Tensor:
+        """rgb (B, fH, fW, 3) in 0..255, f an integer >= 1 -> (B, 3, H, W) in [-0.5, 0.5]."""
+        c = self.config
+        factor = 1
+        if rgb.ndim == 4 and rgb.shape[3] == 3 and rgb.shape[1] % c.image_height == 0 \
+                and rgb.shape[1] // c.image_height == rgb.shape[2] / c.image_width:
+            factor = rgb.shape[1] // c.image_height
+        if factor < 1 or rgb.ndim != 4 or rgb.shape[2] != factor * c.image_width:
+            raise ValueError(f"rgb batch has shape {tuple(rgb.shape)}, expected "
+                             f"(B, {c.image_height}, {c.image_width}, 3) or an integer multiple of it")
+        image = rgb.permute(0, 3, 1, 2).float().div(255.0).sub(0.5)      # (B, 3, fH, fW)
+        if factor > 1:
+            # Frames stored at a multiple of the input size (e.g. a 160x90 dataset for an 80x45
+            # policy): area-average, the same box filter resize_rgb applies at run time.
+            image = F.avg_pool2d(image, factor)                            # (B, 3, H, W)
+        return image
+
+    def _slot_keypoints(self, encoded: torch.Tensor) -> torch.Tensor:
+        """(B, S, 2) image coordinates of the block-slot keypoints (the first S of the encoder's)."""
+        k, s = self.config.num_keypoints, self.config.num_block_slots
+        return torch.stack([encoded[:, :s], encoded[:, k:k + s]], -1)
 
     def standardize_latent(self, latent: torch.Tensor) -> torch.Tensor:
         """z in the units FiLM sees (per-dimension standardised over the training instructions)."""

@@ -5,7 +5,7 @@ import json
 import os
 import time
 from contextlib import nullcontext
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import torch
@@ -163,7 +163,9 @@ def run(cfg: TrainLCBConfig) -> dict:
     def fit_head() -> dict:
         from lcb_ros.training.head_fit import warm_start_act_head
 
-        fit_sampler = PlannerBatchSampler(steps_ds, planner.tokenizer, planner.config, chat_cfg, {}, 0.0,
+        # scene questions carry no <ACT>: the fit would only pay their forward passes
+        fit_cfg = replace(chat_cfg, scene_question_prob=0.0)
+        fit_sampler = PlannerBatchSampler(steps_ds, planner.tokenizer, planner.config, fit_cfg, {}, 0.0,
                                           cfg.seed + 7919, step_sample=layout.step_sample)
         return warm_start_act_head(planner, fit_sampler, cfg.head_init_rows, cfg.batch_size, device, autocast,
                                    None if policy is None else policy.latent_std, cfg.seed,
