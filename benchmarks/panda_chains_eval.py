@@ -2,6 +2,10 @@
 with the scripted experts on the same chain seeds as the same-run baseline.
 
     python benchmarks/panda_chains_eval.py --checkpoint /work/data/panda_e/ckpt --chains 100 --workers 2
+    python benchmarks/panda_chains_eval.py --checkpoint NEW --baseline lcb_ros/checkpoints/panda --chains 100
+
+With --baseline, the same methods also run with that checkpoint on the same chains, and the JSON
+gets each method's average length as a ratio against it (`vs_baseline`).
 
 Writes results/panda_chains_eval.{json,md} (or --name). Every number comes from this run: the
 methods through lcb_ros.evaluation.chains (`lcb eval --robot panda --chains N`), the experts
@@ -66,6 +70,7 @@ def main() -> int:
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--max-steps", type=int, default=360)
     p.add_argument("--instructions", default="templated", choices=("templated", "paraphrase"))
+    p.add_argument("--baseline", default=None, help="another checkpoint dir, same methods and chains, same run")
     p.add_argument("--name", default="panda_chains_eval")
     args = p.parse_args()
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
@@ -76,17 +81,26 @@ def main() -> int:
     methods = [m for m in args.methods.split(",") if m]
     load_before = os.getloadavg()
     results = evaluate_chains(cfg, methods, Path(args.checkpoint))
+    shown = list(methods)
+    if args.baseline:
+        base = evaluate_chains(cfg, methods, Path(args.baseline))
+        results["vs_baseline"], results["baseline_checkpoint"] = {}, args.baseline
+        for m in methods:
+            results[f"{m} (baseline)"] = base[m]
+            shown.append(f"{m} (baseline)")
+            results["vs_baseline"][m] = round(results[m]["average_length"] / max(base[m]["average_length"], 1e-9), 3)
     results["scripted-expert"] = expert_chains([cfg.seed_for(i) for i in range(cfg.chains)])
-    shown = methods + ["scripted-expert"]
+    shown.append("scripted-expert")
     ckpt_notes = {}
     summary = Path(args.checkpoint) / "policy" / "summary.json"
     if summary.is_file():
         ckpt_notes = json.loads(summary.read_text())
-    payload = {"benchmark": args.name, "commit": git_commit(), "machine": machine_info(),
+    # results' own "commit" (evaluate.git_commit) does not mark a dirty tree: this one does, and wins
+    payload = {**results, "benchmark": args.name, "commit": git_commit(), "machine": machine_info(),
                "load_average_before": [round(x, 2) for x in load_before],
                "load_average_after": [round(x, 2) for x in os.getloadavg()],
                "command": "python benchmarks/panda_chains_eval.py " + " ".join(sys.argv[1:]),
-               "policy_training": ckpt_notes, **results}
+               "policy_training": ckpt_notes}
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / f"{args.name}.json").write_text(json.dumps(payload, indent=1))
     per_task = ["| task | " + " | ".join(shown) + " |", "|---|" + "---|" * len(shown)]
@@ -97,7 +111,10 @@ def main() -> int:
         per_task.append(f"| {t} | " + " | ".join(cells) + " |")
     md = (f"# {args.name}\n\ncommit `{payload['commit']}` · {payload['machine']['cpu']} × "
           f"{payload['machine']['cores']} · load {payload['load_average_before'][0]}\n\n"
-          f"`{payload['command']}`\n\n{table(results, shown)}\n\nPer task (successes / attempts inside chains):\n\n"
+          f"`{payload['command']}`\n\n{table(results, shown)}\n\n"
+          + (f"Baseline: `{args.baseline}`; average length / baseline's: "
+             + ", ".join(f"{m} {r:.2f}" for m, r in results["vs_baseline"].items()) + "\n\n" if args.baseline else "")
+          + "Per task (successes / attempts inside chains):\n\n"
           + "\n".join(per_task) + "\n")
     (RESULTS / f"{args.name}.md").write_text(md)
     print(md)

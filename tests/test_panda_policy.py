@@ -112,7 +112,7 @@ def test_save_and_load_are_bit_exact(tmp_path, encoder):
         assert torch.equal(v, loaded.state_dict()[k]), k
     b = batch(model.config)
     model.eval()
-    assert torch.equal(model._outputs(b), loaded._outputs(b))
+    assert torch.equal(model._outputs(b)[0], loaded._outputs(b)[0])
     assert is_panda_checkpoint(tmp_path) and load_runner(tmp_path).action_dim == 7
     # the learned softmax sharpness is a trained weight of each camera's encoder, or absent (old design)
     assert any("spatial_softmax" in k for k in model.state_dict()) == bool(encoder)

@@ -71,6 +71,10 @@ def test_observation_topics_rebuild_the_envs_observation_exactly(graph):
     stamp, obs = probe.observations[-1]
     env_obs = sim.env._observation()
     np.testing.assert_allclose(obs["proprio"], env_obs.proprio, atol=1e-5)
+    # the commanded target too (ee_target); euler compared modulo 2π (roll sits at ±π)
+    np.testing.assert_allclose(obs["target"][:3], env_obs.target[:3], atol=1e-6)
+    turn = np.angle(np.exp(1j * (obs["target"][3:] - env_obs.target[3:])))
+    np.testing.assert_allclose(turn, 0.0, atol=1e-5)
     assert np.array_equal(obs["rgb_static"], env_obs.rgb_static) and obs["rgb_static"].shape == (200, 200, 3)
     assert np.array_equal(obs["rgb_gripper"], env_obs.rgb_gripper) and obs["rgb_gripper"].shape == (84, 84, 3)
     assert stamp == sim.obs_stamp_ns and probe.statuses[-1][0].family == "open_drawer"

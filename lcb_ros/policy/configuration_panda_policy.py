@@ -25,6 +25,28 @@ class PandaPolicyConfig(ConfigFile):
     # Proprioception: sim_bridge.panda.constants.PROPRIO_FIELDS (tcp xyz, euler, width, 7 joints,
     # last gripper command).
     proprio_dim: int = 15
+    # Also feed the commanded TCP target minus the measured pose (6 values: position, wrapped
+    # euler; from the observation's `target`), standardised with dataset stats. The action moves
+    # the *target*, which the arm lags by up to 3 cm while moving (more when blocked), and the
+    # expert's action depends on it: without it the policy must guess the controller's state.
+    # False = the 15 proprioception values only (checkpoints before this field).
+    target_input: bool = False
+    # Predict the expert's current waypoint (the TCP goal x, y, z, yaw of the phase it is in; recorded
+    # in the data as a privileged target) from the camera and proprioception features, trained with
+    # MSE, and feed the prediction minus the measured TCP pose to the action head. Behaviour cloning
+    # alone localises the named block to 1-3 cm; this asks the encoders *where* to go, as the
+    # pushing policy's goal head does. False = checkpoints before this field.
+    waypoint_head: bool = False
+    # Weight of the waypoint MSE (standardised units) next to the action loss.
+    waypoint_loss_weight: float = 1.0
+    # Weight of an auxiliary cross-entropy that names the task (one of num_tasks) from the latent
+    # pathway's features. The text embeddings of the arm's tasks are close (stack red on blue and
+    # stack blue on red: cosine 0.997), and behaviour cloning alone did not learn to tell such pairs
+    # apart (benchmarks/panda_policy_diagnosis.py); the classifier makes the latent features do it.
+    # 0 = off (checkpoints before this field).
+    task_loss_weight: float = 0.0
+    # Number of task classes (sim_bridge.panda.tasks.TASK_NAMES) when task_loss_weight > 0.
+    num_tasks: int = 32
     # Continuous action components: Δposition (3) and Δeuler (3), each in [-1, 1].
     continuous_dim: int = 6
     # Channels of each camera's conv stages; each stage halves the resolution (stride 2).
@@ -56,7 +78,7 @@ class PandaPolicyConfig(ConfigFile):
     def __post_init__(self):
         self.conv_channels = tuple(int(c) for c in self.conv_channels)
         for name in ("static_size", "gripper_size", "latent_dim", "proprio_dim", "continuous_dim",
-                     "num_keypoints", "hidden_dim", "head_layers"):
+                     "num_keypoints", "hidden_dim", "head_layers", "num_tasks"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ValueError(f"{name} must be a positive int, got {value!r}")
@@ -67,6 +89,10 @@ class PandaPolicyConfig(ConfigFile):
         for name in ("shift_augment_px",):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
+        if not self.task_loss_weight >= 0:
+            raise ValueError(f"task_loss_weight must be >= 0, got {self.task_loss_weight!r}")
+        if not self.waypoint_loss_weight >= 0:
+            raise ValueError(f"waypoint_loss_weight must be >= 0, got {self.waypoint_loss_weight!r}")
         if not self.gripper_loss_weight >= 0:
             raise ValueError(f"gripper_loss_weight must be >= 0, got {self.gripper_loss_weight!r}")
         if not 0.0 <= self.latent_dropout < 1.0:

@@ -55,8 +55,19 @@ class PandaPolicyRunner(LatentRunner):
                              f"got {np.asarray(_get(obs, 'proprio')).tolist()!r}")
         return proprio
 
+    def _target(self, obs) -> np.ndarray:
+        target = _get(obs, "target")
+        if target is None:
+            raise ValueError("this policy reads the commanded TCP target (config.target_input), but the "
+                             "observation's target is None")
+        target = np.asarray(target, np.float32).reshape(-1)
+        if target.shape != (6,) or not np.all(np.isfinite(target)):
+            raise ValueError(f"obs target must be 6 finite numbers (xyz, euler), got {target.tolist()!r}")
+        return target
+
     def act(self, obs, latent, latent_age: float | None = None) -> ActResult:
-        """One control step. obs: PandaObservation or dict with rgb_static, rgb_gripper, proprio.
+        """One control step. obs: PandaObservation or dict with rgb_static, rgb_gripper, proprio (and
+        target, the commanded TCP pose, for policies with config.target_input).
 
         latent: (latent_dim,) array or None; latent_age: seconds since the latent's evidence (None =
         fresh). Missing/stale/non-finite latent -> hold (zero motion, gripper unchanged).
@@ -75,6 +86,8 @@ class PandaPolicyRunner(LatentRunner):
             "proprio": torch.from_numpy(proprio)[None].to(dev),                           # (1, 15)
             "latent": torch.from_numpy(z)[None].to(dev),                                  # (1, D)
         }
+        if c.target_input:
+            batch["target"] = torch.from_numpy(self._target(obs))[None].to(dev)           # (1, 6)
         action = self.model.select_action(batch)[0].cpu().numpy().astype(np.float32)     # (7,)
         return ActResult(action, False, "ok")
 

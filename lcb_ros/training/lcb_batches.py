@@ -27,7 +27,7 @@ STOP_PROB = 0.1   # share of long-horizon rows taken at the episode's last (task
 POLICY_KEYS = ("rgb", "effector_xy", "effector_target_xy", "effector_history", "action", "latent",
                "aux_target", "blocks_target", "anchor_rgb", "anchor_effector_xy", "anchor_effector_target_xy",
                "anchor_effector_history")
-PANDA_POLICY_KEYS = ("rgb_static", "rgb_gripper", "proprio", "action", "latent")
+PANDA_POLICY_KEYS = ("rgb_static", "rgb_gripper", "proprio", "target", "waypoint", "action", "latent")
 
 
 def pushing_step_sample(episode, t: int, rng: random.Random, config: ChatDataConfig) -> tuple[ChatSample, int]:
@@ -215,7 +215,8 @@ class PandaLayout(RobotLayout):
         from sim_bridge.panda.dataset import PandaEpisodeDataset
 
         c = policy.config if policy is not None else PandaPolicyConfig()   # no policy: its default sizes
-        return [PandaStepDataset(PandaEpisodeDataset(d), c.static_size, c.gripper_size, encoder) for d in dirs]
+        return [PandaStepDataset(PandaEpisodeDataset(d), c.static_size, c.gripper_size, encoder, c.target_input,
+                                 c.waypoint_head) for d in dirs]
 
     def check(self, step_datasets, planner_config) -> None:
         w, h = planner_config.image_width, planner_config.image_height

@@ -197,7 +197,8 @@ class StepDataset(torch.utils.data.Dataset):
 class PandaStepDataset:
     """Steps of a `PandaEpisodeDataset` for the planner trainer (`lcb train lcb --robot panda`).
 
-    The policy's fields (rgb_static, rgb_gripper, proprio, action, latent) come from
+    The policy's fields (rgb_static, rgb_gripper, proprio, action, latent; target / waypoint for a
+    policy with target_input / waypoint_head) come from
     train_panda_policy.PandaStepData: frames reduced to the policy's input sizes exactly as its own
     training reduced them. `rgb` is the static camera at the stored size, the planner's image
     (lcb_batches resizes it with resize_rgb, as Planner.plan resizes the rendered frame).
@@ -205,14 +206,16 @@ class PandaStepDataset:
     serves both robots.
     """
 
-    def __init__(self, episodes, static_size: int, gripper_size: int, encoder):
+    def __init__(self, episodes, static_size: int, gripper_size: int, encoder, with_target: bool = False,
+                 with_waypoint: bool = False):
         from lcb_ros.training.train_panda_policy import PandaStepData
 
         self.episodes = [episodes[i] for i in range(len(episodes))]
         if not self.episodes:
             raise ValueError(f"no successful panda episodes in {str(getattr(episodes, 'root', episodes))!r}")
         self.episode_ids = list(range(len(self.episodes)))
-        self.policy_data = PandaStepData(self.episodes, static_size, gripper_size, encoder)
+        self.policy_data = PandaStepData(self.episodes, static_size, gripper_size, encoder, with_target,
+                                         with_waypoint)
         self.index = np.concatenate([np.stack([np.full(len(ep), j), np.arange(len(ep))], 1)
                                      for j, ep in enumerate(self.episodes)]).astype(np.int64)  # (N, 2)
         self.frames = torch.from_numpy(np.concatenate([np.asarray(ep.rgb_static) for ep in self.episodes]))

@@ -55,11 +55,16 @@ def reduce_frames(frames: np.ndarray, size: int) -> np.ndarray:
 class PandaStepData:
     """Every step of the kept episodes in RAM, as tensors; `get_batch(rows)` is one gather per field."""
 
-    def __init__(self, episodes, static_size: int, gripper_size: int, encoder):
+    def __init__(self, episodes, static_size: int, gripper_size: int, encoder, with_target: bool = False,
+                 with_waypoint: bool = False):
         import torch
 
         if not episodes:
             raise ValueError("no successful panda episodes in the given datasets")
+        self.target = self._optional(episodes, "target", "the policy reads the commanded target (target_input)") \
+            if with_target else None
+        self.waypoint = self._optional(episodes, "waypoint", "the policy predicts waypoints (waypoint_head)") \
+            if with_waypoint else None
         self.static = torch.from_numpy(np.concatenate([reduce_frames(e.rgb_static, static_size) for e in episodes]))
         self.gripper = torch.from_numpy(np.concatenate([reduce_frames(e.rgb_gripper, gripper_size) for e in episodes]))
         self.proprio = torch.from_numpy(np.concatenate([np.asarray(e.proprio, np.float32) for e in episodes]))
@@ -69,7 +74,20 @@ class PandaStepData:
         lookup = {s: i for i, s in enumerate(self.unique_instructions)}
         self.instruction_ids = torch.tensor([lookup[s] for s in texts])                # (N,)
         self.embeddings = torch.from_numpy(encoder.encode(self.unique_instructions))   # (U, D)
+        from sim_bridge.panda.tasks import TASK_NAMES   # the task head's class order
+
+        self.task_ids = torch.tensor([TASK_NAMES.index(e.family) for e in episodes for _ in range(len(e))])  # (N,)
         self.episodes = len(episodes)
+
+    @staticmethod
+    def _optional(episodes, name: str, why: str):
+        import torch
+
+        missing = [f"{e.family}/ep_{e.seed:06d}" for e in episodes if getattr(e, name) is None]
+        if missing:
+            raise ValueError(f"{why}, but {len(missing)} episodes have no {name}.npy (recorded before it "
+                             f"was), e.g. {missing[0]!r}: regenerate them with `lcb data generate --robot panda`")
+        return torch.from_numpy(np.concatenate([np.asarray(getattr(e, name), np.float32) for e in episodes]))
 
     def __len__(self) -> int:
         return len(self.actions)
@@ -78,14 +96,30 @@ class PandaStepData:
         import torch
 
         r = torch.as_tensor(np.asarray(rows, np.int64))
-        return {"rgb_static": self.static[r], "rgb_gripper": self.gripper[r],  # (B, S, S, 3), (B, G, G, 3)
-                "proprio": self.proprio[r], "action": self.actions[r],        # (B, 15), (B, 7)
-                "latent": self.embeddings[self.instruction_ids[r]]}           # (B, D)
+        batch = {"rgb_static": self.static[r], "rgb_gripper": self.gripper[r],  # (B, S, S, 3), (B, G, G, 3)
+                 "proprio": self.proprio[r], "action": self.actions[r],        # (B, 15), (B, 7)
+                 "latent": self.embeddings[self.instruction_ids[r]],           # (B, D)
+                 "task": self.task_ids[r]}                                     # (B,)
+        if self.target is not None:
+            batch["target"] = self.target[r]                                   # (B, 6)
+        if self.waypoint is not None:
+            batch["waypoint"] = self.waypoint[r]                               # (B, 4)
+        return batch
 
     def compute_stats(self) -> dict:
+        from lcb_ros.policy.modeling_panda_policy import target_offset
+
         emb = self.embeddings                                                  # (U, D)
         std = emb.std(0) if len(emb) > 1 else emb.new_ones(emb.shape[1])
-        return {"action_mean": self.actions[:, :6].mean(0), "action_std": self.actions[:, :6].std(0),
+        stats = {}
+        if self.target is not None:
+            offset = target_offset(self.target, self.proprio)                  # (N, 6)
+            # Floor: 5 mm / 0.005 rad. Roll and pitch barely lag in the data; a tiny std would turn
+            # a blocked arm's offset into hundreds of standard deviations.
+            stats = {"target_offset_mean": offset.mean(0), "target_offset_std": offset.std(0).clamp(min=0.005)}
+        if self.waypoint is not None:
+            stats.update(waypoint_mean=self.waypoint.mean(0), waypoint_std=self.waypoint.std(0).clamp(min=0.01))
+        return {**stats, "action_mean": self.actions[:, :6].mean(0), "action_std": self.actions[:, :6].std(0),
                 "proprio_mean": self.proprio.mean(0), "proprio_std": self.proprio.std(0),
                 "latent_mean": emb.mean(0), "latent_std": std.clamp(min=0.1 * float(std.median()) + 1e-6)}
 
@@ -113,7 +147,8 @@ def train_panda_policy(cfg: TrainPandaPolicyConfig) -> dict:
         episodes += [ds[i] for i in range(len(ds))]
     policy_cfg = PandaPolicyConfig(latent_dim=encoder.dim, notes={"data": list(cfg.data), "seed": cfg.seed,
                                                                   "steps": cfg.steps}, **cfg.policy)
-    data = PandaStepData(episodes, policy_cfg.static_size, policy_cfg.gripper_size, encoder)
+    data = PandaStepData(episodes, policy_cfg.static_size, policy_cfg.gripper_size, encoder,
+                         with_target=policy_cfg.target_input, with_waypoint=policy_cfg.waypoint_head)
     model = PandaPolicyModel(policy_cfg)
     model.set_normalization(data.compute_stats())
     model, optimizer, start, rng = optimizer_and_start(model, cfg, out, rng)

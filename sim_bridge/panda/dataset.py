@@ -1,12 +1,16 @@
 """Panda demonstration datasets: the layout of sim_bridge/dataset.py with 7-DoF arrays.
 
-Format (version 1, robot "panda"), one directory per episode:
+Format (version 2, robot "panda"), one directory per episode:
 
     DIR/<task>/ep_<seed:06d>/
         rgb_static.npy   (T, s, s, 3) uint8   static camera frame each action answered (resized to s)
         rgb_gripper.npy  (T, g, g, 3) uint8   wrist camera frame each action answered (resized to g)
         actions.npy      (T, 7) float32       the expert's 7-D action in [-1, 1] (gripper ±1)
         proprio.npy      (T, 15) float32      constants.PROPRIO_FIELDS
+        target.npy       (T, 6) float32       commanded TCP target (xyz, euler) at each frame
+                                              (version 2 recordings; version 1 has none)
+        waypoint.npy     (T, 4) float32       the expert's phase goal (x, y, z, yaw; Expert.waypoint),
+                                              a privileged auxiliary target (version 2 recordings)
         meta.json        robot, family (= task), category, seed, instruction, success, steps,
                          static_size, gripper_size, low_level_instructions (T str), stages (T str),
                          clip_count, format_version
@@ -25,7 +29,7 @@ import numpy as np
 
 from sim_bridge.episode_files import EpisodeDirectory
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 ARRAYS = ("rgb_static", "rgb_gripper", "actions", "proprio")
 
 
@@ -47,6 +51,14 @@ def write_episode(root, record, static_size: int, gripper_size: int) -> Path:
     np.save(tmp / "rgb_gripper.npy", np.stack([resize_rgb(f, gripper_size, gripper_size) for f in record.gripper]))
     np.save(tmp / "actions.npy", np.stack(record.actions).astype(np.float32))  # (T, 7)
     np.save(tmp / "proprio.npy", np.stack(record.proprio).astype(np.float32))  # (T, 15)
+    if record.target:  # recorded episodes always have it; hand-built records may not
+        if len(record.target) != len(record.actions):
+            raise ValueError(f"record has {len(record.target)} targets for {len(record.actions)} actions")
+        np.save(tmp / "target.npy", np.stack(record.target).astype(np.float32))  # (T, 6)
+    if record.waypoints:
+        if len(record.waypoints) != len(record.actions):
+            raise ValueError(f"record has {len(record.waypoints)} waypoints for {len(record.actions)} actions")
+        np.save(tmp / "waypoint.npy", np.stack(record.waypoints).astype(np.float32))  # (T, 4)
     meta = {
         "format_version": FORMAT_VERSION, "robot": "panda", "family": record.family,
         "category": make_task(record.family).category, "seed": record.seed,
@@ -75,6 +87,8 @@ class PandaEpisode:
     seed: int
     success: bool
     meta: dict
+    target: np.ndarray | None = None  # (T, 6) float32 commanded TCP target; None in version-1 episodes
+    waypoint: np.ndarray | None = None  # (T, 4) float32 expert phase goal; None in version-1 episodes
 
     def __len__(self) -> int:
         return len(self.actions)
@@ -85,7 +99,7 @@ class PandaEpisodeDataset(EpisodeDirectory):
     access); see EpisodeDirectory."""
 
     episode_class = PandaEpisode
-    arrays, frame_arrays = ARRAYS, ("rgb_static", "rgb_gripper")
+    arrays, frame_arrays, optional_arrays = ARRAYS, ("rgb_static", "rgb_gripper"), ("target", "waypoint")
 
     def __init__(self, root, tasks=None, successful_only: bool = True):
         super().__init__(root, families=tasks, successful_only=successful_only)

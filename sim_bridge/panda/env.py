@@ -31,6 +31,10 @@ class PandaObservation:
     low_level_instruction: str  # ground-truth sub-goal (== instruction: each subtask is basic)
     stage: str  # start (first obs of an episode) | transition (first of a later subtask) | regular | stop
     step: int  # control steps since the subtask began
+    # (6,) float32 commanded TCP target (xyz, euler xyz) the next action's deltas are added to. The
+    # arm lags it (up to 3 cm while moving, more when blocked), and the expert acts on it: a policy
+    # that sees only the measured pose must guess that lag.
+    target: np.ndarray | None = None
 
 
 @dataclass
@@ -184,4 +188,5 @@ class PandaEnv:
             static = self.scene.render_static(self.config.static_size)
             gripper = self.scene.render_gripper(self.config.gripper_size)
         text = self.task_info.instruction
-        return PandaObservation(static, gripper, self.proprio(state), text, text, self._stage, self._step)
+        target = np.concatenate([self.target_pos, self.target_euler]).astype(np.float32)  # (6,)
+        return PandaObservation(static, gripper, self.proprio(state), text, text, self._stage, self._step, target)

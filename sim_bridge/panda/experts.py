@@ -180,6 +180,16 @@ class Expert:
                 Move((x, end, 0.035), np.pi / 2, CLOSE, speed=0.3), Move((x, end, Z_SAFE), np.pi / 2, CLOSE, settle=40)]
 
     # --- acting -----------------------------------------------------------------------------
+    def waypoint(self, env) -> np.ndarray:
+        """(4,) float32 TCP goal (x, y, z, yaw) of the phase the last act() played: a Move's pose, or
+        the commanded target while gripping or done. Privileged: datasets record it so a policy can
+        learn *where* it is going as an auxiliary target (docs/panda.md)."""
+        phase = self.phases[0] if self.phases else None
+        if isinstance(phase, Move):
+            x, y, z = np.clip(phase.pos, C.TARGET_LOW, C.TARGET_HIGH)
+            return np.array([x, y, z, phase.yaw], np.float32)
+        return np.r_[env.target_pos, env.target_euler[2]].astype(np.float32)
+
     def act(self, env) -> np.ndarray:
         """The next 7-D action (zero motion, same grip, once the plan is done)."""
         action = np.zeros(C.ACTION_DIM)

@@ -25,6 +25,8 @@ class PandaEpisodeRecord:
     static: list = field(default_factory=list)  # (200, 200, 3) uint8 per step, the frame each action answered
     gripper: list = field(default_factory=list)  # (84, 84, 3) uint8 per step
     proprio: list = field(default_factory=list)  # (15,) float32 per step
+    target: list = field(default_factory=list)  # (6,) float32 commanded TCP target per step (obs.target)
+    waypoints: list = field(default_factory=list)  # (4,) float32 expert's phase goal per step (Expert.waypoint)
     actions: list = field(default_factory=list)  # (7,) float32 per step
     stages: list = field(default_factory=list)  # stage of the observation each action answered
 
@@ -51,6 +53,8 @@ def play_expert(env: PandaEnv, obs, record: PandaEpisodeRecord | None = None, ac
             record.static.append(obs.rgb_static)
             record.gripper.append(obs.rgb_gripper)
             record.proprio.append(obs.proprio)
+            record.target.append(obs.target)
+            record.waypoints.append(expert.waypoint(env))
             record.actions.append(action)
             record.stages.append(obs.stage)
         executed = action
