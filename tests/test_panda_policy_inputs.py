@@ -209,3 +209,49 @@ def test_task_head_learns_to_name_the_task_from_the_latent_alone():
         PandaPolicyConfig(task_loss_weight=-0.5)
     with pytest.raises(ValueError, match="num_tasks must be a positive int, got 0"):
         PandaPolicyConfig(num_tasks=0)
+
+
+def test_action_chunks_are_the_next_actions_and_the_runner_ensembles_them():
+    from tests.test_panda_policy_training import write_dataset
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        eps = [e for e in PandaEpisodeDataset(write_dataset(tmp, steps=6))]
+        data = PandaStepData(eps, 25, 21, Encoder(), action_chunk=3)
+        b = data.get_batch([0, 4, 5, 6])
+        a0, a1 = (torch.from_numpy(np.asarray(e.actions)) for e in eps)
+        assert torch.equal(b["action_chunk"][0], a0[0:3])
+        assert torch.equal(b["action_chunk"][1], a0[[4, 5, 5]])   # past the episode's end: its last action
+        assert torch.equal(b["action_chunk"][2], a0[[5, 5, 5]]) and torch.equal(b["action_chunk"][3], a1[0:3])
+    torch.manual_seed(0)
+    model = PandaPolicyModel(PandaPolicyConfig.tiny(action_chunk=3, chunk_ensemble_decay=0.0))
+    runner = PandaPolicyRunner(model, PolicyRunnerConfig(num_threads=0))
+    chunks = [np.full((3, 7), v, np.float32) for v in (0.3, -0.6, 0.9)]
+    for c in chunks:
+        c[:, 6] = np.sign(c[0, 0])
+    out = [runner._ensemble(c) for c in chunks]
+    np.testing.assert_allclose(out[0][:6], 0.3)
+    np.testing.assert_allclose(out[1][:6], (0.3 - 0.6) / 2, atol=1e-6)   # both chunks cover step 2
+    np.testing.assert_allclose(out[2][:6], (0.3 - 0.6 + 0.9) / 3, atol=1e-6)
+    assert out[1][6] == 1.0   # a tie of votes opens (the sign rule of a single chunk)
+    runner.reset()
+    np.testing.assert_allclose(runner._ensemble(chunks[1])[:6], -0.6)   # reset forgets the old chunks
+    rng = np.random.default_rng(0)
+    obs = {"rgb_static": rng.integers(0, 256, (24, 24, 3), dtype=np.uint8),
+           "rgb_gripper": rng.integers(0, 256, (16, 16, 3), dtype=np.uint8),
+           "proprio": rng.normal(size=15).astype(np.float32)}
+    z = rng.normal(size=model.config.latent_dim).astype(np.float32)
+    runner.reset()
+    first = runner.act(obs, z).action
+    assert first.shape == (7,) and np.all(np.abs(first) <= 1.0)
+    assert len(runner.act(obs, z).action) == 7 and len(runner._chunks) == 2   # the same instruction: kept
+    other = -z   # another instruction (cosine -1 after standardising)
+    runner.act(obs, other)
+    assert len(runner._chunks) == 1   # a new instruction starts a new ensemble
+    assert runner.act(obs, None).held and runner._chunks == []   # a hold breaks the chain of chunks
+    planner_term = {"rgb_static": torch.randint(0, 256, (2, 24, 24, 3), dtype=torch.uint8),
+                    "rgb_gripper": torch.randint(0, 256, (2, 16, 16, 3), dtype=torch.uint8),
+                    "proprio": torch.randn(2, 15), "latent": torch.randn(2, model.config.latent_dim),
+                    "action": torch.zeros(2, 7)}
+    loss, _ = model(planner_term)
+    assert torch.isfinite(loss)   # no chunk in the batch (the planner's term): this step's action alone

@@ -47,6 +47,13 @@ class PandaPolicyConfig(ConfigFile):
     task_loss_weight: float = 0.0
     # Number of task classes (sim_bridge.panda.tasks.TASK_NAMES) when task_loss_weight > 0.
     num_tasks: int = 32
+    # Actions predicted per step (an action chunk: this step's and the next chunk - 1 of the same
+    # episode, trained together). The runner executes a temporal ensemble of the chunks that cover
+    # the current step, the usual remedy for behaviour cloning's compounding error. 1 = one action
+    # (checkpoints before this field).
+    action_chunk: int = 1
+    # Ensemble weights exp(-decay * i), i = 0 for the oldest chunk covering the step.
+    chunk_ensemble_decay: float = 0.1
     # Continuous action components: Δposition (3) and Δeuler (3), each in [-1, 1].
     continuous_dim: int = 6
     # Channels of each camera's conv stages; each stage halves the resolution (stride 2).
@@ -78,7 +85,7 @@ class PandaPolicyConfig(ConfigFile):
     def __post_init__(self):
         self.conv_channels = tuple(int(c) for c in self.conv_channels)
         for name in ("static_size", "gripper_size", "latent_dim", "proprio_dim", "continuous_dim",
-                     "num_keypoints", "hidden_dim", "head_layers", "num_tasks"):
+                     "num_keypoints", "hidden_dim", "head_layers", "num_tasks", "action_chunk"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ValueError(f"{name} must be a positive int, got {value!r}")
@@ -89,6 +96,8 @@ class PandaPolicyConfig(ConfigFile):
         for name in ("shift_augment_px",):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
+        if not self.chunk_ensemble_decay >= 0:
+            raise ValueError(f"chunk_ensemble_decay must be >= 0, got {self.chunk_ensemble_decay!r}")
         if not self.task_loss_weight >= 0:
             raise ValueError(f"task_loss_weight must be >= 0, got {self.task_loss_weight!r}")
         if not self.waypoint_loss_weight >= 0:

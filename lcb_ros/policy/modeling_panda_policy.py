@@ -22,6 +22,7 @@ Batch layout (dict of tensors, B = batch):
     target      (B, 6) float32       commanded TCP target xyz + euler (only with config.target_input)
     waypoint    (B, 4) float32       expert's phase goal x, y, z, yaw (training only, config.waypoint_head)
     task        (B,) int64           task index in TASK_NAMES (training only, config.task_loss_weight > 0)
+    action_chunk (B, k, 7) float32   this and the next k - 1 expert actions (training, config.action_chunk = k)
     latent      (B, latent_dim)      z: text embedding or z_ACT (gradients flow into it)
     action      (B, 7) float32       expert action in [-1, 1], gripper ±1 (only for forward/loss)
 """
@@ -91,7 +92,7 @@ class PandaPolicyModel(SafetensorsCheckpoint, nn.Module):
         for _ in range(c.head_layers - 1):
             layers += [nn.Linear(in_dim, c.hidden_dim), nn.ReLU()]
             in_dim = c.hidden_dim
-        layers.append(nn.Linear(in_dim, c.continuous_dim + 1))                # 6 deltas + gripper logit
+        layers.append(nn.Linear(in_dim, (c.continuous_dim + 1) * c.action_chunk))  # k x (6 deltas + gripper logit)
         self.head = nn.Sequential(*layers)
         # Dataset normalisation, saved with the weights; identity until set_normalization().
         self.register_buffer("action_mean", torch.zeros(c.continuous_dim))
@@ -175,12 +176,15 @@ class PandaPolicyModel(SafetensorsCheckpoint, nn.Module):
 
     def forward(self, batch: dict) -> tuple[torch.Tensor, dict]:
         """MSE on the 6 normalised deltas + gripper_loss_weight · BCE(open). Differentiable w.r.t. latent."""
-        out, waypoint, task_logits = self._outputs(batch)                       # (B, 7), (B, 4) | None
-        action = batch["action"].float()                                        # (B, 7)
-        target = (action[:, :6] - self.action_mean) / self.action_std           # (B, 6)
-        mse = F.mse_loss(out[:, :6], target)
-        is_open = (action[:, 6] >= 0).float()                                   # (B,)
-        bce = F.binary_cross_entropy_with_logits(out[:, 6], is_open)
+        out, waypoint, task_logits = self._outputs(batch)                       # (B, 7k), (B, 4) | None
+        out = out.view(len(out), self.config.action_chunk, 7)                   # (B, k, 7)
+        # without a chunk (the planner's policy term) only this step's action is supervised
+        action = batch["action_chunk"].float() if "action_chunk" in batch else batch["action"].float()[:, None]
+        out = out[:, :action.shape[1]]                                          # (B, k', 7)
+        target = (action[..., :6] - self.action_mean) / self.action_std         # (B, k', 6)
+        mse = F.mse_loss(out[..., :6], target)
+        is_open = (action[..., 6] >= 0).float()                                 # (B, k')
+        bce = F.binary_cross_entropy_with_logits(out[..., 6], is_open)
         loss = mse + self.config.gripper_loss_weight * bce
         logs = {}
         if waypoint is not None and "waypoint" in batch:  # the planner's policy term has no waypoints
@@ -197,24 +201,29 @@ class PandaPolicyModel(SafetensorsCheckpoint, nn.Module):
                 task_acc = (task_logits.argmax(1) == batch["task"].long()).float().mean()
             logs.update(task_ce=task_ce.item(), task_acc=task_acc.item())
         with torch.no_grad():
-            l1 = ((out[:, :6] - target) * self.action_std).abs().mean()
-            accuracy = ((out[:, 6] >= 0).float() == is_open).float().mean()
+            l1 = ((out[:, 0, :6] - target[:, 0]) * self.action_std).abs().mean()
+            accuracy = ((out[:, 0, 6] >= 0).float() == is_open[:, 0]).float().mean()
         return loss, {"loss": loss.item(), "mse": mse.item(), "bce": bce.item(), "l1": l1.item(),
                       "gripper_acc": accuracy.item(), **logs}
 
+    def predict_chunk(self, batch: dict) -> torch.Tensor:
+        """(B, k, 7) executable actions for this step and the next k - 1: deltas un-normalised and
+        clipped to [-1, 1]; gripper ±1."""
+        out = self._outputs(batch)[0].view(-1, self.config.action_chunk, 7)     # (B, k, 7)
+        deltas = (out[..., :6] * self.action_std + self.action_mean).clamp(-1.0, 1.0)  # (B, k, 6)
+        gripper = torch.where(out[..., 6:] >= 0, 1.0, -1.0)                     # logit >= 0 <=> p(open) >= 0.5
+        return torch.cat([deltas, gripper], dim=2)
+
     def predict(self, batch: dict) -> torch.Tensor:
-        """(B, 7) executable actions: deltas un-normalised and clipped to [-1, 1]; gripper ±1."""
-        out = self._outputs(batch)[0]                                           # (B, 7)
-        deltas = (out[:, :6] * self.action_std + self.action_mean).clamp(-1.0, 1.0)  # (B, 6)
-        gripper = torch.where(out[:, 6:] >= 0, 1.0, -1.0)                       # logit >= 0 <=> p(open) >= 0.5
-        return torch.cat([deltas, gripper], dim=1)
+        """(B, 7) this step's executable action (the chunk's first)."""
+        return self.predict_chunk(batch)[:, 0]
 
     @torch.inference_mode()
-    def select_action(self, batch: dict) -> torch.Tensor:
-        """predict() in eval mode without gradients (what the runner calls)."""
+    def select_action(self, batch: dict, chunk: bool = False) -> torch.Tensor:
+        """predict() (or predict_chunk() with chunk=True) in eval mode without gradients."""
         was_training = self.training
         self.eval()
         try:
-            return self.predict(batch)
+            return self.predict_chunk(batch) if chunk else self.predict(batch)
         finally:
             self.train(was_training)

@@ -37,9 +37,37 @@ class PandaPolicyRunner(LatentRunner):
     def __init__(self, model: PandaPolicyModel, config: PolicyRunnerConfig | None = None):
         super().__init__(model, config)
         self.policy_config: PandaPolicyConfig = model.config
+        self._chunks: list = []  # (k, 7) predictions of the last k acting steps, oldest first
+        self._chunk_latent: np.ndarray | None = None  # standardised latent the stored chunks answered
 
     def reset(self) -> None:
-        """Nothing to forget: the policy is reactive (the gripper's memory is in the proprioception)."""
+        """Forget the action chunks of the last steps (policies with action_chunk > 1; otherwise the
+        policy is reactive: the gripper's memory is in the proprioception)."""
+        self._chunks, self._chunk_latent = [], None
+
+    def _new_instruction(self, z: np.ndarray) -> bool:
+        """Is z another instruction than the stored chunks answered? Same rule as the pushing
+        runner's goal memory: cosine of the standardised latents below config.reanchor_cosine (a
+        re-plan of the same instruction stays above it). A chain's next subtask arrives as a new
+        latent without an episode reset (through ROS too), and must not inherit the last chunks."""
+        zs = (z - self.model.latent_mean.cpu().numpy()) / self.model.latent_std.cpu().numpy()
+        before, self._chunk_latent = self._chunk_latent, zs
+        if before is None:
+            return False
+        cosine = float(zs @ before / (np.linalg.norm(zs) * np.linalg.norm(before) + 1e-12))
+        return cosine < self.config.reanchor_cosine
+
+    def _ensemble(self, chunk: np.ndarray) -> np.ndarray:
+        """Temporal ensemble: every stored chunk's prediction for this step, weighted exp(-decay * i)
+        with i = 0 for the oldest; the gripper takes the sign of the weighted vote."""
+        k = self.policy_config.action_chunk
+        self._chunks = (self._chunks + [chunk])[-k:]
+        # the chunk made j steps ago predicted this step at its index j
+        preds = np.stack([c[len(self._chunks) - 1 - i] for i, c in enumerate(self._chunks)])  # (m, 7) oldest first
+        w = np.exp(-self.policy_config.chunk_ensemble_decay * np.arange(len(preds)))[:, None]
+        action = (w * preds).sum(0) / w.sum()
+        action[6] = 1.0 if action[6] >= 0 else -1.0
+        return action.astype(np.float32)
 
     def _image(self, obs, key: str, size: int) -> np.ndarray:
         rgb = np.asarray(_get(obs, key))
@@ -78,6 +106,7 @@ class PandaPolicyRunner(LatentRunner):
         wrist = self._image(obs, "rgb_gripper", c.gripper_size)
         z, reason = self.usable_latent(latent, latent_age)
         if z is None:
+            self._chunks, self._chunk_latent = [], None   # a hold breaks the sequence the chunks predicted
             return ActResult(hold_action(proprio), True, reason)
         dev = self.config.device
         batch = {
@@ -88,8 +117,13 @@ class PandaPolicyRunner(LatentRunner):
         }
         if c.target_input:
             batch["target"] = torch.from_numpy(self._target(obs))[None].to(dev)           # (1, 6)
-        action = self.model.select_action(batch)[0].cpu().numpy().astype(np.float32)     # (7,)
-        return ActResult(action, False, "ok")
+        if c.action_chunk == 1:
+            action = self.model.select_action(batch)[0].cpu().numpy().astype(np.float32)  # (7,)
+            return ActResult(action, False, "ok")
+        chunk = self.model.select_action(batch, chunk=True)[0].cpu().numpy()             # (k, 7)
+        if self._new_instruction(z):
+            self._chunks = []
+        return ActResult(self._ensemble(chunk), False, "ok")
 
 
 def load_runner(directory: str | Path, **runner_kwargs):

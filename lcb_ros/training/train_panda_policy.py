@@ -56,7 +56,7 @@ class PandaStepData:
     """Every step of the kept episodes in RAM, as tensors; `get_batch(rows)` is one gather per field."""
 
     def __init__(self, episodes, static_size: int, gripper_size: int, encoder, with_target: bool = False,
-                 with_waypoint: bool = False):
+                 with_waypoint: bool = False, action_chunk: int = 1):
         import torch
 
         if not episodes:
@@ -77,6 +77,10 @@ class PandaStepData:
         from sim_bridge.panda.tasks import TASK_NAMES   # the task head's class order
 
         self.task_ids = torch.tensor([TASK_NAMES.index(e.family) for e in episodes for _ in range(len(e))])  # (N,)
+        # each row's episode's last row: a chunk past the episode's end repeats its last action
+        ends = np.cumsum([len(e) for e in episodes]) - 1
+        self.last_row = torch.from_numpy(np.repeat(ends, [len(e) for e in episodes]))  # (N,)
+        self.action_chunk = action_chunk
         self.episodes = len(episodes)
 
     @staticmethod
@@ -100,6 +104,9 @@ class PandaStepData:
                  "proprio": self.proprio[r], "action": self.actions[r],        # (B, 15), (B, 7)
                  "latent": self.embeddings[self.instruction_ids[r]],           # (B, D)
                  "task": self.task_ids[r]}                                     # (B,)
+        if self.action_chunk > 1:
+            ahead = torch.minimum(r[:, None] + torch.arange(self.action_chunk), self.last_row[r][:, None])  # (B, k)
+            batch["action_chunk"] = self.actions[ahead]                        # (B, k, 7)
         if self.target is not None:
             batch["target"] = self.target[r]                                   # (B, 6)
         if self.waypoint is not None:
@@ -148,7 +155,8 @@ def train_panda_policy(cfg: TrainPandaPolicyConfig) -> dict:
     policy_cfg = PandaPolicyConfig(latent_dim=encoder.dim, notes={"data": list(cfg.data), "seed": cfg.seed,
                                                                   "steps": cfg.steps}, **cfg.policy)
     data = PandaStepData(episodes, policy_cfg.static_size, policy_cfg.gripper_size, encoder,
-                         with_target=policy_cfg.target_input, with_waypoint=policy_cfg.waypoint_head)
+                         with_target=policy_cfg.target_input, with_waypoint=policy_cfg.waypoint_head,
+                         action_chunk=policy_cfg.action_chunk)
     model = PandaPolicyModel(policy_cfg)
     model.set_normalization(data.compute_stats())
     model, optimizer, start, rng = optimizer_and_start(model, cfg, out, rng)
