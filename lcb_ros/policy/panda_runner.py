@@ -39,6 +39,9 @@ class PandaPolicyRunner(LatentRunner):
         self.policy_config: PandaPolicyConfig = model.config
         self._chunks: list = []  # (k, 7) predictions of the last k acting steps, oldest first
         self._chunk_latent: np.ndarray | None = None  # standardised latent the stored chunks answered
+        # the latent standardisation as numpy, once (the ensemble's instruction check runs every step)
+        self._latent_mean = model.latent_mean.cpu().numpy()
+        self._latent_std = model.latent_std.cpu().numpy()
 
     def reset(self) -> None:
         """Forget the action chunks of the last steps (policies with action_chunk > 1; otherwise the
@@ -50,7 +53,7 @@ class PandaPolicyRunner(LatentRunner):
         runner's goal memory: cosine of the standardised latents below config.reanchor_cosine (a
         re-plan of the same instruction stays above it). A chain's next subtask arrives as a new
         latent without an episode reset (through ROS too), and must not inherit the last chunks."""
-        zs = (z - self.model.latent_mean.cpu().numpy()) / self.model.latent_std.cpu().numpy()
+        zs = (z - self._latent_mean) / self._latent_std
         before, self._chunk_latent = self._chunk_latent, zs
         if before is None:
             return False

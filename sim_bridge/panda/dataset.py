@@ -51,14 +51,12 @@ def write_episode(root, record, static_size: int, gripper_size: int) -> Path:
     np.save(tmp / "rgb_gripper.npy", np.stack([resize_rgb(f, gripper_size, gripper_size) for f in record.gripper]))
     np.save(tmp / "actions.npy", np.stack(record.actions).astype(np.float32))  # (T, 7)
     np.save(tmp / "proprio.npy", np.stack(record.proprio).astype(np.float32))  # (T, 15)
-    if record.target:  # recorded episodes always have it; hand-built records may not
-        if len(record.target) != len(record.actions):
-            raise ValueError(f"record has {len(record.target)} targets for {len(record.actions)} actions")
-        np.save(tmp / "target.npy", np.stack(record.target).astype(np.float32))  # (T, 6)
-    if record.waypoints:
-        if len(record.waypoints) != len(record.actions):
-            raise ValueError(f"record has {len(record.waypoints)} waypoints for {len(record.actions)} actions")
-        np.save(tmp / "waypoint.npy", np.stack(record.waypoints).astype(np.float32))  # (T, 4)
+    # recorded episodes always have these; hand-built records may not
+    for name, values in (("target", record.target), ("waypoint", record.waypoints)):  # (T, 6), (T, 4)
+        if values:
+            if len(values) != len(record.actions):
+                raise ValueError(f"record has {len(values)} {name} rows for {len(record.actions)} actions")
+            np.save(tmp / f"{name}.npy", np.stack(values).astype(np.float32))
     meta = {
         "format_version": FORMAT_VERSION, "robot": "panda", "family": record.family,
         "category": make_task(record.family).category, "seed": record.seed,
