@@ -126,9 +126,10 @@ def register(top, groups) -> None:
     p.add_argument("--json", help="write the results JSON here")
     p.set_defaults(func=cmd_eval)
     sub = p.add_subparsers(dest="subcommand", metavar="SUBCOMMAND")
-    r = sub.add_parser("report", help="markdown table (paper's Table I layout) + bar plot from a results JSON")
+    r = sub.add_parser("report", help="markdown table (paper's Table I layout; for panda chains the CALVIN "
+                       "table) + bar plot from a results JSON")
     r.add_argument("results")
     r.add_argument("--out", help="output directory (default: next to the results)")
     r.add_argument("--against", help="another results JSON (e.g. templated vs paraphrase, in-process vs "
-                   "--ros): adds a per-family comparison table")
+                   "--ros, two panda checkpoints on the same chains): adds a comparison table")
     r.set_defaults(func=cmd_report)

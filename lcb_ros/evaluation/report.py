@@ -4,6 +4,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from lcb_ros.evaluation import chains_report
+
 # The paper's Table I column order and headings, keyed by simulator family name.
 TABLE1_COLUMNS = (
     ("block_to_block", "block to block"),
@@ -132,8 +134,11 @@ def bar_plot(results: dict, path: Path) -> None:
 
 
 def write_report(results_path: Path, out_dir: Path | None = None, against: Path | None = None) -> list[Path]:
-    """RESULTS.md (table, and with `against` a comparison with that results file) + RESULTS.png."""
+    """RESULTS.md (table, and with `against` a comparison with that results file) + RESULTS.png.
+    Panda chain results (`"protocol": "chains"`) get the CALVIN-style table instead (chains_report)."""
     results = json.loads(Path(results_path).read_text())
+    if chains_report.is_chain_results(results):
+        return _write_chains_report(results, Path(results_path), out_dir, against)
     if not _methods(results):
         raise ValueError(f"{results_path} holds no per-method success results (keys: {sorted(results)})")
     out_dir = Path(out_dir or Path(results_path).parent)
@@ -147,4 +152,19 @@ def write_report(results_path: Path, out_dir: Path | None = None, against: Path 
                  + comparison(results, baseline, (stem, Path(against).stem)))
     md_path.write_text(text + f"\n![bars]({png_path.name})\n")
     bar_plot(results, png_path)
+    return [md_path, png_path]
+
+
+def _write_chains_report(results: dict, results_path: Path, out_dir: Path | None, against: Path | None) -> list[Path]:
+    out_dir = Path(out_dir or results_path.parent)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    stem = results_path.stem
+    md_path, png_path = out_dir / f"{stem}.md", out_dir / f"{stem}.png"
+    text = f"# Panda chains: {stem}\n\n" + chains_report.chains_markdown(results)
+    if against is not None:
+        baseline = json.loads(Path(against).read_text())
+        text += (f"\n## Against `{Path(against).name}`\n\n"
+                 + chains_report.chains_comparison(results, baseline, (stem, Path(against).stem)))
+    md_path.write_text(text + f"\n![bars]({png_path.name})\n")
+    chains_report.chains_plot(results, png_path)
     return [md_path, png_path]
