@@ -50,3 +50,18 @@ def test_chain_report_refuses_a_pushing_results_file_as_the_comparison(tmp_path)
     other.write_text(json.dumps({"lcb": {"block_to_block": {"success_rate": 0.5}}}))
     with pytest.raises(ValueError, match="protocol None, not 'chains'"):
         write_report(here, against=other)
+
+
+def test_chain_report_pairs_a_ros_run_with_the_in_process_run_on_its_seeds(tmp_path):
+    ros_chains = [chain(0, [True, False]), chain(1, [True, True, False])]
+    for c in ros_chains:  # what chain_bag_measurements adds from each chain's bag
+        c.update(policy_hz=30.02, sim_hz=30.0, actions=420, statuses=421, latents=0)
+    ros = {"robot": "panda", "protocol": "chains", "ros": True, "oracle-language": summarise_chains(ros_chains),
+           "chains_detail": {"oracle-language": ros_chains}, "config": {"chains": 2, "ros": True}}
+    (tmp_path / "ros.json").write_text(json.dumps(ros))
+    in_process = results_file(tmp_path / "inproc.json", [chain(0, [True, False]), chain(1, [True, False]),
+                                                          chain(2, [False])])
+    md = write_report(tmp_path / "ros.json", against=in_process)[0].read_text()
+    # Seed 0 ended the same way; seed 1 went one subtask further through ROS.
+    assert "| 2 | 1.50 / 1.00 | 1 / 1 / 0 |" in md
+    assert "| oracle-language | 1 | 2 | 30.02 | 30.00 | 420 / 421 | 0 |" in md

@@ -44,3 +44,28 @@ def test_the_planner_node_expects_the_panda_static_camera():
     # the node drops frames of another size, so with its pushing defaults it would never plan
     assert {"image_width:=%d" % STATIC_SIZE, "image_height:=%d" % STATIC_SIZE} <= set(params["planner_node"])
     assert "planner_node" not in node_params(PandaDemoConfig(), Path("/ckpt"))[0]
+
+
+def test_eval_ros_results_keep_each_chain_for_the_report(monkeypatch, tmp_path):
+    """`lcb eval --robot panda --ros` stores every chain (outcome, bag rates) per method, the layout
+    `lcb eval report --against IN_PROCESS.json` pairs by seed."""
+    from lcb_ros.evaluation.chains import ChainEvalConfig
+    from lcb_ros.runtime import panda_demo
+
+    seen = []
+
+    def fake_demo(config):
+        seen.append(config.seeds)
+        detail = [{"seed": s, "completed": 1, "subtasks": [{"task": "open_drawer", "success": True},
+                                                            {"task": "turn_on_led", "success": False}],
+                   "policy_hz": 30.0} for s in config.seeds]
+        return {"chains": len(detail), "success_in_a_row": {str(k): float(k == 1) for k in range(1, 6)},
+                "average_length": 1.0, "per_task": {}, "chains_detail": detail,
+                "run_dir": "r", "wall_s": 1.0, "startup_s": 0.5}
+
+    monkeypatch.setattr(panda_demo, "run_panda_demo", fake_demo)
+    res = panda_demo.evaluate_chains_ros(ChainEvalConfig(chains=2, seed=1), ["oracle-language"], tmp_path,
+                                         progress=lambda *_: None)
+    assert seen == [[ChainEvalConfig(chains=2, seed=1).seed_for(i) for i in range(2)]]
+    assert [c["seed"] for c in res["chains_detail"]["oracle-language"]] == seen[0]
+    assert res["ros"] is True and res["oracle-language"]["ros"]["run_dir"] == "r"

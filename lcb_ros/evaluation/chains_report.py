@@ -49,7 +49,7 @@ def chains_markdown(results: dict) -> str:
     methods = _methods(results)
     if not methods:
         raise ValueError(f"the chain results hold no method with an average length (keys: {sorted(results)})")
-    lines = _table(results, methods) + _per_task(results, methods)
+    lines = _table(results, methods) + _per_task(results, methods) + _ros_rates(results, methods)
     config = results.get("config")
     if config:
         lines += ["", "Config: `" + json.dumps(config, sort_keys=True) + "`"]
@@ -63,6 +63,20 @@ def _lengths(results: dict, method: str) -> dict:
     """chain seed -> subtasks completed in a row, from the stored chains."""
     return {c["seed"]: completed_in_a_row(c["subtasks"])
             for c in results.get("chains_detail", {}).get(method, [])}
+
+
+def _ros_rates(results: dict, methods: list[str]) -> list[str]:
+    """`--ros` runs: per chain, what its bag shows (rates in ROS time, every status answered)."""
+    rows = [(m, c) for m in methods for c in results.get("chains_detail", {}).get(m, []) if "policy_hz" in c]
+    if not rows:
+        return []
+    lines = ["", "From each chain's bag (ROS time):", "",
+             "| method | chain seed | in a row | policy Hz | sim Hz | actions / statuses | latents |",
+             "|---|---|---|---|---|---|---|"]
+    for m, c in rows:
+        lines.append(f"| {m} | {c['seed']} | {completed_in_a_row(c['subtasks'])} | {c['policy_hz']:.2f} | "
+                     f"{c['sim_hz']:.2f} | {c['actions']} / {c['statuses']} | {c.get('latents', 0)} |")
+    return lines
 
 
 def chains_comparison(results: dict, baseline: dict, names: tuple[str, str] = ("this run", "baseline")) -> str:

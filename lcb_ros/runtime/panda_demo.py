@@ -235,13 +235,14 @@ def evaluate_chains_ros(cfg, methods, checkpoint: Path, progress=print) -> dict:
     """`lcb eval --robot panda --ros`: the in-process chain seeds, through the ROS nodes."""
     from lcb_ros.evaluation.evaluate import git_commit
 
-    results = {"robot": "panda", "protocol": "chains", "ros": True}
+    results = {"robot": "panda", "protocol": "chains", "ros": True, "chains_detail": {}}
     for m in methods:
         s = run_panda_demo(PandaDemoConfig(checkpoint=str(checkpoint), method=m, subtask_steps=cfg.max_steps,
                                            seeds=[cfg.seed_for(i) for i in range(cfg.chains)],
                                            out_dir="runs/eval_ros_panda"))
         results[m] = {k: s[k] for k in ("chains", "success_in_a_row", "average_length", "per_task")}
         results[m]["ros"] = {k: s[k] for k in ("run_dir", "wall_s", "startup_s")}
+        results["chains_detail"][m] = s["chains_detail"]  # per chain: outcome, bag, rates
         progress(f"{m} (ros): average length {s['average_length']:.2f} over {s['chains']} chains")
     results.update({"config": {**asdict(cfg), "ros": True}, "commit": git_commit(), "checkpoint": str(checkpoint)})
     return results
