@@ -227,8 +227,9 @@ def evaluate_chains(cfg: ChainEvalConfig, methods, checkpoint: Path, progress=pr
 
 
 def markdown(results: dict) -> str:
-    """The CALVIN-style table: success for 1..5 in a row and the average length, one row per method."""
-    methods = [m for m in PANDA_METHODS if m in results]
+    """The CALVIN-style table: success for 1..5 in a row and the average length, one row per entry
+    that has one (the methods, and a benchmark's same-run rows such as "scripted-expert")."""
+    methods = [k for k, v in results.items() if isinstance(v, dict) and "average_length" in v]
     lines = ["| method | chains | 1 | 2 | 3 | 4 | 5 | avg. len. |", "|---|---|---|---|---|---|---|---|"]
     for m in methods:
         r = results[m]

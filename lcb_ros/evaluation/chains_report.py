@@ -10,6 +10,7 @@ import json
 from pathlib import Path
 
 from lcb_ros.evaluation.chains import completed_in_a_row
+from lcb_ros.evaluation.chains import markdown as chains_table
 
 
 def is_chain_results(results: dict) -> bool:
@@ -20,15 +21,6 @@ def _methods(results: dict) -> list[str]:
     """Every entry with an average length, in file order: `lcb eval`'s methods, and the benchmark's
     same-run rows ("scripted-expert", "oracle-language (baseline)")."""
     return [k for k, v in results.items() if isinstance(v, dict) and "average_length" in v]
-
-
-def _table(results: dict, methods: list[str]) -> list[str]:
-    lines = ["| method | chains | 1 | 2 | 3 | 4 | 5 | avg. len. |", "|---|---|---|---|---|---|---|---|"]
-    for m in methods:
-        r = results[m]
-        rows = " | ".join(f"{r['success_in_a_row'][str(k)]:.2f}" for k in range(1, 6))
-        lines.append(f"| {m} | {r['chains']} | {rows} | {r['average_length']:.2f} |")
-    return lines
 
 
 def _per_task(results: dict, methods: list[str]) -> list[str]:
@@ -49,7 +41,7 @@ def chains_markdown(results: dict) -> str:
     methods = _methods(results)
     if not methods:
         raise ValueError(f"the chain results hold no method with an average length (keys: {sorted(results)})")
-    lines = _table(results, methods) + _per_task(results, methods) + _ros_rates(results, methods)
+    lines = [chains_table(results)] + _per_task(results, methods) + _ros_rates(results, methods)
     config = results.get("config")
     if config:
         lines += ["", "Config: `" + json.dumps(config, sort_keys=True) + "`"]
