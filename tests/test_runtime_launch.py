@@ -66,7 +66,10 @@ def tiny_checkpoint(tmp_path_factory):
 def start_system(tmp_path, ckpt, domain_seed, max_steps, latent_timeout, record=True):
     env = private_graph_env(pick_domain_id(seed=domain_seed))
     params = {
-        "sim_bridge_node": ["real_time_factor:=2.0", "autostart:=false", f"max_steps:={max_steps}",
+        # Real time (factor 1): the rates below are asserted in ROS time, which the nodes can only
+        # keep while the CPU keeps up; at factor 2 a busy 2-core machine made the policy miss ticks
+        # (6.4 Hz against 10). This test checks the schedule, not the machine's speed.
+        "sim_bridge_node": ["real_time_factor:=1.0", "autostart:=false", f"max_steps:={max_steps}",
                             "diagnostics_period:=0.5", *CAMERA],
         "policy_node": [f"checkpoint:={ckpt / 'policy'}", f"rate_hz:={POLICY_HZ}", f"latent_timeout:={latent_timeout}",
                         "diagnostics_period:=0.5", "num_threads:=1", *CAMERA],
