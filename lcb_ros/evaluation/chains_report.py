@@ -11,6 +11,7 @@ from pathlib import Path
 
 from lcb_ros.evaluation.chains import completed_in_a_row
 from lcb_ros.evaluation.chains import markdown as chains_table
+from lcb_ros.evaluation.report import config_differences, provenance
 
 
 def is_chain_results(results: dict) -> bool:
@@ -45,9 +46,7 @@ def chains_markdown(results: dict) -> str:
     config = results.get("config")
     if config:
         lines += ["", "Config: `" + json.dumps(config, sort_keys=True) + "`"]
-    for key in ("commit", "checkpoint", "command"):
-        if results.get(key):
-            lines.append(f"{key}: `{results[key]}`")
+    lines += provenance(results, "")
     return "\n".join(lines) + "\n"
 
 
@@ -96,14 +95,8 @@ def chains_comparison(results: dict, baseline: dict, names: tuple[str, str] = ("
                       f"{further} / {len(shared) - further - less} / {less}")
         ratio = f"{a / b:.2f}" if b > 0 else "–"
         lines.append(f"| {m} | {a:.2f} | {b:.2f} | {a - b:+.2f} | {ratio} | {paired} |")
-    cfg_a, cfg_b = results.get("config", {}), baseline.get("config", {})
-    differ = {k: (cfg_a.get(k), cfg_b.get(k)) for k in sorted(set(cfg_a) | set(cfg_b))
-              if cfg_a.get(k) != cfg_b.get(k) and k != "workers"}
-    lines += ["", f"Config differences ({names[0]} vs {names[1]}): "
-              + (", ".join(f"`{k}`: {a!r} vs {b!r}" for k, (a, b) in differ.items()) or "none")]
-    for key in ("checkpoint", "commit", "command"):
-        if baseline.get(key):
-            lines.append(f"{names[1]} {key}: `{baseline[key]}`")
+    lines += ["", config_differences(results, baseline, names)]
+    lines += provenance(baseline, f"{names[1]} ", ("checkpoint", "commit", "command"))
     return "\n".join(lines) + "\n"
 
 

@@ -4,8 +4,6 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from lcb_ros.evaluation import chains_report
-
 # The paper's Table I column order and headings, keyed by simulator family name.
 TABLE1_COLUMNS = (
     ("block_to_block", "block to block"),
@@ -57,9 +55,7 @@ def markdown(results: dict) -> str:
     config = results.get("config")
     if config:
         lines += ["", "Config: `" + json.dumps(config, sort_keys=True) + "`"]
-    for key in ("commit", "checkpoint", "command"):
-        if results.get(key):
-            lines.append(f"{key}: `{results[key]}`")
+    lines += provenance(results, "")
     return "\n".join(lines) + "\n"
 
 
@@ -85,11 +81,7 @@ def comparison(results: dict, baseline: dict, names: tuple[str, str] = ("this ru
         a, b = results[m].get("mean_lt5"), baseline[m].get("mean_lt5")
         if a is not None and b is not None:
             lines.append(f"| {METHOD_LABELS.get(m, m)} | **mean LT5** | {a:.2f} | {b:.2f} | {100 * (a - b):+.0f} |")
-    cfg_a, cfg_b = results.get("config", {}), baseline.get("config", {})
-    differ = {k: (cfg_a.get(k), cfg_b.get(k)) for k in sorted(set(cfg_a) | set(cfg_b))
-              if cfg_a.get(k) != cfg_b.get(k) and k != "workers"}
-    lines += ["", "Config differences (" + f"{names[0]} vs {names[1]}): "
-              + (", ".join(f"`{k}`: {a!r} vs {b!r}" for k, (a, b) in differ.items()) or "none")]
+    lines += ["", config_differences(results, baseline, names)]
     for m in methods:
         here, there = _episode_outcomes(results, m), _episode_outcomes(baseline, m)
         shared = sorted(set(here) & set(there))
@@ -97,10 +89,22 @@ def comparison(results: dict, baseline: dict, names: tuple[str, str] = ("this ru
             same = sum(here[k] == there[k] for k in shared)
             lines.append(f"- {METHOD_LABELS.get(m, m)}: {same} of {len(shared)} shared episodes "
                          f"(same family and seed) ended the same way")
-    for key in ("commit", "command"):
-        if baseline.get(key):
-            lines.append(f"{names[1]} {key}: `{baseline[key]}`")
+    lines += provenance(baseline, f"{names[1]} ", ("commit", "command"))
     return "\n".join(lines) + "\n"
+
+
+def config_differences(results: dict, baseline: dict, names: tuple[str, str]) -> str:
+    """One markdown line: the config keys whose values differ between two results files (not workers)."""
+    cfg_a, cfg_b = results.get("config", {}), baseline.get("config", {})
+    differ = {k: (cfg_a.get(k), cfg_b.get(k)) for k in sorted(set(cfg_a) | set(cfg_b))
+              if cfg_a.get(k) != cfg_b.get(k) and k != "workers"}
+    return (f"Config differences ({names[0]} vs {names[1]}): "
+            + (", ".join(f"`{k}`: {a!r} vs {b!r}" for k, (a, b) in differ.items()) or "none"))
+
+
+def provenance(results: dict, label: str, keys=("commit", "checkpoint", "command")) -> list[str]:
+    """Markdown lines naming where a results file came from (its commit, checkpoint, command)."""
+    return [f"{label}{key}: `{results[key]}`" for key in keys if results.get(key)]
 
 
 def bar_plot(results: dict, path: Path) -> None:
@@ -137,34 +141,22 @@ def write_report(results_path: Path, out_dir: Path | None = None, against: Path 
     """RESULTS.md (table, and with `against` a comparison with that results file) + RESULTS.png.
     Panda chain results (`"protocol": "chains"`) get the CALVIN-style table instead (chains_report)."""
     results = json.loads(Path(results_path).read_text())
-    if chains_report.is_chain_results(results):
-        return _write_chains_report(results, Path(results_path), out_dir, against)
-    if not _methods(results):
-        raise ValueError(f"{results_path} holds no per-method success results (keys: {sorted(results)})")
+    if results.get("protocol") == "chains":
+        from lcb_ros.evaluation import chains_report
+        title, table, compare, plot = ("Panda chains", chains_report.chains_markdown,
+                                       chains_report.chains_comparison, chains_report.chains_plot)
+    else:
+        if not _methods(results):
+            raise ValueError(f"{results_path} holds no per-method success results (keys: {sorted(results)})")
+        title, table, compare, plot = "Evaluation", markdown, comparison, bar_plot
     out_dir = Path(out_dir or Path(results_path).parent)
     out_dir.mkdir(parents=True, exist_ok=True)
     stem = Path(results_path).stem
     md_path, png_path = out_dir / f"{stem}.md", out_dir / f"{stem}.png"
-    text = f"# Evaluation: {stem}\n\n" + markdown(results)
+    text = f"# {title}: {stem}\n\n" + table(results)
     if against is not None:
         baseline = json.loads(Path(against).read_text())
-        text += (f"\n## Against `{Path(against).name}`\n\n"
-                 + comparison(results, baseline, (stem, Path(against).stem)))
+        text += f"\n## Against `{Path(against).name}`\n\n" + compare(results, baseline, (stem, Path(against).stem))
     md_path.write_text(text + f"\n![bars]({png_path.name})\n")
-    bar_plot(results, png_path)
-    return [md_path, png_path]
-
-
-def _write_chains_report(results: dict, results_path: Path, out_dir: Path | None, against: Path | None) -> list[Path]:
-    out_dir = Path(out_dir or results_path.parent)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    stem = results_path.stem
-    md_path, png_path = out_dir / f"{stem}.md", out_dir / f"{stem}.png"
-    text = f"# Panda chains: {stem}\n\n" + chains_report.chains_markdown(results)
-    if against is not None:
-        baseline = json.loads(Path(against).read_text())
-        text += (f"\n## Against `{Path(against).name}`\n\n"
-                 + chains_report.chains_comparison(results, baseline, (stem, Path(against).stem)))
-    md_path.write_text(text + f"\n![bars]({png_path.name})\n")
-    chains_report.chains_plot(results, png_path)
+    plot(results, png_path)
     return [md_path, png_path]
