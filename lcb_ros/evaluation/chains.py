@@ -226,10 +226,16 @@ def evaluate_chains(cfg: ChainEvalConfig, methods, checkpoint: Path, progress=pr
     return results
 
 
+def result_entries(results: dict) -> list[str]:
+    """Every entry of a chain results dict with an average length, in file order: `lcb eval`'s
+    methods, and a benchmark's same-run rows ("scripted-expert", "oracle-language (baseline)")."""
+    return [k for k, v in results.items() if isinstance(v, dict) and "average_length" in v]
+
+
 def markdown(results: dict) -> str:
-    """The CALVIN-style table: success for 1..5 in a row and the average length, one row per entry
-    that has one (the methods, and a benchmark's same-run rows such as "scripted-expert")."""
-    methods = [k for k, v in results.items() if isinstance(v, dict) and "average_length" in v]
+    """The CALVIN-style table: success for 1..5 in a row and the average length, one row per
+    result entry (result_entries)."""
+    methods = result_entries(results)
     lines = ["| method | chains | 1 | 2 | 3 | 4 | 5 | avg. len. |", "|---|---|---|---|---|---|---|---|"]
     for m in methods:
         r = results[m]

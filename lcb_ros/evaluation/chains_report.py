@@ -11,17 +11,12 @@ from pathlib import Path
 
 from lcb_ros.evaluation.chains import completed_in_a_row
 from lcb_ros.evaluation.chains import markdown as chains_table
+from lcb_ros.evaluation.chains import result_entries as _methods
 from lcb_ros.evaluation.report import config_differences, provenance
 
 
 def is_chain_results(results: dict) -> bool:
     return results.get("protocol") == "chains"
-
-
-def _methods(results: dict) -> list[str]:
-    """Every entry with an average length, in file order: `lcb eval`'s methods, and the benchmark's
-    same-run rows ("scripted-expert", "oracle-language (baseline)")."""
-    return [k for k, v in results.items() if isinstance(v, dict) and "average_length" in v]
 
 
 def _per_task(results: dict, methods: list[str]) -> list[str]:

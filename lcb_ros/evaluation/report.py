@@ -141,8 +141,8 @@ def write_report(results_path: Path, out_dir: Path | None = None, against: Path 
     """RESULTS.md (table, and with `against` a comparison with that results file) + RESULTS.png.
     Panda chain results (`"protocol": "chains"`) get the CALVIN-style table instead (chains_report)."""
     results = json.loads(Path(results_path).read_text())
-    if results.get("protocol") == "chains":
-        from lcb_ros.evaluation import chains_report
+    from lcb_ros.evaluation import chains_report  # here: chains_report imports this module
+    if chains_report.is_chain_results(results):
         title, table, compare, plot = ("Panda chains", chains_report.chains_markdown,
                                        chains_report.chains_comparison, chains_report.chains_plot)
     else:
