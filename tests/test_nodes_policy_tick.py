@@ -45,3 +45,28 @@ def test_a_tick_with_no_new_frame_acts_once_on_the_next_complete_frame(graph):
     node.try_act()                      # the tick answers it at once
     assert graph.spin_until(lambda: actions == [1_000_000_000, 1_100_000_000], timeout=5)
     assert node.counts["actions"] == 2
+
+
+def test_latent_age_counts_from_the_frame_when_the_clock_lags_it(graph):
+    # The bridge sends a frame before that instant's /clock. Here no /clock ever comes (sim time
+    # reads 0), so only the frame's stamp says 2 s have passed since the latent was planned.
+    from lcb_msgs_py import latent
+
+    node = graph.add(PolicyNode, ns.tiny_runner(latent_timeout=1.0), overrides=ns.params(
+        rate_hz=0.01, use_sim_time=True, latent_timeout=1.0, **ns.SMALL_CAMERA))
+    probe = graph.probe()
+    pubs = [probe.create_publisher(t.msg_class(), t.name, topics.qos_for(t))
+            for t in (topics.IMAGE, topics.EE_POSE, topics.EE_TARGET)]
+    pub_latent = probe.create_publisher(topics.LATENT.msg_class(), topics.LATENT.name, topics.qos_for(topics.LATENT))
+    assert graph.spin_until(lambda: all(p.get_subscription_count() for p in pubs + [pub_latent]), timeout=5)
+    pub_latent.publish(latent.latent_to_msg(np.ones(node.runner.latent_dim, np.float32), 1_000_000_000, "abc", 0, 0))
+    assert graph.spin_until(lambda: node.latent is not None, timeout=5)
+
+    publish_frame(pubs, 1_500_000_000)  # 0.5 s after planning: fresh
+    assert graph.spin_until(lambda: node.obs.latest is not None and node.obs.latest[0] == 1_500_000_000, timeout=5)
+    node.try_act()
+    assert node.last_reason == "ok" and node.latent_age_s == pytest.approx(0.5)
+    publish_frame(pubs, 3_000_000_000)  # 2 s after planning: stale, although the clock still reads 0
+    assert graph.spin_until(lambda: node.obs.latest[0] == 3_000_000_000, timeout=5)
+    node.try_act()
+    assert node.last_reason == "stale_latent" and node.latent_age_s == pytest.approx(2.0)

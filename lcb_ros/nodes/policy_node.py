@@ -203,7 +203,12 @@ class PolicyNode(Node):
         if lat is None:
             self.latent_age_s = float("nan")
             return False, None, None, None
-        self.latent_age_s = max(0.0, (common.now_ns(self) - lat.stamp_ns) * 1e-9)
+        # The bridge publishes a frame before the /clock of that instant, so a frame can be answered
+        # while the node's clock still reads the step before; the frame's stamp is a time that has
+        # certainly passed. Measuring at the clock alone would let a dead planner's latent act one
+        # step past latent_timeout.
+        now = max(common.now_ns(self), stamp)
+        self.latent_age_s = max(0.0, (now - lat.stamp_ns) * 1e-9)
         if self.instruction_id is not None and lat.instruction_id != self.instruction_id:
             return False, None, None, "other_instruction"
         return False, lat.z, self.latent_age_s, None
