@@ -204,12 +204,11 @@ def test_planner_killed_policy_holds_then_resumes_on_restart(tmp_path, tiny_chec
         assert probe.wait_for(lambda: len(probe.latents) >= 3 and acting(), 60.0), logs(group)
 
         assert group.kill_one("planner_node") == -signal.SIGKILL  # no chance to say goodbye
-        with probe.lock:
-            last_latent = probe.latents[-1].stamp_ns
         holding = lambda: probe.diag_value("policy", "holds[stale_latent]", "0") not in ("0", None)  # noqa: E731
         assert probe.wait_for(lambda: holding() and "stale_latent" in probe.diag("policy")["message"], 30.0), \
             logs(group)
-        with probe.lock:
+        with probe.lock:  # read only now: a latent sent just before the kill may still have been in flight
+            last_latent = probe.latents[-1].stamp_ns
             after = [a for a in probe.actions if a.stamp_ns > last_latent]
         first_hold = next(a.stamp_ns for a in after if not np.any(a.value))
         # holds start within latent_timeout of the newest latent's planning stamp (+1 step of slack
