@@ -195,3 +195,40 @@ def test_runner_from_pretrained(cfg, tmp_path):
     runner = PolicyRunner.from_pretrained(tmp_path, latent_timeout=1.0, num_threads=0)
     assert runner.config.latent_timeout == 1.0
     assert runner.act(make_obs(cfg), np.zeros(cfg.latent_dim, np.float32), None).reason == "ok"
+
+
+@pytest.mark.parametrize("batch", [1, 3])
+@pytest.mark.parametrize("strides", [(2, 2), (2, 1)])
+def test_encoder_computes_the_textbook_film_encoder(batch, strides):
+    # The encoder computes CoordConv + GroupNorm + FiLM + spatial softmax in cheaper forms
+    # (coordinate term once per batch, FiLM inside the norm at batch 1, 1x1 conv as a matrix
+    # product, expected coordinates as one product). A checkpoint must mean the same function.
+    import torch.nn.functional as F
+
+    cfg = PolicyConfig.tiny(conv_strides=strides, image_width=30, image_height=18)
+    torch.manual_seed(0)
+    enc = PolicyModel(cfg).encoder.eval()
+    with torch.no_grad():
+        for p in enc.parameters():
+            p.copy_(torch.randn_like(p) * 0.5)
+    image, z = torch.rand(batch, 3, 18, 30) - 0.5, torch.randn(batch, cfg.latent_dim)
+
+    ys, xs = torch.linspace(-1, 1, 18), torch.linspace(-1, 1, 30)
+    x = torch.cat([image, torch.stack(torch.meshgrid(xs, ys, indexing="xy")).expand(batch, 2, 18, 30)], 1)
+    film = enc.film(z).split([c for c in cfg.conv_channels for _ in (0, 1)], dim=-1)
+    for i, (conv, norm) in enumerate(zip(enc.convs, enc.norms)):
+        gamma, beta = film[2 * i][:, :, None, None], film[2 * i + 1][:, :, None, None]
+        x = F.relu(norm(conv(x)) * (1 + gamma) + beta)
+    maps = enc.keypoint_conv(x)
+    if enc.spatial_softmax.log_scale is not None:
+        maps = maps * enc.spatial_softmax.log_scale.exp()
+    attn = maps.flatten(2).softmax(-1).view(maps.shape)
+    h, w = maps.shape[-2:]
+    ex = (attn.sum(2) * torch.linspace(-1, 1, w)).sum(-1)
+    ey = (attn.sum(3) * torch.linspace(-1, 1, h)).sum(-1)
+    expected = torch.cat([ex, ey, x.mean(dim=(2, 3))], 1)
+
+    with torch.no_grad():
+        got = enc(image, z)
+    assert enc.spatial_softmax.coords.shape == (h * w, 2)  # kept for the map size the config gives
+    torch.testing.assert_close(got, expected.detach(), atol=1e-5, rtol=1e-5)

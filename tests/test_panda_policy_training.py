@@ -55,6 +55,9 @@ def test_training_writes_a_loadable_checkpoint_and_resumes(tmp_path):
     args = top.parse_args(argv[:6] + ["6"] + argv[7:] + ["--resume"])
     assert args.func(args) == 0
     assert json.loads((out / "train_state" / "state.json").read_text())["step"] == 6
+    # the checkpoint says it was resumed, and what the first command had said
+    notes = json.loads((out / "config.json").read_text())["notes"]
+    assert notes["steps"] == 6 and notes["resumed_at_step"] == 4 and notes["before_resume"]["steps"] == 4
 
 
 def test_step_data_batches_follow_the_episodes():

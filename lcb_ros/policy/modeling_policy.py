@@ -63,24 +63,38 @@ def goal_displacements(goal_m: torch.Tensor, effector_xy: torch.Tensor) -> torch
     return torch.cat([goal_m[:, :2] - effector_xy, goal_m[:, 2:] - goal_m[:, :2]], 1) / DISPLACEMENT_SCALE
 
 
-class SpatialSoftmax(nn.Module):
-    """(B, K, h, w) feature maps -> (B, 2K) expected (x, y) in [-1, 1] under a per-map softmax;
-    with init_scale > 0 the maps are multiplied by a learned positive scale first."""
+def pixel_grid(height: int, width: int) -> torch.Tensor:
+    """(2, height, width): x then y pixel-centre coordinates in [-1, 1]."""
+    ys = torch.linspace(-1.0, 1.0, height)
+    xs = torch.linspace(-1.0, 1.0, width)
+    return torch.stack(torch.meshgrid(xs, ys, indexing="xy"))
 
-    def __init__(self, init_scale: float = 0.0):
+
+def conv_output_size(size: int, kernel: int, stride: int) -> int:
+    return (size + 2 * (kernel // 2) - kernel) // stride + 1
+
+
+class SpatialSoftmax(nn.Module):
+    """(B, K, h, w) feature maps -> (B, 2K) expected (x, y) in [-1, 1] under a per-map softmax
+    (all K x values, then all K y values); with init_scale > 0 the maps are multiplied by a
+    learned positive scale first. `height` x `width` is the map size the coordinates are kept
+    for (other sizes work too, with the grid built per call)."""
+
+    def __init__(self, init_scale: float = 0.0, height: int = 0, width: int = 0):
         super().__init__()
         self.log_scale = nn.Parameter(torch.tensor(float(init_scale)).log()) if init_scale > 0 else None
+        # Not saved: a function of the map size. One (h*w, 2) matmul replaces two reductions per axis.
+        self.register_buffer("coords", pixel_grid(height, width).flatten(1).T.contiguous(), persistent=False)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if self.log_scale is not None:
             x = x * self.log_scale.exp()
         b, k, h, w = x.shape
-        attn = x.flatten(2).softmax(-1).view(b, k, h, w)                 # (B, K, h, w)
-        xs = torch.linspace(-1.0, 1.0, w, device=x.device, dtype=x.dtype)
-        ys = torch.linspace(-1.0, 1.0, h, device=x.device, dtype=x.dtype)
-        ex = (attn.sum(2) * xs).sum(-1)                                    # (B, K)
-        ey = (attn.sum(3) * ys).sum(-1)                                    # (B, K)
-        return torch.cat([ex, ey], dim=1)                                  # (B, 2K)
+        coords = self.coords                                               # (h*w, 2)
+        if coords.shape[0] != h * w:
+            coords = pixel_grid(h, w).flatten(1).T.to(x)
+        expected = x.flatten(2).softmax(-1) @ coords                      # (B, K, 2)
+        return expected.transpose(1, 2).flatten(1)                         # (B, 2K)
 
 
 class FiLMEncoder(nn.Module):
@@ -102,8 +116,14 @@ class FiLMEncoder(nn.Module):
         self.film = nn.Linear(config.latent_dim, 2 * sum(self.channels))
         nn.init.zeros_(self.film.weight)
         nn.init.zeros_(self.film.bias)
+        h, w = config.image_height, config.image_width
+        for i, stride in enumerate(config.conv_strides):
+            h, w = conv_output_size(h, 5 if i == 0 else 3, stride), conv_output_size(w, 5 if i == 0 else 3, stride)
         self.keypoint_conv = nn.Conv2d(in_ch, config.num_keypoints, 1)
-        self.spatial_softmax = SpatialSoftmax(config.keypoint_scale)
+        self.spatial_softmax = SpatialSoftmax(config.keypoint_scale, h, w)
+        if self.coord_channels:  # not saved: a function of the image size
+            self.register_buffer("coord_grid", pixel_grid(config.image_height, config.image_width)[None],
+                                 persistent=False)                          # (1, 2, H, W)
         self.out_dim = 2 * config.num_keypoints + in_ch
         self.num_queries = config.num_queries
         if config.num_queries:
@@ -114,22 +134,43 @@ class FiLMEncoder(nn.Module):
     def forward(self, image: torch.Tensor, latent: torch.Tensor) -> torch.Tensor:
         film = self.film(latent).split([c for c in self.channels for _ in (0, 1)], dim=-1)
         x = image                                                          # (B, 3, H, W)
-        if self.coord_channels:
-            b, _, h, w = image.shape
-            ys = torch.linspace(-1.0, 1.0, h, device=image.device, dtype=image.dtype)
-            xs = torch.linspace(-1.0, 1.0, w, device=image.device, dtype=image.dtype)
-            grid = torch.stack(torch.meshgrid(xs, ys, indexing="xy"))        # (2, H, W)
-            x = torch.cat([image, grid.expand(b, 2, h, w)], dim=1)          # (B, 5, H, W)
         for i, (conv, norm) in enumerate(zip(self.convs, self.norms)):
             gamma, beta = film[2 * i], film[2 * i + 1]                     # (B, C_i) each
-            x = norm(conv(x))                                              # (B, C_i, h_i, w_i)
-            x = F.relu(x * (1 + gamma[:, :, None, None]) + beta[:, :, None, None])
-        keypoints = self.spatial_softmax(self.keypoint_conv(x))            # (B, 2K)
+            x = conv(x) if i or not self.coord_channels else self._first_conv_with_coords(x)
+            x = F.relu(self._film_norm(norm, x, gamma, beta))              # (B, C_i, h_i, w_i)
+        keypoints = self.spatial_softmax(self._keypoint_maps(x))           # (B, 2K)
         pooled = x.mean(dim=(2, 3))                                        # (B, C_last)
         parts = [keypoints, pooled]
         if self.num_queries:
             parts.append(self._attend(x, latent))                          # (B, Q * (2 + C))
         return torch.cat(parts, dim=1)                                     # (B, out_dim)
+
+    def _first_conv_with_coords(self, image: torch.Tensor) -> torch.Tensor:
+        """conv(cat(image, coordinate channels)) as conv(image) + conv(coordinates): the second
+        term is the same map for every sample, so it runs once per batch (and a frozen trace
+        folds it into a constant)."""
+        conv, grid = self.convs[0], self.coord_grid
+        if grid.shape[-2:] != image.shape[-2:]:
+            grid = pixel_grid(*image.shape[-2:])[None].to(image)
+        x = F.conv2d(image, conv.weight[:, :3], conv.bias, conv.stride, conv.padding)
+        return x + F.conv2d(grid, conv.weight[:, 3:], None, conv.stride, conv.padding)
+
+    def _keypoint_maps(self, x: torch.Tensor) -> torch.Tensor:
+        """keypoint_conv (1x1) as one matrix product: (B, C, h, w) -> (B, K, h, w). At batch 1 the
+        convolution took a slow generic path, three times the product's time."""
+        b, c, h, w = x.shape
+        weight = self.keypoint_conv.weight.view(-1, c)                     # (K, C)
+        maps = weight @ x.flatten(2) + self.keypoint_conv.bias[:, None]    # (B, K, h*w)
+        return maps.view(b, -1, h, w)
+
+    @staticmethod
+    def _film_norm(norm: nn.GroupNorm, x: torch.Tensor, gamma: torch.Tensor, beta: torch.Tensor) -> torch.Tensor:
+        """GroupNorm, then FiLM: x * (1 + gamma) + beta. With one sample (the control loop) FiLM is
+        folded into the norm's own scale and shift, which saves two passes over the feature map."""
+        if x.shape[0] == 1:
+            scale = norm.weight * (1 + gamma[0])                           # (C,)
+            return F.group_norm(x, norm.num_groups, scale, norm.bias * (1 + gamma[0]) + beta[0], norm.eps)
+        return norm(x) * (1 + gamma[:, :, None, None]) + beta[:, :, None, None]
 
     def _attend(self, x: torch.Tensor, latent: torch.Tensor) -> torch.Tensor:
         b, c, h, w = x.shape

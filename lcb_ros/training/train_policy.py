@@ -114,9 +114,12 @@ def optimizer_and_start(model, cfg: BCRunConfig, out: Path, rng):
     optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     if not (cfg.resume and (out / "train_state" / "state.json").exists()):
         return model, optimizer, 0, rng
+    notes = model.config.notes  # what this command says about its data, seed and steps
     model = type(model).from_pretrained(out)
     optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     start, rng_state = load_train_state(out / "train_state", optimizer)
+    if model.config.notes != notes:  # resumed with other data or steps: the checkpoint says both
+        model.config.notes = {**notes, "resumed_at_step": start, "before_resume": model.config.notes}
     torch.manual_seed(rng_state["seed"] + start)
     return model, optimizer, start, np.random.default_rng(rng_state["seed"] + start)
 
