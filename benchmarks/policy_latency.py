@@ -6,12 +6,8 @@ Measures, in the same run:
 - `runner_ms`: PolicyRunner.act on a 320x180 camera frame (resize + tensors + forward + clip) as
   the policy node runs it (its default `trace: true`: a frozen TorchScript trace of the network):
   what the node pays per step. This is the headline (`p99_ms`).
-- baseline `eager_runner_ms`: the same with `trace=False`, timed in the same loop, and
-  `traced_over_eager_p50`. The runners take turns in blocks of `--block` steps (default 100,
-  about 0.2 s), so load bursts hit both alike, and the first `--block-warmup` steps of each
-  block are not timed: one network's weights (1.6 MB) nearly fill a core's L2 cache, and a
-  runner's first steps after the other's pay for reloading them. `--block 1 --block-warmup 0`
-  alternates step by step: every step then starts with the other network in the cache.
+- baseline `eager_runner_ms`: the same with `trace=False`, timed in the same loop (the runners
+  alternate step by step, so load bursts hit both alike), and `traced_over_eager_p50`.
 - `model_ms`: PolicyModel.select_action on a ready batch (the eager network alone), and
   `model_no_inference_mode_ms`: the same forward under torch.no_grad (what inference mode buys).
 - with `--baseline DIR`: `baseline_runner_ms`, that checkpoint's traced PolicyRunner.act in the
@@ -70,10 +66,8 @@ def main(argv=None) -> int:
     ap.add_argument("--iters", type=int, default=2000)
     ap.add_argument("--warmup", type=int, default=200)
     ap.add_argument("--threads", type=int, default=1)
-    ap.add_argument("--block", type=int, default=100, help="steps per turn when the runners alternate")
-    ap.add_argument("--block-warmup", type=int, default=10, help="untimed steps at the start of each turn")
     ap.add_argument("--baseline", default=None,
-                    help="another policy dir, timed in the same loop (taking turns) as a baseline")
+                    help="another policy dir, timed in the same loop (alternating steps) as a baseline")
     ap.add_argument("--json", default=str(ROOT / "benchmarks" / "results" / "policy_latency.json"))
     args = ap.parse_args(argv)
 
@@ -106,20 +100,14 @@ def main(argv=None) -> int:
     runners = {"runner": runner, "eager": eager}
     if args.baseline:
         runners["baseline"] = PolicyRunner.from_pretrained(args.baseline, num_threads=args.threads, trace=True)
-    if args.block < 1 or not 0 <= args.block_warmup < args.block:
-        raise SystemExit(f"need --block >= 1 and 0 <= --block-warmup < --block, got {args.block} and {args.block_warmup}")
-    for r in runners.values():  # trace and warm each runner before anything is timed
-        for _ in range(args.warmup):
-            r.act(obs, latent, 0.0)
-    # Round robin over the runners in blocks, so load bursts hit them alike.
+    # Round robin over the runners, step by step, so load bursts hit them alike.
     stamps: dict = {name: [] for name in runners}
-    while len(stamps["runner"]) < args.iters:
+    for i in range(args.warmup + args.iters):
         for name, r in runners.items():
-            for i in range(args.block):
-                t = time.perf_counter()
-                r.act(obs, latent, 0.0)
-                if i >= args.block_warmup and len(stamps[name]) < args.iters:
-                    stamps[name].append(time.perf_counter() - t)
+            t = time.perf_counter()
+            r.act(obs, latent, 0.0)
+            if i >= args.warmup:
+                stamps[name].append(time.perf_counter() - t)
     runner_t, eager_t, base_t = stamps["runner"], stamps["eager"], stamps.get("baseline", [])
     batch = runner._prepare(obs)
     batch["latent"] = torch.from_numpy(latent)[None]
@@ -132,7 +120,6 @@ def main(argv=None) -> int:
 
     res = {"benchmark": "policy_latency", "checkpoint": source, "parameters": model.num_parameters(),
            "image": f"{cfg.image_width}x{cfg.image_height}", "camera": "320x180", "iters": args.iters,
-           "block": args.block, "block_warmup": args.block_warmup,
            "runner_ms": percentiles(runner_t), "model_ms": percentiles(model_t),
            "model_no_inference_mode_ms": percentiles(baseline_t), "eager_runner_ms": percentiles(eager_t),
            "machine": machine_info()}
@@ -152,14 +139,13 @@ def main(argv=None) -> int:
         rows.insert(2, (f"baseline checkpoint {args.baseline}: PolicyRunner.act, traced", res["baseline_runner_ms"]))
     table = ["| path | p50 ms | p95 ms | p99 ms |", "|---|---|---|---|"]
     table += [f"| {name} | {r['p50']:.3f} | {r['p95']:.3f} | {r['p99']:.3f} |" for name, r in rows]
-    cmd = f"python benchmarks/policy_latency.py --threads {args.threads} --block {args.block} --block-warmup {args.block_warmup}"
-    md = (f"# policy_latency\n\n`{cmd}` at commit "
+    md = (f"# policy_latency\n\n`python benchmarks/policy_latency.py --threads {args.threads}` at commit "
           f"`{res['machine']['commit'][:10]}`; {source}, {res['parameters']:,} params, input {res['image']}, "
           f"batch 1, {args.iters} iters; {res['machine']['cpu']} ({res['machine']['cpu_count']} cores, "
           f"load {res['machine']['load_avg_1min']:.2f}).\n\n" + "\n".join(table) +
           f"\n\np99 (runner) = {res['p99_ms']:.3f} ms; target <= 2 ms: {'met' if res['meets_target'] else 'NOT met'}. "
-          f"Traced runner p50 / eager runner p50 (same loop) = {res['traced_over_eager_p50']:.2f}."
-          + (f" Runner p50 / baseline checkpoint's runner p50 (same loop) = "
+          f"Traced runner p50 / eager runner p50 (alternating steps) = {res['traced_over_eager_p50']:.2f}."
+          + (f" Runner p50 / baseline checkpoint's runner p50 (alternating steps) = "
              f"{res['runner_over_baseline_p50']:.2f}." if base_t else "") + "\n")
     print(md)
     out = Path(args.json)
