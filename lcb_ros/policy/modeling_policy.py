@@ -89,12 +89,15 @@ class SpatialSoftmax(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if self.log_scale is not None:
             x = x * self.log_scale.exp()
-        b, k, h, w = x.shape
-        coords = self.coords                                               # (h*w, 2)
-        if coords.shape[0] != h * w:
-            coords = pixel_grid(h, w).flatten(1).T.to(x)
-        expected = x.flatten(2).softmax(-1) @ coords                      # (B, K, 2)
+        expected = x.flatten(2).softmax(-1) @ self.coordinates(x)         # (B, K, 2)
         return expected.transpose(1, 2).flatten(1)                         # (B, 2K)
+
+    def coordinates(self, x: torch.Tensor) -> torch.Tensor:
+        """(h*w, 2) pixel coordinates (x, y) of (B, C, h, w) maps, in flattened map order."""
+        h, w = x.shape[-2:]
+        if self.coords.shape[0] == h * w:
+            return self.coords
+        return pixel_grid(h, w).flatten(1).T.to(x)
 
 
 class FiLMEncoder(nn.Module):
@@ -106,19 +109,18 @@ class FiLMEncoder(nn.Module):
         self.norms = nn.ModuleList()
         self.coord_channels = config.coord_channels
         in_ch = 5 if config.coord_channels else 3
+        h, w = config.image_height, config.image_width                    # each stage's output size
         for i, (ch, stride) in enumerate(zip(config.conv_channels, config.conv_strides)):
             k = 5 if i == 0 else 3
             self.convs.append(nn.Conv2d(in_ch, ch, k, stride=stride, padding=k // 2))
             self.norms.append(nn.GroupNorm(min(8, ch), ch))
             in_ch = ch
+            h, w = conv_output_size(h, k, stride), conv_output_size(w, k, stride)
         self.channels = list(config.conv_channels)
         # Zero-init so FiLM starts as identity (gamma = 1 + 0, beta = 0).
         self.film = nn.Linear(config.latent_dim, 2 * sum(self.channels))
         nn.init.zeros_(self.film.weight)
         nn.init.zeros_(self.film.bias)
-        h, w = config.image_height, config.image_width
-        for i, stride in enumerate(config.conv_strides):
-            h, w = conv_output_size(h, 5 if i == 0 else 3, stride), conv_output_size(w, 5 if i == 0 else 3, stride)
         self.keypoint_conv = nn.Conv2d(in_ch, config.num_keypoints, 1)
         self.spatial_softmax = SpatialSoftmax(config.keypoint_scale, h, w)
         if self.coord_channels:  # not saved: a function of the image size
@@ -173,14 +175,11 @@ class FiLMEncoder(nn.Module):
         return norm(x) * (1 + gamma[:, :, None, None]) + beta[:, :, None, None]
 
     def _attend(self, x: torch.Tensor, latent: torch.Tensor) -> torch.Tensor:
-        b, c, h, w = x.shape
+        b, c = x.shape[:2]
         q = self.query(latent).view(b, self.num_queries, c)                # (B, Q, C)
         keys = self.key_conv(x).flatten(2)                                 # (B, C, hw)
         attn = (q @ keys / c ** 0.5).softmax(-1)                           # (B, Q, hw)
-        xs = torch.linspace(-1.0, 1.0, w, device=x.device, dtype=x.dtype)
-        ys = torch.linspace(-1.0, 1.0, h, device=x.device, dtype=x.dtype)
-        grid = torch.stack(torch.meshgrid(xs, ys, indexing="xy")).flatten(1)  # (2, hw)
-        where = attn @ grid.T                                              # (B, Q, 2)
+        where = attn @ self.spatial_softmax.coordinates(x)                 # (B, Q, 2)
         what = attn @ x.flatten(2).transpose(1, 2)                         # (B, Q, C)
         return torch.cat([where, what], dim=-1).flatten(1)                 # (B, Q * (2 + C))
 
