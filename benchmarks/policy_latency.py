@@ -8,6 +8,9 @@ Measures, in the same run:
   what the node pays per step. This is the headline (`p99_ms`).
 - baseline `eager_runner_ms`: the same with `trace=False`, timed in the same loop (the runners
   alternate step by step, so load bursts hit both alike), and `traced_over_eager_p50`.
+- baseline `recomputed_latent_runner_ms`: the traced runner as it was before the latent code was
+  cached (the trace computes FiLM, the block-slot choice and latent_proj from z at every step),
+  in the same loop, and `cached_over_recomputed_p50`.
 - `model_ms`: PolicyModel.select_action on a ready batch (the eager network alone), and
   `model_no_inference_mode_ms`: the same forward under torch.no_grad (what inference mode buys).
 - with `--baseline DIR`: `baseline_runner_ms`, that checkpoint's traced PolicyRunner.act in the
@@ -60,6 +63,22 @@ def main(argv=None) -> int:
     import torch
 
     from lcb_ros.policy import DEFAULT_CHECKPOINT, PolicyConfig, PolicyModel, PolicyRunner, PolicyRunnerConfig
+    from lcb_ros.policy.runner import trace_policy
+
+    class RecomputedLatentRunner(PolicyRunner):
+        """The baseline: every step's trace takes z itself instead of the cached latent code."""
+
+        def _latent_code(self, z, latent):
+            self._step_latent = latent
+            return {}
+
+        def _network(self, batch, code, return_goal):
+            batch = dict(batch, latent=self._step_latent)
+            key = (tuple(sorted(batch)), return_goal)
+            if key not in self._traced:
+                self._traced[key] = trace_policy(self.model, batch, None, return_goal)
+            with torch.inference_mode():
+                return self._traced[key](*(batch[n] for n in key[0]))
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--checkpoint", default=None, help="policy dir (default: shipped; falls back to an untrained default config)")
@@ -97,7 +116,11 @@ def main(argv=None) -> int:
             out.append(time.perf_counter() - t)
         return out
 
-    runners = {"runner": runner, "eager": eager}
+    runners = {"runner": runner, "eager": eager,
+               "recomputed": RecomputedLatentRunner(model, PolicyRunnerConfig(num_threads=args.threads, trace=True))}
+    if not np.allclose(runners["recomputed"].act(obs, latent, 0.0).action, runner.act(obs, latent, 0.0).action,
+                       atol=1e-6):
+        raise SystemExit("the recomputed-latent baseline does not act as the runner: not a like-for-like baseline")
     if args.baseline:
         runners["baseline"] = PolicyRunner.from_pretrained(args.baseline, num_threads=args.threads, trace=True)
     # Round robin over the runners, step by step, so load bursts hit them alike.
@@ -122,8 +145,9 @@ def main(argv=None) -> int:
            "image": f"{cfg.image_width}x{cfg.image_height}", "camera": "320x180", "iters": args.iters,
            "runner_ms": percentiles(runner_t), "model_ms": percentiles(model_t),
            "model_no_inference_mode_ms": percentiles(baseline_t), "eager_runner_ms": percentiles(eager_t),
-           "machine": machine_info()}
+           "recomputed_latent_runner_ms": percentiles(stamps["recomputed"]), "machine": machine_info()}
     res["traced_over_eager_p50"] = res["runner_ms"]["p50"] / res["eager_runner_ms"]["p50"]
+    res["cached_over_recomputed_p50"] = res["runner_ms"]["p50"] / res["recomputed_latent_runner_ms"]["p50"]
     if base_t:
         res["baseline"] = args.baseline
         res["baseline_runner_ms"] = percentiles(base_t)
@@ -133,6 +157,7 @@ def main(argv=None) -> int:
     res["meets_target"] = res["p99_ms"] <= 2.0
     rows = [("PolicyRunner.act (320x180 frame), traced as the node runs it", res["runner_ms"]),
             ("baseline: PolicyRunner.act, eager (trace=False)", res["eager_runner_ms"]),
+            ("baseline: traced, latent code recomputed every step", res["recomputed_latent_runner_ms"]),
             ("model.select_action (eager network alone)", res["model_ms"]),
             ("baseline: no_grad predict", res["model_no_inference_mode_ms"])]
     if base_t:
@@ -144,7 +169,8 @@ def main(argv=None) -> int:
           f"batch 1, {args.iters} iters; {res['machine']['cpu']} ({res['machine']['cpu_count']} cores, "
           f"load {res['machine']['load_avg_1min']:.2f}).\n\n" + "\n".join(table) +
           f"\n\np99 (runner) = {res['p99_ms']:.3f} ms; target <= 2 ms: {'met' if res['meets_target'] else 'NOT met'}. "
-          f"Traced runner p50 / eager runner p50 (alternating steps) = {res['traced_over_eager_p50']:.2f}."
+          f"Traced runner p50 / eager runner p50 (alternating steps) = {res['traced_over_eager_p50']:.2f}; "
+          f"/ recomputed-latent runner p50 = {res['cached_over_recomputed_p50']:.2f}."
           + (f" Runner p50 / baseline checkpoint's runner p50 (alternating steps) = "
              f"{res['runner_over_baseline_p50']:.2f}." if base_t else "") + "\n")
     print(md)

@@ -190,6 +190,54 @@ def test_runner_history_matches_dataset_convention(cfg):
     assert np.allclose(again, [positions[3], positions[3]])
 
 
+@pytest.mark.parametrize("trace", [False, True], ids=["eager", "traced"])
+def test_each_action_reads_the_latent_of_its_own_step(trace):
+    """The runner keeps what the network computes from z alone between steps; an action must still
+    be the network's answer to the latent given at that step, whatever was cached before."""
+    cfg = PolicyConfig.tiny(goal_memory=False, action_clip=100.0)  # unclipped: actions tell latents apart
+    torch.manual_seed(0)
+    model = PolicyModel(cfg).eval()
+    torch.nn.init.normal_(model.encoder.film.weight, std=0.1)  # FiLM starts as identity: let z reach the convs
+    runner = PolicyRunner(model, PolicyRunnerConfig(num_threads=0, trace=trace))
+    frame = make_obs(cfg)  # the same effector every step: the history is that position repeated
+    batch = {"rgb": torch.from_numpy(frame["rgb"])[None],
+             "effector_xy": torch.from_numpy(frame["effector_xy"])[None],
+             "effector_target_xy": torch.from_numpy(frame["effector_target_xy"])[None],
+             "effector_history": torch.from_numpy(np.stack([frame["effector_xy"]] * cfg.history_length))[None]}
+    z_a, z_b = np.random.default_rng(0).standard_normal((2, cfg.latent_dim)).astype(np.float32)
+    z_c = z_a.copy()
+    z_c[3] += 0.5  # one value apart
+    expected = {}
+    for name, z in (("a", z_a), ("b", z_b), ("c", z_c)):
+        expected[name] = model.select_action(dict(batch, latent=torch.from_numpy(z)[None]))[0].numpy()
+    assert not np.allclose(expected["a"], expected["b"]) and not np.allclose(expected["a"], expected["c"])
+    reused = z_a.copy()  # a caller that refills one buffer in place
+    for name, fill in (("a", z_a), ("a", z_a), ("b", z_b), ("c", z_c), ("a", z_a)):
+        reused[:] = fill
+        np.testing.assert_allclose(runner.act(frame, reused, 0.0).action, expected[name], atol=1e-6)
+    # The code computed from z and given to predict is the same function as predict from z.
+    many = dict(make_batch(cfg, b=3), latent=torch.from_numpy(np.stack([z_a, z_b, z_c])))
+    with torch.no_grad():
+        code = model.latent_code(many["latent"])
+        without_latent = {k: v for k, v in many.items() if k != "latent"}
+        torch.testing.assert_close(model.predict(without_latent, code), model.predict(many))
+
+
+def test_after_reset_the_runner_reads_a_changed_model(cfg):
+    torch.manual_seed(0)
+    model = PolicyModel(PolicyConfig.tiny(goal_memory=False, action_clip=100.0)).eval()
+    runner = PolicyRunner(model, PolicyRunnerConfig(num_threads=0))
+    z = np.random.default_rng(1).standard_normal(model.config.latent_dim).astype(np.float32)
+    before = runner.act(make_obs(model.config), z, 0.0).action
+    with torch.no_grad():
+        model.latent_proj[0].weight.mul_(-1.0)  # e.g. a training step between evaluation episodes
+    runner.reset()
+    after = runner.act(make_obs(model.config), z, 0.0).action
+    assert not np.allclose(before, after)
+    np.testing.assert_array_equal(after, PolicyRunner(model, PolicyRunnerConfig(num_threads=0))
+                                  .act(make_obs(model.config), z, 0.0).action)
+
+
 def test_runner_from_pretrained(cfg, tmp_path):
     PolicyModel(cfg).save_pretrained(tmp_path)
     runner = PolicyRunner.from_pretrained(tmp_path, latent_timeout=1.0, num_threads=0)

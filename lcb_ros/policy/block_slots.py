@@ -18,7 +18,8 @@ import torch.nn.functional as F
 
 
 class BlockSlots(nn.Module):
-    """keypoints (B, S, 2) in [-1, 1] image coordinates + standardised z -> features, slots."""
+    """keypoints (B, S, 2) in [-1, 1] image coordinates + the selection z makes -> features, slots.
+    The selection depends on z alone (`selection`), so a caller holding z fixed computes it once."""
 
     def __init__(self, num_slots: int, latent_dim: int, width: int = 64):
         super().__init__()
@@ -28,14 +29,17 @@ class BlockSlots(nn.Module):
         self.select = nn.Linear(latent_dim, 2 * num_slots)
         self.out_dim = 2 * num_slots + 4 + 2 * num_slots
 
-    def forward(self, keypoints: torch.Tensor, latent: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """-> (features (B, out_dim), slots (B, S, 2) normalised table xy, selection logits (B, 2, S))."""
-        b = keypoints.shape[0]
+    def selection(self, latent: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """standardised z (B, latent_dim) -> (logits, probabilities) (B, 2, S): moved, reference."""
+        logits = self.select(latent).view(len(latent), 2, self.num_slots)  # (B, 2, S)
+        return logits, logits.softmax(-1)
+
+    def forward(self, keypoints: torch.Tensor, probs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """keypoints (B, S, 2) + selection probabilities (B, 2, S) -> (features (B, out_dim),
+        slots (B, S, 2) normalised table xy)."""
         slots = self.to_table(keypoints)                                   # (B, S, 2)
-        logits = self.select(latent).view(b, 2, self.num_slots)            # (B, 2, S)
-        picked = logits.softmax(-1) @ slots                                # (B, 2, 2): moved, reference
-        features = torch.cat([slots.flatten(1), picked.flatten(1), logits.softmax(-1).flatten(1)], 1)
-        return features, slots, logits
+        picked = probs @ slots                                             # (B, 2, 2): moved, reference
+        return torch.cat([slots.flatten(1), picked.flatten(1), probs.flatten(1)], 1), slots
 
 
 def slot_losses(slots: torch.Tensor, logits: torch.Tensor, blocks_n: torch.Tensor,

@@ -134,17 +134,34 @@ class FiLMEncoder(nn.Module):
             self.out_dim += config.num_queries * (2 + in_ch)
 
     def forward(self, image: torch.Tensor, latent: torch.Tensor) -> torch.Tensor:
+        """image (B, 3, H, W), standardised latent (B, latent_dim) -> (B, out_dim)."""
+        return self.encode(image, self.latent_code(latent))
+
+    def latent_code(self, latent: torch.Tensor) -> dict[str, torch.Tensor]:
+        """What the encoder reads from z alone: per stage i the norm's scale and shift with FiLM
+        folded in (`film_scale{i}`, `film_shift{i}`, (B, C_i) each), and the attention queries."""
         film = self.film(latent).split([c for c in self.channels for _ in (0, 1)], dim=-1)
+        code = {}
+        for i, norm in enumerate(self.norms):
+            gamma, beta = film[2 * i], film[2 * i + 1]                     # (B, C_i) each
+            # GroupNorm's affine, then FiLM x * (1 + gamma) + beta, as one affine.
+            code[f"film_scale{i}"] = norm.weight * (1 + gamma)             # (B, C_i)
+            code[f"film_shift{i}"] = norm.bias * (1 + gamma) + beta        # (B, C_i)
+        if self.num_queries:
+            code["query"] = self.query(latent).view(len(latent), self.num_queries, -1)  # (B, Q, C)
+        return code
+
+    def encode(self, image: torch.Tensor, code: dict[str, torch.Tensor]) -> torch.Tensor:
+        """image (B, 3, H, W) + latent_code(z) -> (B, out_dim) keypoints, pooled features, attention."""
         x = image                                                          # (B, 3, H, W)
         for i, (conv, norm) in enumerate(zip(self.convs, self.norms)):
-            gamma, beta = film[2 * i], film[2 * i + 1]                     # (B, C_i) each
             x = conv(x) if i or not self.coord_channels else self._first_conv_with_coords(x)
-            x = F.relu(self._film_norm(norm, x, gamma, beta))              # (B, C_i, h_i, w_i)
+            x = F.relu(self._film_norm(norm, x, code[f"film_scale{i}"], code[f"film_shift{i}"]))  # (B, C_i, h_i, w_i)
         keypoints = self.spatial_softmax(self._keypoint_maps(x))           # (B, 2K)
         pooled = x.mean(dim=(2, 3))                                        # (B, C_last)
         parts = [keypoints, pooled]
         if self.num_queries:
-            parts.append(self._attend(x, latent))                          # (B, Q * (2 + C))
+            parts.append(self._attend(x, code["query"]))                   # (B, Q * (2 + C))
         return torch.cat(parts, dim=1)                                     # (B, out_dim)
 
     def _first_conv_with_coords(self, image: torch.Tensor) -> torch.Tensor:
@@ -166,17 +183,15 @@ class FiLMEncoder(nn.Module):
         return maps.view(b, -1, h, w)
 
     @staticmethod
-    def _film_norm(norm: nn.GroupNorm, x: torch.Tensor, gamma: torch.Tensor, beta: torch.Tensor) -> torch.Tensor:
-        """GroupNorm, then FiLM: x * (1 + gamma) + beta. With one sample (the control loop) FiLM is
-        folded into the norm's own scale and shift, which saves two passes over the feature map."""
+    def _film_norm(norm: nn.GroupNorm, x: torch.Tensor, scale: torch.Tensor, shift: torch.Tensor) -> torch.Tensor:
+        """GroupNorm with a per-sample affine (B, C). With one sample (the control loop) the affine
+        is the norm's own, which saves two passes over the feature map."""
         if x.shape[0] == 1:
-            scale = norm.weight * (1 + gamma[0])                           # (C,)
-            return F.group_norm(x, norm.num_groups, scale, norm.bias * (1 + gamma[0]) + beta[0], norm.eps)
-        return norm(x) * (1 + gamma[:, :, None, None]) + beta[:, :, None, None]
+            return F.group_norm(x, norm.num_groups, scale[0], shift[0], norm.eps)
+        return F.group_norm(x, norm.num_groups, None, None, norm.eps) * scale[:, :, None, None] + shift[:, :, None, None]
 
-    def _attend(self, x: torch.Tensor, latent: torch.Tensor) -> torch.Tensor:
-        b, c = x.shape[:2]
-        q = self.query(latent).view(b, self.num_queries, c)                # (B, Q, C)
+    def _attend(self, x: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
+        c = x.shape[1]                                                     # q: (B, Q, C)
         keys = self.key_conv(x).flatten(2)                                 # (B, C, hw)
         attn = (q @ keys / c ** 0.5).softmax(-1)                           # (B, Q, hw)
         where = attn @ self.spatial_softmax.coordinates(x)                 # (B, Q, 2)
@@ -258,28 +273,44 @@ class PolicyModel(SafetensorsCheckpoint, nn.Module):
                 value = value.clamp(min=1e-6)
             buf.copy_(value)
 
-    def _features(self, batch: dict) -> tuple[torch.Tensor, tuple | None]:
-        """(features (B, feat_dim), (slots (B, S, 2), selection logits (B, 2, S)) or None)."""
+    def latent_code(self, latent: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Everything the network computes from z alone, as named tensors (B first): FiLM's folded
+        affines, the block-slot choice and latent_proj. The runner computes it once per latent
+        and reuses it at every step the latent stays the same; `predict(batch, code)` takes it."""
         c = self.config
-        latent = batch["latent"].float()
+        latent = latent.float()
         if latent.ndim != 2 or latent.shape[1] != c.latent_dim:
             raise ValueError(f"latent batch has shape {tuple(latent.shape)}, expected (B, {c.latent_dim})")
         latent = self.standardize_latent(latent)                           # (B, latent_dim)
-        image = self._image_input(batch["rgb"])                            # (B, 3, H, W)
-        if self.training and c.shift_augment_px > 0:
-            image = random_shift(image, c.shift_augment_px)
         if self.training and c.latent_noise_std > 0:
             latent = latent + c.latent_noise_std * torch.randn_like(latent)  # in standardised units
         if self.training and c.latent_dropout > 0:
             latent = F.dropout(latent, c.latent_dropout)
-        encoded = self.encoder(image, latent)                              # (B, enc_out)
+        code = self.encoder.latent_code(latent)
+        if self.slots is not None:
+            code["slot_logits"], code["slot_probs"] = self.slots.selection(latent)  # (B, 2, S) each
+        code["latent_proj"] = self.latent_proj(latent)                     # (B, hidden)
+        return code
+
+    def _features(self, batch: dict, code: dict | None = None,
+                  proprio: list | None = None) -> tuple[torch.Tensor, tuple | None]:
+        """(features (B, feat_dim), (slots (B, S, 2), selection logits and probabilities (B, 2, S))
+        or None). code: latent_code(batch["latent"]) and proprio: _proprioception(batch), each
+        computed here when not given."""
+        c = self.config
+        if code is None:
+            code = self.latent_code(batch["latent"])
+        image = self._image_input(batch["rgb"])                            # (B, 3, H, W)
+        if self.training and c.shift_augment_px > 0:
+            image = random_shift(image, c.shift_augment_px)
+        encoded = self.encoder.encode(image, code)                         # (B, enc_out)
         parts, slots = [encoded], None
         if self.slots is not None:
-            slot_features, slot_xy, slot_logits = self.slots(self._slot_keypoints(encoded), latent)
+            slot_features, slot_xy = self.slots(self._slot_keypoints(encoded), code["slot_probs"])
             parts.append(slot_features)
-            slots = (slot_xy, slot_logits)
-        parts += self._proprioception(batch)
-        parts.append(self.latent_proj(latent))                             # (B, hidden)
+            slots = (slot_xy, code["slot_logits"], code["slot_probs"])
+        parts += self._proprioception(batch) if proprio is None else proprio
+        parts.append(code["latent_proj"])                                  # (B, hidden)
         return torch.cat(parts, dim=1), slots
 
     def _proprioception(self, batch: dict) -> list[torch.Tensor]:
@@ -294,10 +325,12 @@ class PolicyModel(SafetensorsCheckpoint, nn.Module):
             parts.append(disp.flatten(1))                                  # (B, 2k)
         return parts
 
-    def _heads(self, batch: dict, slots_out: list | None = None) -> tuple[torch.Tensor, torch.Tensor | None]:
+    def _heads(self, batch: dict, slots_out: list | None = None,
+               code: dict | None = None) -> tuple[torch.Tensor, torch.Tensor | None]:
         """(normalised action (B, action_dim), normalised goal prediction (B, aux_dim) or None);
         slots_out, if given, receives the block-slot outputs (for the loss)."""
-        features, slots = self._features(batch)                            # (B, feat_dim)
+        proprio = self._proprioception(batch)  # the goal-conditioned head reads it too
+        features, slots = self._features(batch, code, proprio)             # (B, feat_dim)
         if slots_out is not None:
             slots_out.append(slots)
         if self.aux_head is None:
@@ -306,7 +339,7 @@ class PolicyModel(SafetensorsCheckpoint, nn.Module):
         if "goal_override" in batch:
             aux = self._override_goal(aux, batch["goal_override"])
         if self.config.action_head_input == "goal":
-            return self.head(self._controller_input(batch, aux)), aux
+            return self.head(self._controller_input(batch, aux, proprio=proprio)), aux
         parts = [features, aux]
         goal_m = aux * self.aux_std + self.aux_mean                        # (B, 4): block xy, goal xy
         ee = batch["effector_xy"].float() if self.config.state_dim else None  # (B, 2)
@@ -327,7 +360,8 @@ class PolicyModel(SafetensorsCheckpoint, nn.Module):
         given = torch.isfinite(goal).all(1)                                # (B,)
         return torch.where(given[:, None], (goal.nan_to_num() - self.aux_mean) / self.aux_std, aux)
 
-    def _controller_input(self, batch: dict, aux: torch.Tensor, force: bool = True) -> torch.Tensor:
+    def _controller_input(self, batch: dict, aux: torch.Tensor, force: bool = True,
+                          proprio: list | None = None) -> torch.Tensor:
         """The goal-conditioned head's input (B, in_dim): proprioception, the goal points (normalised),
         the displacements effector -> block -> goal and the target's lead over the effector.
 
@@ -348,15 +382,15 @@ class PolicyModel(SafetensorsCheckpoint, nn.Module):
         goal_m = goal_n * self.aux_std + self.aux_mean                     # (B, 4): block xy, goal xy
         ee = batch["effector_xy"].float()                                  # (B, 2)
         lead = batch["effector_target_xy"].float() - ee                    # (B, 2)
-        return torch.cat(self._proprioception(batch) + [goal_n, goal_displacements(goal_m, ee),
-                                                        lead / TARGET_LEAD_SCALE], dim=1)
+        proprio = self._proprioception(batch) if proprio is None else proprio
+        return torch.cat(proprio + [goal_n, goal_displacements(goal_m, ee), lead / TARGET_LEAD_SCALE], dim=1)
 
     def _goal_head(self, features: torch.Tensor, slots: tuple | None) -> torch.Tensor:
         """The goal head's normalised output (B, 4). With block slots the named block is the slot z
         picked and the head only corrects it (same units: slots use the block part of the goal stats)."""
         aux = self.aux_head(features)                                      # (B, 4)
         if slots is not None:
-            picked = slots[1][:, 0].softmax(-1)[:, None, :] @ slots[0]      # (B, 1, 2)
+            picked = slots[2][:, :1] @ slots[0]                            # (B, 1, 2)
             aux = torch.cat([aux[:, :2] + picked[:, 0], aux[:, 2:]], 1)     # (B, 4)
         return aux
 
@@ -410,7 +444,7 @@ class PolicyModel(SafetensorsCheckpoint, nn.Module):
                 if len(err_cm) > 1:
                     logs["goal_err_cm"] = err_cm[1].item()
         if slots_out[0] is not None and "blocks_target" in batch:
-            slot_xy, slot_logits = slots_out[0]
+            slot_xy, slot_logits, _ = slots_out[0]
             blocks = batch["blocks_target"].float()                        # (B, S, 2) metres
             if blocks.shape != slot_xy.shape:
                 raise ValueError(f"blocks_target batch has shape {tuple(blocks.shape)}, expected {tuple(slot_xy.shape)}")
@@ -448,9 +482,9 @@ class PolicyModel(SafetensorsCheckpoint, nn.Module):
             l1_m = ((pred - target) * self.action_std).abs().mean()
         return mse, {"mse": mse.detach().item(), "l1_m": l1_m.item()}
 
-    def predict_with_goal(self, batch: dict) -> tuple[torch.Tensor, torch.Tensor | None]:
+    def predict_with_goal(self, batch: dict, code: dict | None = None) -> tuple[torch.Tensor, torch.Tensor | None]:
         """(actions (B, action_dim) as predict(), goal head output (B, aux_dim) in metres or None)."""
-        pred, aux = self._heads(batch)
+        pred, aux = self._heads(batch, code=code)
         action = (pred * self.action_std + self.action_mean).clamp(-self.config.action_clip, self.config.action_clip)
         return action, None if aux is None else aux * self.aux_std + self.aux_mean
 
@@ -460,20 +494,21 @@ class PolicyModel(SafetensorsCheckpoint, nn.Module):
         _, aux = self._heads(batch)
         return None if aux is None else aux * self.aux_std + self.aux_mean
 
-    def predict(self, batch: dict) -> torch.Tensor:
-        """(B, action_dim) actions in metres: un-normalised, clipped to ±config.action_clip."""
-        pred, _ = self._heads(batch)                                       # (B, action_dim)
+    def predict(self, batch: dict, code: dict | None = None) -> torch.Tensor:
+        """(B, action_dim) actions in metres: un-normalised, clipped to ±config.action_clip.
+        code: latent_code(batch["latent"]) when the caller already has it (batch needs no latent then)."""
+        pred, _ = self._heads(batch, code=code)                            # (B, action_dim)
         action = pred * self.action_std + self.action_mean
         return action.clamp(-self.config.action_clip, self.config.action_clip)
 
     @torch.inference_mode()
-    def select_action(self, batch: dict, return_goal: bool = False):
+    def select_action(self, batch: dict, return_goal: bool = False, code: dict | None = None):
         """predict() in eval mode without gradients (what the runner calls); with return_goal,
         (actions, goal head output in metres or None) from the same forward pass."""
         was_training = self.training
         self.eval()
         try:
-            return self.predict_with_goal(batch) if return_goal else self.predict(batch)
+            return self.predict_with_goal(batch, code) if return_goal else self.predict(batch, code)
         finally:
             self.train(was_training)
 

@@ -122,27 +122,31 @@ class LatentRunner:
 
 
 class _PositionalPolicy(torch.nn.Module):
-    """PolicyModel.predict / predict_with_goal over a fixed tuple of batch keys (what tracing needs)."""
+    """PolicyModel.predict / predict_with_goal over fixed tuples of batch and latent-code keys (what
+    tracing needs): forward(*batch tensors, *code tensors)."""
 
-    def __init__(self, model: PolicyModel, names: tuple[str, ...], return_goal: bool):
+    def __init__(self, model: PolicyModel, names: tuple[str, ...], code_names: tuple[str, ...], return_goal: bool):
         super().__init__()
-        self.model, self.names, self.return_goal = model, names, return_goal
+        self.model, self.names, self.code_names, self.return_goal = model, names, code_names, return_goal
 
     def forward(self, *tensors):
         batch = dict(zip(self.names, tensors))
-        return self.model.predict_with_goal(batch) if self.return_goal else self.model.predict(batch)
+        code = dict(zip(self.code_names, tensors[len(self.names):])) or None  # None: from batch["latent"]
+        return self.model.predict_with_goal(batch, code) if self.return_goal else self.model.predict(batch, code)
 
 
-def trace_policy(model: PolicyModel, batch: dict, return_goal: bool):
-    """A frozen TorchScript function of the batch's tensors (in sorted key order) -> what
-    select_action(batch, return_goal) returns. Shapes are fixed to this batch's."""
-    names = tuple(sorted(batch))
+def trace_policy(model: PolicyModel, batch: dict, code: dict | None, return_goal: bool):
+    """A frozen TorchScript function of the batch's tensors, then the latent code's (each in sorted
+    key order) -> what select_action(batch, return_goal, code) returns. Shapes are fixed to these.
+    Without a code the trace computes it from batch["latent"] at every call."""
+    names, code_names = tuple(sorted(batch)), tuple(sorted(code or {}))
     with torch.inference_mode(), warnings.catch_warnings():
         # The model's shape checks turn into constants: the runner's shapes never change.
         warnings.simplefilter("ignore", torch.jit.TracerWarning)
         warnings.simplefilter("ignore", DeprecationWarning)  # chosen knowingly: see PolicyRunnerConfig.trace
-        traced = torch.jit.trace(_PositionalPolicy(model, names, return_goal).eval(),
-                                 tuple(batch[n] for n in names), check_trace=False)
+        traced = torch.jit.trace(_PositionalPolicy(model, names, code_names, return_goal).eval(),
+                                 tuple(batch[n] for n in names) + tuple(code[n] for n in code_names),
+                                 check_trace=False)
         # freeze alone: at batch 1, optimize_for_inference's MKLDNN layout conversions cost more
         # than they save (it was slower when the two were timed in one loop on the 2-core CPU).
         return torch.jit.freeze(traced)
@@ -160,11 +164,17 @@ class PolicyRunner(LatentRunner):
         self._memory: torch.Tensor | None = None  # (1, 4) goal head output at the anchor frame
         self._memory_latent: torch.Tensor | None = None  # (latent_dim,) standardised latent then
         self._traced: dict = {}  # (batch keys, return_goal) -> frozen trace (config.trace)
+        # model.latent_code of the last latent acted on: z changes at the planner's rate, not the
+        # policy's, so what the network computes from z alone is computed once per latent.
+        self._code: dict | None = None
+        self._code_latent: np.ndarray | None = None
 
     def reset(self) -> None:
-        """Forget the effector history and the goal memory (call at every episode start)."""
+        """Forget the effector history, the goal memory and the cached latent code (call at every
+        episode start; a model changed in between is read afresh)."""
         self._history.clear()
         self._memory = self._memory_latent = None
+        self._code = self._code_latent = None
 
     @property
     def goal_memory(self) -> np.ndarray | None:
@@ -222,7 +232,7 @@ class PolicyRunner(LatentRunner):
         z, reason = self.usable_latent(latent, latent_age)
         if z is None:
             return self._hold(reason)
-        batch["latent"] = torch.from_numpy(z)[None].to(self.config.device)       # (1, latent_dim)
+        latent = torch.from_numpy(z)[None].to(self.config.device)                # (1, latent_dim)
         if goal is not None:
             if not self.policy_config.aux_dim:
                 raise ValueError("goal given, but this policy has no goal head (aux_dim=0)")
@@ -230,29 +240,39 @@ class PolicyRunner(LatentRunner):
             if g.shape != (4,):
                 raise ValueError(f"goal must be 4 values (block xy, goal xy), got shape {np.asarray(goal).shape}")
             batch["goal_override"] = torch.from_numpy(g)[None].to(self.config.device)  # (1, 4)
+        code = self._latent_code(z, latent)
         if not self.policy_config.goal_memory:
-            action = self._network(batch, False)[0].cpu().numpy().astype(np.float32)
+            action = self._network(batch, code, False)[0].cpu().numpy().astype(np.float32)
             return ActResult(action, False, "ok")
-        if self._same_instruction(batch["latent"]):
+        same_instruction = self._same_instruction(latent)
+        if same_instruction:
             batch["goal_memory"] = self._memory
-        actions, predicted = self._network(batch, True)
-        if "goal_memory" not in batch:  # a new instruction: this frame is its first
+        actions, predicted = self._network(batch, code, True)
+        if not same_instruction:  # a new instruction: this frame is its first
             self._memory = predicted
-            self._memory_latent = self.model.standardize_latent(batch["latent"])[0]
+            self._memory_latent = self.model.standardize_latent(latent)[0]
         return ActResult(actions[0].cpu().numpy().astype(np.float32), False, "ok")
 
-    def _network(self, batch: dict, return_goal: bool):
-        """model.select_action(batch, return_goal), through a frozen trace when config.trace on CPU."""
+    def _latent_code(self, z: np.ndarray, latent: torch.Tensor) -> dict:
+        """model.latent_code(latent), reused while z is the same array of values."""
+        if self._code_latent is None or not np.array_equal(z, self._code_latent):
+            with torch.inference_mode():
+                self._code = self.model.eval().latent_code(latent)
+            self._code_latent = z.copy()
+        return self._code
+
+    def _network(self, batch: dict, code: dict, return_goal: bool):
+        """model.select_action(batch, return_goal, code), through a frozen trace when config.trace on CPU."""
         if not (self.config.trace and self.config.device == "cpu"):
-            return self.model.select_action(batch, return_goal=return_goal)
+            return self.model.select_action(batch, return_goal=return_goal, code=code)
         key = (tuple(sorted(batch)), return_goal)
         if key not in self._traced:
             try:
-                self._traced[key] = trace_policy(self.model, batch, return_goal)
+                self._traced[key] = trace_policy(self.model, batch, code, return_goal)
             except Exception as err:  # noqa: BLE001 -- any tracing failure: eager is always correct
                 warnings.warn(f"PolicyRunner: tracing the policy failed ({type(err).__name__}: {err}); "
                               f"running eager from now on", RuntimeWarning, stacklevel=2)
                 self.config.trace = False
-                return self.model.select_action(batch, return_goal=return_goal)
+                return self.model.select_action(batch, return_goal=return_goal, code=code)
         with torch.inference_mode():
-            return self._traced[key](*(batch[n] for n in key[0]))
+            return self._traced[key](*(batch[n] for n in key[0]), *(code[n] for n in sorted(code)))
