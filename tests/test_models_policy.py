@@ -223,6 +223,19 @@ def test_each_action_reads_the_latent_of_its_own_step(trace):
         torch.testing.assert_close(model.predict(without_latent, code), model.predict(many))
 
 
+def test_latent_noise_is_applied_in_training_only():
+    # The policy follows latents near the text embedding because it was trained on noisy ones.
+    cfg = PolicyConfig.tiny(latent_noise_std=0.3, shift_augment_px=0)  # no other training randomness
+    torch.manual_seed(0)
+    model = PolicyModel(cfg)
+    batch = make_batch(cfg)
+    model.train()
+    first, second = model._heads(batch)[0], model._heads(batch)[0]
+    assert not torch.allclose(first, second)
+    model.eval()
+    torch.testing.assert_close(model._heads(batch)[0], model._heads(batch)[0], rtol=0, atol=0)
+
+
 def test_after_reset_the_runner_reads_a_changed_model(cfg):
     torch.manual_seed(0)
     model = PolicyModel(PolicyConfig.tiny(goal_memory=False, action_clip=100.0)).eval()

@@ -273,18 +273,19 @@ class PolicyModel(SafetensorsCheckpoint, nn.Module):
                 value = value.clamp(min=1e-6)
             buf.copy_(value)
 
-    def latent_code(self, latent: torch.Tensor) -> dict[str, torch.Tensor]:
+    def latent_code(self, latent: torch.Tensor, augment: bool = False) -> dict[str, torch.Tensor]:
         """Everything the network computes from z alone, as named tensors (B first): FiLM's folded
         affines, the block-slot choice and latent_proj. The runner computes it once per latent
-        and reuses it at every step the latent stays the same; `predict(batch, code)` takes it."""
+        and reuses it at every step the latent stays the same; `predict(batch, code)` takes it.
+        augment: the training-time latent noise and dropout (forward() turns it on in training)."""
         c = self.config
         latent = latent.float()
         if latent.ndim != 2 or latent.shape[1] != c.latent_dim:
             raise ValueError(f"latent batch has shape {tuple(latent.shape)}, expected (B, {c.latent_dim})")
         latent = self.standardize_latent(latent)                           # (B, latent_dim)
-        if self.training and c.latent_noise_std > 0:
+        if augment and c.latent_noise_std > 0:
             latent = latent + c.latent_noise_std * torch.randn_like(latent)  # in standardised units
-        if self.training and c.latent_dropout > 0:
+        if augment and c.latent_dropout > 0:
             latent = F.dropout(latent, c.latent_dropout)
         code = self.encoder.latent_code(latent)
         if self.slots is not None:
@@ -299,7 +300,7 @@ class PolicyModel(SafetensorsCheckpoint, nn.Module):
         computed here when not given."""
         c = self.config
         if code is None:
-            code = self.latent_code(batch["latent"])
+            code = self.latent_code(batch["latent"], augment=self.training)
         image = self._image_input(batch["rgb"])                            # (B, 3, H, W)
         if self.training and c.shift_augment_px > 0:
             image = random_shift(image, c.shift_augment_px)

@@ -257,7 +257,7 @@ class PolicyRunner(LatentRunner):
         """model.latent_code(latent), reused while z is the same array of values."""
         if self._code_latent is None or not np.array_equal(z, self._code_latent):
             with torch.inference_mode():
-                self._code = self.model.eval().latent_code(latent)
+                self._code = self.model.latent_code(latent)
             self._code_latent = z.copy()
         return self._code
 
