@@ -42,6 +42,9 @@ def cmd_eval_panda(args) -> int:
     else:
         runner = evaluate_chains
     methods = tuple(m for m in args.methods if m != "all")
+    if args.planner_mode != "short":
+        raise SystemExit(f"--planner-mode {args.planner_mode} is for the pushing evaluation; the panda chains "
+                         f"plan in short mode")
     cfg = ChainEvalConfig(chains=args.chains or 100, seed=args.seed, max_steps=args.max_steps or 360,
                           replan_every=args.replan_every, sync=args.sync,
                           planner_delay_steps=args.planner_delay_steps, workers=args.workers,
@@ -76,7 +79,7 @@ def cmd_eval(args) -> int:
     cfg = EvalConfig(families=args.families, episodes=args.episodes, seed=args.seed,
                      num_blocks=args.blocks, max_steps=args.max_steps or 200, replan_every=args.replan_every,
                      sync=args.sync, planner_delay_steps=args.planner_delay_steps, workers=args.workers,
-                     instructions=args.instructions)
+                     instructions=args.instructions, planner_mode=args.planner_mode)
     results = runner(cfg, args.methods, Path(args.checkpoint or DEFAULT_CHECKPOINT))
     results["command"] = "lcb eval " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["eval"] else None
     if args.json:
@@ -119,6 +122,8 @@ def register(top, groups) -> None:
                    help="async in-process: steps before a new latent reaches the policy")
     p.add_argument("--workers", type=int, default=2, help="worker processes (results do not depend on it)")
     p.add_argument("--instructions", choices=("templated", "paraphrase"), default="templated")
+    p.add_argument("--planner-mode", choices=("short", "full"), default="short",
+                   help="lcb: the planner's reply; full = it says the step it will take before <ACT>")
     p.add_argument("--ros", action="store_true",
                    help="run the episodes through the three ROS nodes in sim time (method lcb)")
     p.add_argument("--checkpoint", default=None, help=f"checkpoint directory with policy/ (and planner/); "

@@ -143,3 +143,29 @@ def test_paraphrase_split_is_held_out_and_fills_every_family():
     users = [p for p in REPO.glob("**/*.py") if name in p.read_text(errors="ignore")
              and "evaluation" not in p.parts and "tests" not in p.parts]
     assert users == []
+
+
+def test_the_planner_mode_reaches_the_lcb_planner(tmp_path, monkeypatch):
+    from dataclasses import asdict
+
+    import lcb_ros.planner
+    from lcb_ros.evaluation.evaluate import build_conditioner
+
+    modes = []
+
+    class _Planner:
+        def plan(self, image, conversation, mode):
+            modes.append(mode)
+            return type("R", (), {"z_act": np.zeros(384, np.float32), "text": "Sure, I will go <ACT>"})()
+
+    monkeypatch.setattr(lcb_ros.planner.Planner, "from_pretrained", classmethod(lambda cls, d: _Planner()))
+    for part in ("policy", "planner"):
+        (tmp_path / part).mkdir()
+        (tmp_path / part / "config.json").write_text("{}")
+    cfg = EvalConfig(**asdict(_short(planner_mode="full")))  # as a worker rebuilds it from JSON
+    conditioner = build_conditioner("lcb", tmp_path, None, cfg.planner_mode)
+    conditioner.reset(type("T", (), {"family": "block_to_block"})(), "push the red moon to the blue cube")
+    conditioner.plan(type("O", (), {"rgb": np.zeros((180, 320, 3), np.uint8)})(), "push the red moon to the blue cube")
+    assert modes == ["full"]
+    with pytest.raises(ValueError, match="'long'"):
+        _short(planner_mode="long")

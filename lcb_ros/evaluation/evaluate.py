@@ -39,7 +39,9 @@ def check_checkpoint(method: str, checkpoint: Path) -> None:
                                     f"(train it with `lcb train ...`), and does not fall back to another")
 
 
-def build_conditioner(method: str, checkpoint: Path, encoder):
+def build_conditioner(method: str, checkpoint: Path, encoder, planner_mode: str = "short"):
+    """The method's conditioner, loaded from its part of `checkpoint`; planner_mode: the LCB
+    planner's reply mode (short | full)."""
     from lcb_ros.evaluation import conditioners as M
 
     check_checkpoint(method, checkpoint)
@@ -47,7 +49,7 @@ def build_conditioner(method: str, checkpoint: Path, encoder):
         return M.OracleLanguage(encoder)
     if method == "lcb":
         from lcb_ros.planner import Planner
-        return M.LCBConditioner(Planner.from_pretrained(Path(checkpoint) / "planner"))
+        return M.LCBConditioner(Planner.from_pretrained(Path(checkpoint) / "planner"), mode=planner_mode)
     if method == "finetuned-llm":
         from lcb_ros.evaluation.text_writers import LanguagePlannerWriter
         return M.TextPlannerConditioner(method, LanguagePlannerWriter.from_pretrained(
@@ -67,7 +69,7 @@ def run_specs(cfg: EvalConfig, method: str, checkpoint: Path, specs, num_threads
         import torch
         torch.set_num_threads(num_threads)
     encoder = TextEncoder.load()
-    conditioner = build_conditioner(method, checkpoint, encoder)
+    conditioner = build_conditioner(method, checkpoint, encoder, cfg.planner_mode)
     runner = PolicyRunner.from_pretrained(Path(checkpoint) / "policy", num_threads=num_threads)
     env = PushingEnv(PushingEnvConfig(num_blocks=cfg.num_blocks, max_steps=cfg.max_steps))
     outcomes = []

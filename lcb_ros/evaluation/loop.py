@@ -39,6 +39,9 @@ class EvalConfig:
     workers: int = 1
     # "templated" (the simulator's instructions) or "paraphrase" (held-out evaluation phrasings).
     instructions: str = "templated"
+    # The LCB planner's reply: "short" (the canned draft "Sure, <ACT>.", no decoding) or "full"
+    # (it says the step it will take, then <ACT>; a few hundred ms more per plan on this CPU).
+    planner_mode: str = "short"
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self):
@@ -55,6 +58,8 @@ class EvalConfig:
             raise ValueError(f"planner_delay_steps must be >= 0, got {self.planner_delay_steps}")
         if self.instructions not in ("templated", "paraphrase"):
             raise ValueError(f"instructions must be 'templated' or 'paraphrase', got {self.instructions!r}")
+        if self.planner_mode not in ("short", "full"):
+            raise ValueError(f"planner_mode must be 'short' or 'full', got {self.planner_mode!r}")
 
     def seed_for(self, family: str, index: int) -> int:
         from sim_bridge import constants as C

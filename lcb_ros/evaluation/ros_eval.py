@@ -35,7 +35,7 @@ def evaluate_ros(cfg: EvalConfig, methods, checkpoint: Path, progress=print,
         raise ValueError(f"--ros uses the simulator's own instructions; got instructions={cfg.instructions!r}")
     check_checkpoint("lcb", checkpoint)
     specs = episode_specs(cfg)
-    params = {"planner_node": [f"replan_every:={cfg.replan_every}"]}
+    params = {"planner_node": [f"replan_every:={cfg.replan_every}", f"mode:={cfg.planner_mode}"]}
     if cfg.sync:
         params["policy_node"] = [f"sync_every:={cfg.replan_every}"]
     for exe, values in (extra_params or {}).items():
