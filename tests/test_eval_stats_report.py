@@ -82,3 +82,25 @@ def test_report_against_another_run_shows_each_difference_and_episode_agreement(
     (tmp_path / "other.json").write_text(json.dumps({"oracle-language": {"separate": fam(1, 2)}}))
     with pytest.raises(ValueError, match="no method in both"):
         write_report(tmp_path / "para.json", against=tmp_path / "other.json")
+
+
+def test_mcnemar_exact_known_values():
+    from lcb_ros.evaluation.stats import mcnemar_exact
+
+    assert mcnemar_exact(0, 0) == 1.0
+    assert mcnemar_exact(10, 0) == pytest.approx(2 / 2 ** 10)
+    assert mcnemar_exact(3, 5) == mcnemar_exact(5, 3) == pytest.approx(2 * (1 + 8 + 28 + 56) / 256)
+    assert mcnemar_exact(4, 4) == 1.0
+    with pytest.raises(ValueError, match="only_first=-1"):
+        mcnemar_exact(-1, 2)
+
+
+def test_report_pairs_each_method_with_the_oracle_instruction_by_episode(tmp_path):
+    fam = lambda k, n: FamilyResult(n, k, 50.0).to_json()  # noqa: E731
+    eps = lambda wins: [{"family": "separate", "seed": s, "success": w} for s, w in enumerate(wins)]  # noqa: E731
+    run = {"oracle-language": {"separate": fam(4, 6)}, "lcb": {"separate": fam(3, 6)},
+           "episodes": {"oracle-language": eps([1, 1, 1, 1, 0, 0]), "lcb": eps([1, 0, 0, 0, 1, 0])}}
+    (tmp_path / "run.json").write_text(json.dumps(run))
+    md = write_report(tmp_path / "run.json")[0].read_text()
+    assert "LCB (z_ACT) against the oracle instruction, paired by episode: 6 shared LT5 episodes, 1 solved " \
+           "by it alone, 3 by the oracle instruction alone; exact McNemar p = 0.62" in md

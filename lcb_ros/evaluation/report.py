@@ -52,11 +52,39 @@ def markdown(results: dict) -> str:
     lines += ["", "Success rate with Wilson 95 % interval; episodes per cell: "
               + ", ".join(sorted({str(e['episodes']) for m in methods for e in results[m].values()
                                   if isinstance(e, dict) and 'episodes' in e}))]
+    paired = paired_lines(results)
+    if paired:
+        lines += [""] + paired
     config = results.get("config")
     if config:
         lines += ["", "Config: `" + json.dumps(config, sort_keys=True) + "`"]
     lines += provenance(results, "")
     return "\n".join(lines) + "\n"
+
+
+def paired_lines(results: dict) -> list[str]:
+    """Markdown lines: each method against oracle-language on the episodes both ran (same family
+    and seed; the LT5 families when there are any, as the mean): how many only one of them solved,
+    and the exact McNemar p-value of that split."""
+    from lcb_ros.evaluation.stats import mcnemar_exact
+
+    reference = _episode_outcomes(results, "oracle-language")
+    lt5 = {f for f, _ in TABLE1_COLUMNS}
+    lines = []
+    for m in _methods(results):
+        here = _episode_outcomes(results, m)
+        shared = sorted(set(here) & set(reference))
+        if m == "oracle-language" or not shared:
+            continue
+        scope = "episodes"
+        if any(f in lt5 for f, _ in shared):
+            shared, scope = [k for k in shared if k[0] in lt5], "LT5 episodes"
+        only_m = sum(here[k] and not reference[k] for k in shared)
+        only_ref = sum(reference[k] and not here[k] for k in shared)
+        lines.append(f"- {METHOD_LABELS.get(m, m)} against the oracle instruction, paired by episode: "
+                     f"{len(shared)} shared {scope}, {only_m} solved by it alone, {only_ref} by the oracle "
+                     f"instruction alone; exact McNemar p = {mcnemar_exact(only_m, only_ref):.2g}")
+    return lines
 
 
 def _episode_outcomes(results: dict, method: str) -> dict:

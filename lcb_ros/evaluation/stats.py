@@ -1,4 +1,4 @@
-"""Success-rate arithmetic: counts, rates and Wilson score intervals."""
+"""Success-rate arithmetic: counts, rates, Wilson score intervals, and the exact McNemar test."""
 from __future__ import annotations
 
 import math
@@ -58,3 +58,19 @@ def mean_rate(results: dict[str, FamilyResult], families) -> float | None:
     if len(rates) != len(tuple(families)):
         return None
     return sum(rates) / len(rates)
+
+
+def mcnemar_exact(only_first: int, only_second: int) -> float:
+    """Two-sided exact McNemar p-value for two methods run on the same episodes.
+
+    only_first / only_second: episodes that one method solved and the other did not. Episodes both
+    solved or both failed say nothing about which is better; under "equally good" each discordant
+    episode is a fair coin, so p = P(a split at least this uneven) under Binomial(b + c, 1/2).
+    """
+    if only_first < 0 or only_second < 0:
+        raise ValueError(f"need non-negative episode counts, got only_first={only_first}, only_second={only_second}")
+    n, k = only_first + only_second, min(only_first, only_second)
+    if n == 0:
+        return 1.0
+    tail = sum(math.comb(n, i) for i in range(k + 1)) / 2 ** n
+    return min(1.0, 2 * tail)
