@@ -67,9 +67,9 @@ def paired_lines(results: dict) -> list[str]:
     and seed; the LT5 families when there are any, as the mean): how many only one of them solved,
     and the exact McNemar p-value of that split."""
     from lcb_ros.evaluation.stats import mcnemar_exact
+    from sim_bridge.constants import LT5
 
     reference = _episode_outcomes(results, "oracle-language")
-    lt5 = {f for f, _ in TABLE1_COLUMNS}
     lines = []
     for m in _methods(results):
         here = _episode_outcomes(results, m)
@@ -77,8 +77,8 @@ def paired_lines(results: dict) -> list[str]:
         if m == "oracle-language" or not shared:
             continue
         scope = "episodes"
-        if any(f in lt5 for f, _ in shared):
-            shared, scope = [k for k in shared if k[0] in lt5], "LT5 episodes"
+        if any(f in LT5 for f, _ in shared):
+            shared, scope = [k for k in shared if k[0] in LT5], "LT5 episodes"
         only_m = sum(here[k] and not reference[k] for k in shared)
         only_ref = sum(reference[k] and not here[k] for k in shared)
         lines.append(f"- {METHOD_LABELS.get(m, m)} against the oracle instruction, paired by episode: "
