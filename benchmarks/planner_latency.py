@@ -66,9 +66,9 @@ def naive_time_to_latent(planner, image, conversation) -> tuple[float, bool]:
 
     cfg = planner.config
     t0 = time.perf_counter()
-    parts = prompt_parts(planner.tokenizer, cfg.full_system_prompt, conversation, cfg.num_image_tokens)
-    ids = torch.tensor([encode(planner.tokenizer, parts.prefix_text + parts.rest_text)])
     pixels = image_to_tensor(image, cfg.image_width, cfg.image_height)
+    parts = prompt_parts(planner.tokenizer, cfg.full_system_prompt, conversation, planner.model.image_texts(pixels)[0])
+    ids = torch.tensor([encode(planner.tokenizer, parts.prefix_text + parts.rest_text)])
     with torch.inference_mode():
         embeds = planner.model.embed(ids, pixels).to(planner.dtype)
         reply = planner.llm.generate(inputs_embeds=embeds, attention_mask=torch.ones_like(ids), do_sample=False,

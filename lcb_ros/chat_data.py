@@ -6,7 +6,10 @@ Forms (every one is produced; `ChatSample.form` names it):
                 ("I will {i} <ACT>.") under the full one
   explain_first the same question followed by a request to explain first (≈20 % of samples), always
                 answered in the detailed form
-  reasoning     the abstract goal (family "reasoning") answered with the concrete step
+  reasoning     the abstract goal (family "reasoning") answered with the concrete step; in the
+                detailed form the answer says the first hop too ("The red moon is closest to the
+                top left corner, so I will push the red moon to the red pentagon <ACT>."), and
+                later frames carry the previous step as context like long-horizon ones
   long_horizon  the high-level request plus the previous sub-goal as context, answered per stage
                 (start / regular / transition / stop; "stop" has no <ACT>)
   replay        general prompts with the base model's own answers (no <ACT>), so chat survives
@@ -46,6 +49,7 @@ LONG_HORIZON_ANSWERS = {
 STAGES = tuple(LONG_HORIZON_ANSWERS)
 LONG_HORIZON_FAMILIES = ("sort",)
 REASONING_FAMILIES = ("reasoning",)
+REASONING_ANSWER = "The {block} is closest to the {corner}, so I will {i} <ACT>."
 
 
 @dataclass
@@ -115,7 +119,8 @@ def detailed_answer(instruction: str, rng: random.Random) -> str:
 
 
 def long_horizon_user_message(instruction: str, previous: str | None) -> str:
-    """The user turn of a long-horizon request; the planner node builds it the same way."""
+    """The user turn of a long-horizon or reasoning request (the instruction, then the previous step
+    if any); the planner node builds it the same way."""
     text = _check_text("instruction", instruction) + "."
     text = text[0].upper() + text[1:]
     if previous:
@@ -138,7 +143,7 @@ def request_message(family: str | None, instruction: str, previous_reply: str | 
     planner_node and in-process evaluation both call this, so the two see identical prompts.
     Long-horizon requests carry the previous step, read from the planner's own last reply.
     """
-    if family in LONG_HORIZON_FAMILIES:
+    if family in LONG_HORIZON_FAMILIES or family in REASONING_FAMILIES:
         return long_horizon_user_message(instruction, step_from_reply(previous_reply))
     return question(instruction, template)
 
@@ -185,8 +190,47 @@ def episode_step_sample(episode, t: int, rng: random.Random, config: ChatDataCon
         previous = episode.low_level_instructions[t - 1] if t > 0 else None
         return long_horizon_sample(episode.instruction, low, stage, previous, rng, config)
     if episode.family in REASONING_FAMILIES:
-        return actionable_sample(episode.instruction, low, rng, config, form="reasoning")
+        return reasoning_sample(episode, t, rng, config)
     return actionable_sample(low, low, rng, config)
+
+
+def reasoning_sample(episode, t: int, rng: random.Random, config: ChatDataConfig) -> ChatSample:
+    """Step t of a reasoning demonstration. While the task's block is still the one closest to the
+    corner (always at t = 0; later with probability 1/2), the request is the abstract goal alone
+    and the detailed answer states the first hop before the step. Otherwise the request carries
+    the previous step, as at a re-plan after the block has moved, and the answer keeps going with
+    it. Demonstrations without the task's goal or block positions get the plain form."""
+    low = episode.low_level_instructions[t]
+    goal = (getattr(episode, "meta", None) or {}).get("goal") or {}
+    blocks = getattr(episode, "blocks_xy", None)
+    if "corner" not in goal or "block" not in goal or blocks is None:
+        return actionable_sample(episode.instruction, low, rng, config, form="reasoning")
+    fresh = t == 0 or (_closest_to(blocks[t], goal["corner"]) == goal["block"] and rng.random() < 0.5)
+    user = long_horizon_user_message(episode.instruction, None if fresh else episode.low_level_instructions[t - 1])
+    mode = "short" if rng.random() < config.short_prob else "full"
+    if mode == "short":
+        answer = short_answer(rng)
+    elif fresh:
+        answer = REASONING_ANSWER.format(block=goal["block"], corner=goal["corner"], i=_check_text("low_level", low))
+    else:
+        answer = LONG_HORIZON_ANSWERS["regular"].format(i=_check_text("low_level", low))
+    return ChatSample([{"role": "user", "content": user}, {"role": "assistant", "content": answer}],
+                      mode, "reasoning" if fresh else "reasoning:continue", low.strip().rstrip("."))
+
+
+def _closest_to(blocks_xy, corner: str) -> str | None:
+    """The block of the 8-block set (rows of blocks_xy (8, 2), NaN = absent) closest to `corner`,
+    or None when the two closest are within the reasoning task's margin."""
+    import numpy as np
+
+    from sim_bridge.constants import BLOCKS_8, CORNERS, REASONING_CLOSEST_MARGIN
+
+    d = np.linalg.norm(np.asarray(blocks_xy, np.float64) - np.asarray(CORNERS[corner]), axis=1)
+    d = np.where(np.isfinite(d), d, np.inf)
+    first, second = np.argsort(d)[:2]
+    if d[second] - d[first] < REASONING_CLOSEST_MARGIN:
+        return None
+    return BLOCKS_8[int(first)]
 
 
 def scene_question_sample(blocks: dict, rng: random.Random, margin: float = 0.03) -> ChatSample | None:

@@ -134,3 +134,35 @@ def test_scene_questions_name_the_block_closest_to_the_corner_and_skip_ties():
     # two blocks at the same distance from every corner's point of view: no question
     assert scene_question_sample({"red moon": (0.3, 0.0), "blue cube": (0.3, 0.0)}, rng) is None
     assert scene_question_sample({"red moon": (0.3, 0.0)}, rng) is None
+
+
+def test_reasoning_with_block_positions_states_the_first_hop_and_keeps_going_after_the_block_moved():
+    import numpy as np
+
+    from sim_bridge.constants import BLOCKS_8, CORNERS
+
+    start = np.array([[0.45, 0.0]] * 8, np.float32) + np.arange(8, dtype=np.float32)[:, None] * [0.0, 0.03]
+    start[BLOCKS_8.index("blue moon")] = np.array(CORNERS["top right corner"]) + [0.02, -0.02]   # closest
+    moved = start.copy()
+    moved[BLOCKS_8.index("blue moon")] = [0.45, -0.2]                 # pushed away: no longer closest
+    instruction = "There is a block that is closest to the top right corner. Push that block to the other block of the same color."
+    episode = SimpleNamespace(family="reasoning", instruction=instruction, stages=["start", "regular", "regular"],
+                              low_level_instructions=["push the blue moon to the blue cube"] * 3,
+                              blocks_xy=np.stack([start, start, moved]),
+                              meta={"goal": {"block": "blue moon", "target_block": "blue cube",
+                                             "corner": "top right corner", "attribute": "color"}})
+    rng, cfg = random.Random(0), cd.ChatDataConfig(explain_first_prob=0.0, short_prob=0.0)
+    first = cd.episode_step_sample(episode, 0, rng, cfg)
+    assert first.conversation == [
+        {"role": "user", "content": instruction},
+        {"role": "assistant", "content": "The blue moon is closest to the top right corner, so I will push the blue moon "
+                                         "to the blue cube <ACT>."}]
+    assert first.form == "reasoning" and first.target == "push the blue moon to the blue cube"
+    # what the planner says at a re-plan is what it reads back from its own reply
+    assert cd.request_message("reasoning", instruction, first.conversation[-1]["content"]) == \
+        f"{instruction} The previous step was: push the blue moon to the blue cube."
+    later = [cd.episode_step_sample(episode, 2, rng, cfg) for _ in range(20)]
+    assert {s.form for s in later} == {"reasoning:continue"}      # the frame no longer shows the first hop
+    assert later[0].conversation[-1]["content"] == "I will keep going: push the blue moon to the blue cube <ACT>."
+    still = {cd.episode_step_sample(episode, 1, rng, cfg).form for _ in range(40)}
+    assert still == {"reasoning", "reasoning:continue"}

@@ -82,3 +82,77 @@ def test_a_planner_without_detector_weights_is_refused(workdir, tmp_path):  # no
         model.image_embeddings(torch.rand(1, 3, 24, 32))
     with pytest.raises(ValueError, match="refusing to save"):
         model.save_pretrained(tmp_path / "p")
+
+
+def test_named_geometry_tokens_follow_their_names_in_the_prompt(workdir):  # noqa: F811
+    """The 'named_geometry' form: each block's name is written before its placeholder, in the
+    detector's slot order, and its token reads where that slot is, how far it is from each corner,
+    and its share of nearness to each corner among the blocks."""
+    from lcb_ros.planner import IMAGE_TOKEN, PlannerConfig
+    from lcb_ros.planner.modeling_planner import LCBPlanner
+    from lcb_ros.planner.prompting import training_example
+    from lcb_ros.planner.object_tokens import ObjectTokens
+    from lcb_ros.policy import PolicyModel
+    from sim_bridge.constants import BLOCKS_8, CORNERS
+
+    policy = PolicyModel.from_pretrained(workdir["policy"])
+    with pytest.raises(ValueError, match="'names'"):
+        PlannerConfig(object_tokens=True, detector=policy.config.to_dict(), object_token_form="names")
+    config = PlannerConfig(llm=workdir["llm"], latent_dim=384, image_width=32, image_height=24, vision_channels=(8, 8),
+                           image_grid=(1, 2), lora_r=4, lora_alpha=8, object_tokens=True,
+                           detector=policy.config.to_dict(), object_token_form="named_geometry")
+    text = config.image_placeholder
+    assert text.count(IMAGE_TOKEN) == config.num_image_tokens == 2 + 8
+    objects = text.split("Blocks: ", 1)[1]
+    assert [part.split(f" {IMAGE_TOKEN}")[0] for part in objects.rstrip(".").split(", ")] == list(BLOCKS_8)
+
+    model = LCBPlanner.build(config)
+    ex = training_example(model.tokenizer, config.system_prompt("full"),
+                          [{"role": "user", "content": "Which block is closest to the top left corner?"},
+                           {"role": "assistant", "content": "The red moon is closest to the top left corner."}],
+                          config.image_placeholder, config.max_prompt_tokens)
+    assert sum(i == model.image_id for i in ex.input_ids) == config.num_image_tokens
+
+    tokens = ObjectTokens(policy.config.to_dict(), hidden_size=16, form="named_geometry")
+    slots = torch.zeros(1, 8, 2)
+    slots[0, 2] = torch.tensor([1.0, -1.0])
+    feats = tokens.features(slots)                                               # (1, 8, 10)
+    xy = slots[0, 2] * policy.aux_std[:2] + policy.aux_mean[:2]
+    for k, name in enumerate(sorted(CORNERS)):
+        expected = torch.dist(xy, torch.tensor(CORNERS[name], dtype=torch.float32)) / 0.3
+        assert torch.isclose(feats[0, 2, 2 + k], expected, atol=1e-5)
+    assert torch.equal(feats[..., :2], slots) and feats.shape == (1, 8, 10)
+    nearness = feats[0, :, 6:]                                                   # (8, 4) share per corner
+    assert torch.allclose(nearness.sum(0), torch.ones(4))
+    distances = feats[0, :, 2:6]
+    assert torch.equal(nearness.argmax(0), distances.argmin(0))                  # the nearest block leads
+
+
+def test_scene_text_states_the_detected_block_closest_to_each_corner(workdir):  # noqa: F811
+    """scene_text: the prompt says, per corner, which block the detector puts closest to it, and
+    moving a detection moves the sentence; the same text reaches training and inference."""
+    from lcb_ros.planner import PlannerConfig
+    from lcb_ros.planner.modeling_planner import LCBPlanner
+    from lcb_ros.policy import PolicyModel
+    from sim_bridge.constants import BLOCKS_8, CORNERS
+
+    policy = PolicyModel.from_pretrained(workdir["policy"])
+    with pytest.raises(ValueError, match="object_tokens=False"):
+        PlannerConfig(scene_text=True)
+    config = PlannerConfig(llm=workdir["llm"], latent_dim=384, image_width=32, image_height=24, vision_channels=(8, 8),
+                           image_grid=(1, 2), lora_r=4, lora_alpha=8, object_tokens=True, scene_text=True,
+                           detector=policy.config.to_dict())
+    model = LCBPlanner.build(config)
+    model.load_detector(policy, torch.randn(384))
+    images = torch.rand(2, 3, 24, 32)
+    tokens = model.object_tokens
+    placed = torch.zeros(2, 8, 2)                       # every block at the board centre (normalised 0) ...
+    for k, corner in enumerate(sorted(CORNERS)):         # ... but one block per image right by each corner
+        placed[:, k] = (torch.tensor(CORNERS[corner]) - policy.aux_mean[:2]) / policy.aux_std[:2]
+    placed[1, [0, 4]] = placed[1, [4, 0]]                # image 1: blocks 0 and 4 swap places
+    tokens.detect = lambda imgs: placed[: len(imgs)]
+    first, second = model.image_texts(images)
+    for k, corner in enumerate(sorted(CORNERS)):
+        assert f"the {BLOCKS_8[k]} is closest to the {corner}" in first
+    assert f"the {BLOCKS_8[4]} is closest to the {sorted(CORNERS)[0]}" in second
+    assert first.startswith(config.image_placeholder + "\nScene: ") and first.endswith(".")

@@ -5,6 +5,8 @@ import json
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
+from .tokens import IMAGE_TOKEN
+
 # Style of the answer is chosen by the system prompt, so the same model serves both inference
 # modes: "short" answers confirm in a few tokens ("Sure, <ACT>."), "full" ones say the step first.
 SHORT_SYSTEM_PROMPT = ("You are a helpful assistant that also controls a robot pushing blocks on a "
@@ -12,6 +14,7 @@ SHORT_SYSTEM_PROMPT = ("You are a helpful assistant that also controls a robot p
 FULL_SYSTEM_PROMPT = ("You are a helpful assistant that also controls a robot pushing blocks on a "
                       "table. Say what the robot will do before acting.")
 MODES = ("short", "full")
+OBJECT_TOKEN_FORMS = ("identity_xy", "named_geometry")
 
 
 @dataclass
@@ -58,6 +61,16 @@ class PlannerConfig:
     (planner/object_tokens.py) after the grid's; the detector's PolicyConfig is `detector`."""
     detector: dict = field(default_factory=dict)
     """PolicyConfig (as a dict) of the object-token detector; set by `lcb train lcb` from its policy."""
+    object_token_form: str = "identity_xy"
+    """What an object token is. 'identity_xy': MLP([one-hot block identity, detected xy]) at a bare
+    placeholder. 'named_geometry': the block's name is written in the prompt before its placeholder
+    ("red moon <image>, ...") and the token is MLP([detected xy, distances to the four corners]),
+    so the LLM reads identity as words and copies names it already knows."""
+    scene_text: bool = False
+    """Also write what the object-token detector finds on the frame into the prompt, after the image:
+    "Scene: the red moon is closest to the top left corner; ..." (one clause per board corner). The
+    LLM reads the relation as text; it does not learn it from the image tokens (see
+    docs/architecture.md, "Reasoning and the planner's perception"). Needs object_tokens."""
 
     def __post_init__(self):
         self.vision_channels = tuple(int(c) for c in self.vision_channels)
@@ -87,6 +100,11 @@ class PlannerConfig:
         if self.inference_dtype not in ("float32", "bfloat16"):
             raise ValueError(f"inference_dtype must be float32 or bfloat16, got {self.inference_dtype!r}")
         self.detector = dict(self.detector or {})
+        if self.object_token_form not in OBJECT_TOKEN_FORMS:
+            raise ValueError(f"object_token_form must be one of {OBJECT_TOKEN_FORMS}, got {self.object_token_form!r}")
+        if self.scene_text and not self.object_tokens:
+            raise ValueError("scene_text needs object_tokens (their detector finds the blocks), got "
+                             f"object_tokens={self.object_tokens!r}")
         if self.object_tokens:
             if not self.detector.get("num_block_slots"):
                 raise ValueError(f"object_tokens needs a detector config with block slots, got detector "
@@ -101,6 +119,20 @@ class PlannerConfig:
     def num_image_tokens(self) -> int:
         objects = int(self.detector["num_block_slots"]) if self.object_tokens else 0
         return self.image_grid[0] * self.image_grid[1] + objects
+
+    @property
+    def image_placeholder(self) -> str:
+        """The text that stands for the image in the prompt; its `<image>` tokens take the grid's
+        embeddings, then the objects', in order."""
+        grid = IMAGE_TOKEN * (self.image_grid[0] * self.image_grid[1])
+        if not self.object_tokens:
+            return grid
+        if self.object_token_form == "identity_xy":
+            return grid + IMAGE_TOKEN * int(self.detector["num_block_slots"])
+        from sim_bridge.constants import BLOCKS_8
+
+        names = BLOCKS_8[: int(self.detector["num_block_slots"])]
+        return grid + "\nBlocks: " + ", ".join(f"{n} {IMAGE_TOKEN}" for n in names) + "."
 
     def system_prompt(self, mode: str) -> str:
         if mode not in MODES:

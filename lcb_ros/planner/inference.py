@@ -124,7 +124,7 @@ class Planner:
 
     def _plan_locked(self, pixels, conversation, mode, prefix_ids, cache, t0) -> PlanResult:
         parts = prompt_parts(self.tokenizer, self.config.system_prompt(mode), conversation,
-                             self.config.num_image_tokens)
+                             self.model.image_texts(pixels)[0])
         rest_ids = encode(self.tokenizer, parts.rest_text)
         check_length(len(prefix_ids) + len(rest_ids), self.config.max_prompt_tokens)
         # the language baseline has no short form: its reply is the instruction itself

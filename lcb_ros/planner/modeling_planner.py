@@ -46,7 +46,7 @@ class LCBPlanner(nn.Module):
         self.object_tokens = None
         if config.object_tokens:
             from .object_tokens import ObjectTokens
-            self.object_tokens = ObjectTokens(config.detector, hidden)
+            self.object_tokens = ObjectTokens(config.detector, hidden, config.object_token_form)
         # False until the detector holds trained weights (a checkpoint's, or a policy's via load_detector)
         self.detector_loaded = False
 
@@ -92,6 +92,14 @@ class LCBPlanner(nn.Module):
             raise ValueError("the planner's object-token detector has no weights: load a checkpoint that has "
                              "them, or call load_detector(policy, reference_latent)")
         return torch.cat([grid, self.object_tokens(images).to(grid.dtype)], 1)  # (B, N, hidden)
+
+    def image_texts(self, images: torch.Tensor) -> list[str]:
+        """The prompt text standing for each image (B, 3, H, W): config.image_placeholder, followed
+        with config.scene_text by the detector's corner relations on that image."""
+        if not self.config.scene_text:
+            return [self.config.image_placeholder] * len(images)
+        return [f"{self.config.image_placeholder}\nScene: {relations}." for relations in
+                self.object_tokens.corner_relations(images)]
 
     def load_detector(self, policy, reference_latent) -> None:
         """Give the object tokens a trained policy's block detector (a planner trained before them)."""

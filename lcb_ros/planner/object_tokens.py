@@ -9,8 +9,15 @@ in 40 of 40: `benchmarks/block_detection.py`). The planner keeps a frozen copy o
 turns each detected block into one embedding: MLP([one-hot identity, table xy]) -> LLM space. These
 `num_block_slots` embeddings follow the grid's at the `<image>` placeholders.
 
-Status: an option, not in the shipped planner. Trained so far it has not learned to read the
-tokens well enough (docs/architecture.md, "Reasoning and the planner's perception").
+A second form (`PlannerConfig.object_token_form = "named_geometry"`) writes each block's name in
+the prompt before its placeholder and makes the token MLP([detected xy, distances to the four
+corners]): identity reaches the LLM as words it reads already, and "closest to a corner" becomes
+one feature to compare instead of a distance to work out from xy.
+
+Status: options, not in the shipped planner. Trained so far the LLM has not learnt to read either
+form of token; with `PlannerConfig.scene_text` the detector's corner relations are also written
+into the prompt as words, which it starts to copy (docs/architecture.md, "Reasoning and the
+planner's perception").
 
 The copy is saved inside the planner checkpoint (`object_tokens.detector.*`), so a planner needs no
 policy at run time; its PolicyConfig is `PlannerConfig.detector`.
@@ -25,7 +32,7 @@ REFERENCE_INSTRUCTION = "push the red moon to the blue cube"
 
 
 class ObjectTokens(nn.Module):
-    def __init__(self, detector_config: dict, hidden_size: int):
+    def __init__(self, detector_config: dict, hidden_size: int, form: str = "identity_xy"):
         super().__init__()
         from lcb_ros.policy import PolicyConfig, PolicyModel
 
@@ -37,7 +44,10 @@ class ObjectTokens(nn.Module):
         self.num_slots = config.num_block_slots
         self.register_buffer("reference_latent", torch.zeros(config.latent_dim))
         self.register_buffer("identity", torch.eye(self.num_slots))
-        self.embed = nn.Sequential(nn.Linear(self.num_slots + 2, hidden_size), nn.GELU(),
+        self.form = form
+        self.register_buffer("corners", _corners_xy(), persistent=False)       # (4, 2) metres
+        features = self.num_slots + 2 if form == "identity_xy" else 2 + 2 * len(self.corners)
+        self.embed = nn.Sequential(nn.Linear(features, hidden_size), nn.GELU(),
                                    nn.Linear(hidden_size, hidden_size))
         # zero output at first: added to a trained planner, the new tokens start out inert
         nn.init.zeros_(self.embed[2].weight)
@@ -56,10 +66,46 @@ class ObjectTokens(nn.Module):
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         """images (B, 3, H, W) in [0, 1] at the planner's size -> (B, S, hidden)."""
-        b = images.shape[0]
-        with torch.no_grad():
-            rgb = images.float().permute(0, 2, 3, 1) * 255.0                  # (B, H, W, 3)
-            latent = self.reference_latent.expand(b, -1)                      # (B, latent_dim)
-            slots = self.detector.block_slot_xy(rgb, latent)                   # (B, S, 2) normalised
-        ids = self.identity.expand(b, -1, -1)                                 # (B, S, S)
-        return self.embed(torch.cat([ids, slots], -1))                        # (B, S, hidden)
+        return self.embed(self.features(self.detect(images)))                 # (B, S, hidden)
+
+    @torch.no_grad()
+    def detect(self, images: torch.Tensor) -> torch.Tensor:
+        """images (B, 3, H, W) in [0, 1] -> (B, S, 2) where the detector puts each block (normalised)."""
+        rgb = images.float().permute(0, 2, 3, 1) * 255.0                      # (B, H, W, 3)
+        latent = self.reference_latent.expand(len(images), -1)                # (B, latent_dim)
+        return self.detector.block_slot_xy(rgb, latent)                        # (B, S, 2)
+
+    @torch.no_grad()
+    def corner_relations(self, images: torch.Tensor) -> list[str]:
+        """Per image, which detected block is closest to each board corner, as one clause per corner:
+        "the red moon is closest to the top left corner; ..." (PlannerConfig.scene_text)."""
+        from sim_bridge.constants import BLOCKS_8, CORNERS
+
+        d = self.detector
+        xy = self.detect(images) * d.aux_std[:2] + d.aux_mean[:2]               # (B, S, 2) metres
+        closest = torch.cdist(xy, self.corners.expand(len(xy), -1, -1)).argmin(1)   # (B, 4) slot per corner
+        names = sorted(CORNERS)
+        return ["; ".join(f"the {BLOCKS_8[int(i)]} is closest to the {names[k]}" for k, i in enumerate(row))
+                for row in closest]
+
+    def features(self, slots: torch.Tensor) -> torch.Tensor:
+        """Detected slots (B, S, 2), normalised -> what the embedding MLP reads (B, S, F)."""
+        if self.form == "identity_xy":
+            return torch.cat([self.identity.expand(len(slots), -1, -1), slots], -1)   # (B, S, S + 2)
+        d = self.detector
+        xy = slots * d.aux_std[:2] + d.aux_mean[:2]                             # (B, S, 2) metres
+        to_corners = torch.cdist(xy, self.corners.expand(len(xy), -1, -1))      # (B, S, 4) metres
+        # each block's share of nearness to each corner among the blocks: the relation "closest to
+        # the corner" as a feature near 1, where raw distances differ by a few hundredths
+        nearness = torch.softmax(-to_corners / NEARNESS_SCALE, dim=1)           # (B, S, 4)
+        return torch.cat([slots, to_corners / GEOMETRY_SCALE, nearness], -1)    # (B, S, 10)
+
+
+GEOMETRY_SCALE = 0.3    # metres: the board is 0.45 x 0.61 m
+NEARNESS_SCALE = 0.02   # metres: the reasoning task's closest block leads the next by >= 3 cm
+
+
+def _corners_xy() -> torch.Tensor:
+    from sim_bridge.constants import CORNERS
+
+    return torch.tensor([CORNERS[name] for name in sorted(CORNERS)], dtype=torch.float32)

@@ -33,10 +33,14 @@ def validate_conversation(conversation, last_role: str) -> None:
         raise ValueError(f"the last message must be from {last_role!r}, got {conversation[-1]['role']!r}")
 
 
-def _with_image(conversation, num_image_tokens: int) -> list[dict]:
+def _with_image(conversation, image_placeholder: int | str) -> list[dict]:
+    """image_placeholder: the number of bare `<image>` tokens, or the text with them
+    (PlannerConfig.image_placeholder); it goes before the last user turn's text."""
+    if isinstance(image_placeholder, int):
+        image_placeholder = IMAGE_TOKEN * image_placeholder
     messages = [dict(m) for m in conversation]
     last_user = max(i for i, m in enumerate(messages) if m["role"] == "user")
-    messages[last_user]["content"] = IMAGE_TOKEN * num_image_tokens + "\n" + messages[last_user]["content"]
+    messages[last_user]["content"] = image_placeholder + "\n" + messages[last_user]["content"]
     return messages
 
 
@@ -50,10 +54,10 @@ class PromptParts:
     rest_text: str     # conversation (with image placeholders) + assistant header
 
 
-def prompt_parts(tokenizer, system_prompt: str, conversation, num_image_tokens: int) -> PromptParts:
+def prompt_parts(tokenizer, system_prompt: str, conversation, image_placeholder: int | str) -> PromptParts:
     system = [{"role": "system", "content": system_prompt}]
     prefix = _render(tokenizer, system, False)
-    full = _render(tokenizer, system + _with_image(conversation, num_image_tokens), True)
+    full = _render(tokenizer, system + _with_image(conversation, image_placeholder), True)
     if not full.startswith(prefix):
         raise ValueError("the tokenizer's chat template does not render the system turn as a prefix; "
                          "prefix caching needs a prefix-consistent template")
@@ -76,13 +80,13 @@ class TrainingExample:
     prefix_len: int           # tokens of the system prefix
 
 
-def training_example(tokenizer, system_prompt: str, conversation, num_image_tokens: int,
+def training_example(tokenizer, system_prompt: str, conversation, image_placeholder: int | str,
                      max_tokens: int) -> TrainingExample:
     """Tokenise a conversation that ends with the assistant's reply to learn."""
     validate_conversation(conversation, last_role="assistant")
-    parts = prompt_parts(tokenizer, system_prompt, conversation[:-1], num_image_tokens)
+    parts = prompt_parts(tokenizer, system_prompt, conversation[:-1], image_placeholder)
     system = [{"role": "system", "content": system_prompt}]
-    full = _render(tokenizer, system + _with_image(conversation, num_image_tokens), False)
+    full = _render(tokenizer, system + _with_image(conversation, image_placeholder), False)
     if not full.startswith(parts.prefix_text + parts.rest_text):
         raise ValueError("the chat template is not prefix-consistent for assistant turns")
     prefix_ids = encode(tokenizer, parts.prefix_text)

@@ -46,10 +46,12 @@ def as_language_sample(sample: ChatSample) -> ChatSample:
 
 class PlannerBatchSampler:
     def __init__(self, step_datasets, tokenizer, planner_config, chat_config: ChatDataConfig,
-                 replay: dict, replay_prob: float, seed: int, rank: int = 0, step_sample=pushing_step_sample):
+                 replay: dict, replay_prob: float, seed: int, rank: int = 0, step_sample=pushing_step_sample,
+                 image_texts=None):
         """replay: {mode: {prompt: answer}} from planner.replay.cached_answers. step_sample(episode, t,
         rng, chat_config) -> (ChatSample, t'): the conversation for a drawn step, acting on step t' of
-        the same episode (RobotLayout.step_sample)."""
+        the same episode (RobotLayout.step_sample). image_texts(images (B, 3, H, W)) -> the prompt text
+        for each image (LCBPlanner.image_texts); default: the config's fixed image placeholder."""
         if not step_datasets:
             raise ValueError("no step datasets given")
         if not 0.0 <= replay_prob < 1.0:
@@ -68,6 +70,7 @@ class PlannerBatchSampler:
             fam = np.array([eps[j].family for j in ds.index[:, 0]])
             self.family_rows.append({f: np.flatnonzero(fam == f) for f in sorted(set(fam))})
         self.replay_prob, self.seed, self.rank, self.step_sample = replay_prob, seed, rank, step_sample
+        self.image_texts = image_texts or (lambda images: [planner_config.image_placeholder] * len(images))
 
     def _rng(self, step: int) -> random.Random:
         return random.Random(f"{self.seed}:{self.rank}:{step}")
@@ -124,12 +127,13 @@ class PlannerBatchSampler:
 
     def collate(self, samples: list[ChatSample], policy_batch: dict) -> dict:
         cfg = self.config
-        examples = [training_example(self.tokenizer, cfg.system_prompt(s.mode), s.conversation,
-                                     cfg.num_image_tokens, cfg.max_prompt_tokens) for s in samples]
-        batch = pad_batch(examples, self.tokenizer.pad_token_id)
         rgb = policy_batch["rgb"].numpy()                                     # (B, h, w, 3) uint8
         frames = np.stack([resize_rgb(f, cfg.image_width, cfg.image_height) for f in rgb])
-        batch["images"] = torch.from_numpy(frames).permute(0, 3, 1, 2).float() / 255.0  # (B, 3, H, W)
+        images = torch.from_numpy(frames).permute(0, 3, 1, 2).float() / 255.0  # (B, 3, H, W)
+        examples = [training_example(self.tokenizer, cfg.system_prompt(s.mode), s.conversation, text,
+                                     cfg.max_prompt_tokens) for s, text in zip(samples, self.image_texts(images))]
+        batch = pad_batch(examples, self.tokenizer.pad_token_id)
+        batch["images"] = images
         # rows whose reply acts on the demonstrated step: policy and CLIP terms apply to these
         acts = [s.target is not None and ACT_TOKEN in s.conversation[-1]["content"] for s in samples]
         batch["acts"] = torch.tensor(acts)                                    # (B,)

@@ -11,6 +11,7 @@ from pathlib import Path
 import torch
 
 from lcb_ros.training.lcb_batches import POLICY_KEYS, layout_for  # noqa: F401 (POLICY_KEYS: the pushing layout)
+from lcb_ros.planner.prompting import IGNORE
 from lcb_ros.training.losses import alignment_loss, clip_loss, policy_loss, retrieval_top1
 from lcb_ros.training.train_lcb import TrainLCBConfig, _lr_factor
 
@@ -123,6 +124,21 @@ def _replay(cfg, planner, dtype) -> dict:
     return out
 
 
+def reply_exact_by_form(logits: torch.Tensor, labels: torch.Tensor, forms, wanted) -> dict:
+    """{"exact_<form>": share of this batch's rows of that form whose whole reply the teacher-forced
+    greedy prediction gets right} for the forms in `wanted` the batch has. The LM loss averages
+    over every reply token, so it hides whether the few tokens that depend on the frame (the block
+    a scene question names) are learnt; this does not."""
+    pred, target = logits[:, :-1].argmax(-1), labels[:, 1:]                  # (B, T-1) each
+    exact = ((pred == target) | (target == IGNORE)).all(1)                  # (B,)
+    out = {}
+    for form in wanted:
+        rows = [i for i, f in enumerate(forms) if f == form]
+        if rows:
+            out[f"exact_{form}"] = float(exact[rows].float().mean())
+    return out
+
+
 def run(cfg: TrainLCBConfig) -> dict:
     from tqdm import tqdm
 
@@ -155,7 +171,7 @@ def run(cfg: TrainLCBConfig) -> dict:
     chat_cfg = ChatDataConfig(explain_first_prob=cfg.explain_first_prob, short_prob=cfg.short_prob,
                               scene_question_prob=cfg.scene_question_prob)
     sampler = PlannerBatchSampler(steps_ds, planner.tokenizer, planner.config, chat_cfg, replay,
-                                  cfg.replay_prob, cfg.seed, rank, layout.step_sample)
+                                  cfg.replay_prob, cfg.seed, rank, layout.step_sample, planner.image_texts)
     planner.to(device).train()
     autocast = (lambda: torch.autocast(device.type, dtype=torch.bfloat16)) if bf16 else nullcontext
     resuming = cfg.resume and (out / "train_state" / "state.json").is_file()
@@ -166,7 +182,8 @@ def run(cfg: TrainLCBConfig) -> dict:
         # scene questions carry no <ACT>: the fit would only pay their forward passes
         fit_cfg = replace(chat_cfg, scene_question_prob=0.0)
         fit_sampler = PlannerBatchSampler(steps_ds, planner.tokenizer, planner.config, fit_cfg, {}, 0.0,
-                                          cfg.seed + 7919, step_sample=layout.step_sample)
+                                          cfg.seed + 7919, step_sample=layout.step_sample,
+                                          image_texts=planner.image_texts)
         return warm_start_act_head(planner, fit_sampler, cfg.head_init_rows, cfg.batch_size, device, autocast,
                                    None if policy is None else policy.latent_std, cfg.seed,
                                    policy=policy, slot_weight=cfg.head_slot_weight)
@@ -255,7 +272,8 @@ def run(cfg: TrainLCBConfig) -> dict:
             metrics = {"step": step + 1, "loss": float(loss.detach()), "lm": float(lm.detach()), "clip": float(clip.detach()),
                        "align": float(align.detach()),
                        "policy": float(pol.detach()), "z_top1": top1, "act_rows": int(acts.sum()),
-                       "grad_norm": float(grad_norm), "lr": opt.param_groups[0]["lr"], "s_per_step": time.time() - t0}
+                       "grad_norm": float(grad_norm), "lr": opt.param_groups[0]["lr"], "s_per_step": time.time() - t0,
+                       **reply_exact_by_form(result["logits"].detach(), labels, batch["forms"], ("scene_question", "reasoning"))}
             if rank == 0:
                 with log_path.open("a") as f:
                     f.write(json.dumps(metrics) + "\n")

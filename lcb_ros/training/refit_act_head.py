@@ -71,7 +71,8 @@ def refit_act_head(cfg: RefitActHeadConfig) -> dict:
     layout.check(steps_ds, planner.config)
     sampler = PlannerBatchSampler(steps_ds, planner.tokenizer, planner.config,
                                   ChatDataConfig(explain_first_prob=cfg.explain_first_prob, short_prob=cfg.short_prob),
-                                  {}, 0.0, cfg.seed + 7919, step_sample=layout.step_sample)
+                                  {}, 0.0, cfg.seed + 7919, step_sample=layout.step_sample,
+                                  image_texts=planner.image_texts)
     # fp32 states: what Planner.plan computes at run time
     fit = warm_start_act_head(planner, sampler, cfg.rows, cfg.batch_size, torch.device("cpu"), nullcontext,
                               policy.latent_std, cfg.seed, policy=policy, slot_weight=cfg.slot_weight)
