@@ -11,8 +11,9 @@ turns each detected block into one embedding: MLP([one-hot identity, table xy]) 
 
 A second form (`PlannerConfig.object_token_form = "named_geometry"`) writes each block's name in
 the prompt before its placeholder and makes the token MLP([detected xy, distances to the four
-corners]): identity reaches the LLM as words it reads already, and "closest to a corner" becomes
-one feature to compare instead of a distance to work out from xy.
+corners, each block's share of nearness to each corner]): identity reaches the LLM as words it
+reads already, and "closest to a corner" becomes one feature near 1 instead of a distance to
+work out from xy.
 
 Status: options, not in the shipped planner. Trained so far the LLM has not learnt to read either
 form of token; with `PlannerConfig.scene_text` the detector's corner relations are also written
