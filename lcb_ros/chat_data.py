@@ -205,7 +205,11 @@ def reasoning_sample(episode, t: int, rng: random.Random, config: ChatDataConfig
     blocks = getattr(episode, "blocks_xy", None)
     if "corner" not in goal or "block" not in goal or blocks is None:
         return actionable_sample(episode.instruction, low, rng, config, form="reasoning")
-    fresh = t == 0 or (_closest_to(blocks[t], goal["corner"]) == goal["block"] and rng.random() < 0.5)
+    from sim_bridge.constants import BLOCKS_8, REASONING_CLOSEST_MARGIN
+
+    on_board = {n: (float(x), float(y)) for n, (x, y) in zip(BLOCKS_8, blocks[t]) if x == x}   # NaN = absent
+    fresh = t == 0 or (closest_block(on_board, goal["corner"], REASONING_CLOSEST_MARGIN) == goal["block"]
+                       and rng.random() < 0.5)
     user = long_horizon_user_message(episode.instruction, None if fresh else episode.low_level_instructions[t - 1])
     mode = "short" if rng.random() < config.short_prob else "full"
     if mode == "short":
@@ -218,19 +222,17 @@ def reasoning_sample(episode, t: int, rng: random.Random, config: ChatDataConfig
                       mode, "reasoning" if fresh else "reasoning:continue", low.strip().rstrip("."))
 
 
-def _closest_to(blocks_xy, corner: str) -> str | None:
-    """The block of the 8-block set (rows of blocks_xy (8, 2), NaN = absent) closest to `corner`,
-    or None when the two closest are within the reasoning task's margin."""
-    import numpy as np
+def closest_block(blocks: dict, corner: str, margin: float) -> str | None:
+    """The block of {name: (x, y) metres} closest to `corner`, or None when the two closest are
+    within `margin` of each other (or there are fewer than two)."""
+    from sim_bridge.constants import CORNERS
 
-    from sim_bridge.constants import BLOCKS_8, CORNERS, REASONING_CLOSEST_MARGIN
-
-    d = np.linalg.norm(np.asarray(blocks_xy, np.float64) - np.asarray(CORNERS[corner]), axis=1)
-    d = np.where(np.isfinite(d), d, np.inf)
-    first, second = np.argsort(d)[:2]
-    if d[second] - d[first] < REASONING_CLOSEST_MARGIN:
+    cx, cy = CORNERS[corner]
+    dist = {n: ((x - cx) ** 2 + (y - cy) ** 2) ** 0.5 for n, (x, y) in blocks.items()}
+    ranked = sorted(dist, key=dist.get)
+    if len(ranked) < 2 or dist[ranked[1]] - dist[ranked[0]] < margin:
         return None
-    return BLOCKS_8[int(first)]
+    return ranked[0]
 
 
 def scene_question_sample(blocks: dict, rng: random.Random, margin: float = 0.03) -> ChatSample | None:
@@ -242,14 +244,12 @@ def scene_question_sample(blocks: dict, rng: random.Random, margin: float = 0.03
     if len(blocks) < 2:
         return None
     corner = rng.choice(sorted(CORNERS))
-    cx, cy = CORNERS[corner]
-    ranked = sorted(blocks, key=lambda n: (blocks[n][0] - cx) ** 2 + (blocks[n][1] - cy) ** 2)
-    d0, d1 = (((blocks[n][0] - cx) ** 2 + (blocks[n][1] - cy) ** 2) ** 0.5 for n in ranked[:2])
-    if d1 - d0 < margin:
+    closest = closest_block(blocks, corner, margin)
+    if closest is None:
         return None
     mode = rng.choice(("short", "full"))
     return ChatSample([{"role": "user", "content": f"Which block is closest to the {corner}?"},
-                       {"role": "assistant", "content": f"The {ranked[0]} is closest to the {corner}."}],
+                       {"role": "assistant", "content": f"The {closest} is closest to the {corner}."}],
                       mode, "scene_question")
 
 
