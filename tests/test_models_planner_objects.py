@@ -156,3 +156,26 @@ def test_scene_text_states_the_detected_block_closest_to_each_corner(workdir):  
         assert f"the {BLOCKS_8[k]} is closest to the {corner}" in first
     assert f"the {BLOCKS_8[4]} is closest to the {sorted(CORNERS)[0]}" in second
     assert first.startswith(config.image_placeholder + "\nScene: ") and first.endswith(".")
+
+
+def test_scene_blocks_lists_the_block_set_before_the_relations(workdir):  # noqa: F811
+    """scene_blocks: the scene text names every block of the set once, in colour pairs, between
+    the image and the corner relations, so a partner's name is in the prompt to copy."""
+    from lcb_ros.planner import PlannerConfig
+    from lcb_ros.planner.modeling_planner import LCBPlanner
+    from lcb_ros.policy import PolicyModel
+    from sim_bridge.constants import BLOCKS_8
+
+    policy = PolicyModel.from_pretrained(workdir["policy"])
+    common = dict(llm=workdir["llm"], latent_dim=384, image_width=32, image_height=24, vision_channels=(8, 8),
+                  image_grid=(1, 2), lora_r=4, lora_alpha=8, object_tokens=True, detector=policy.config.to_dict())
+    with pytest.raises(ValueError, match="scene_text=False"):
+        PlannerConfig(scene_blocks=True, **common)
+    model = LCBPlanner.build(PlannerConfig(scene_text=True, scene_blocks=True, **common))
+    model.load_detector(policy, torch.randn(384))
+    (text,) = model.image_texts(torch.rand(1, 3, 24, 32))
+    placeholder = model.config.image_placeholder
+    assert text.startswith(f"{placeholder}\nBlocks: red moon, red pentagon, blue moon, ")
+    listed = text.split("\nBlocks: ")[1].split(".\nScene: ")[0].split(", ")
+    assert listed == list(BLOCKS_8)
+    assert "is closest to the" in text.split("\nScene: ")[1]

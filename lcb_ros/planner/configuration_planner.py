@@ -71,6 +71,11 @@ class PlannerConfig:
     "Scene: the red moon is closest to the top left corner; ..." (one clause per board corner). The
     LLM reads the relation as text; it does not learn it from the image tokens (see
     docs/architecture.md, "Reasoning and the planner's perception"). Needs object_tokens."""
+    scene_blocks: bool = False
+    """Also name the board's block set in the scene text: "Blocks: red moon, red pentagon, ...". The
+    set is fixed (sim_bridge.constants.BLOCKS_8, listed in colour pairs), so this is knowledge, not
+    perception: it lets the LLM copy a same-colour or same-shape partner's name from the prompt
+    instead of recalling it. Needs scene_text."""
 
     def __post_init__(self):
         self.vision_channels = tuple(int(c) for c in self.vision_channels)
@@ -105,6 +110,8 @@ class PlannerConfig:
         if self.scene_text and not self.object_tokens:
             raise ValueError("scene_text needs object_tokens (their detector finds the blocks), got "
                              f"object_tokens={self.object_tokens!r}")
+        if self.scene_blocks and not self.scene_text:
+            raise ValueError(f"scene_blocks needs scene_text (it extends the scene text), got scene_text={self.scene_text!r}")
         if self.object_tokens:
             if not self.detector.get("num_block_slots"):
                 raise ValueError(f"object_tokens needs a detector config with block slots, got detector "

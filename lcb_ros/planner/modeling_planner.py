@@ -95,10 +95,16 @@ class LCBPlanner(nn.Module):
 
     def image_texts(self, images: torch.Tensor) -> list[str]:
         """The prompt text standing for each image (B, 3, H, W): config.image_placeholder, followed
-        with config.scene_text by the detector's corner relations on that image."""
+        with config.scene_text by the detector's corner relations on that image (after the block set,
+        with config.scene_blocks)."""
         if not self.config.scene_text:
             return [self.config.image_placeholder] * len(images)
-        return [f"{self.config.image_placeholder}\nScene: {relations}." for relations in
+        blocks = ""
+        if self.config.scene_blocks:
+            from sim_bridge.constants import BLOCKS_8
+
+            blocks = f"\nBlocks: {', '.join(BLOCKS_8)}."
+        return [f"{self.config.image_placeholder}{blocks}\nScene: {relations}." for relations in
                 self.object_tokens.corner_relations(images)]
 
     def load_detector(self, policy, reference_latent) -> None:
