@@ -1,5 +1,6 @@
 """recorder_node as a separate process: every published message lands in its episode's bag,
-a malformed status is counted (node alive), and SIGTERM / SIGINT close the bag properly."""
+a malformed status is counted (node alive), its report says when it hears the status topic, and
+SIGTERM / SIGINT close the bag properly."""
 import os
 import signal
 import sys
@@ -96,6 +97,9 @@ def test_recorder_writes_every_message_and_closes_on_signal(ros, tmp_path, stop_
             status.diagnostic_values(s).get("malformed_task_status") == "1" for d in diag for s in d.status)), \
             group.log_tail("recorder")
         assert group.running() == ["recorder"]  # a malformed status never kills the recorder
+        # it reports that its status subscription has matched ours: the demos start an episode
+        # only then, so a bag holds the episode from its first step
+        assert int(status.diagnostic_values(diag[-1].status[0])["status_publishers"]) >= 1
         time.sleep(0.5)
         group.signal_one("recorder", stop_signal)
         assert group.wait_any(timeout=15) == "recorder"

@@ -122,6 +122,9 @@ def make_node(node_name: str = "recorder"):
                 self._subs.append(self.create_subscription(
                     topic.msg_class(), topic.name,
                     lambda data, t=topic, q=qos_meta: self._on_raw(t, q, data), reader, raw=True))
+            # whether this subscription has matched the simulator's: until then an episode's first
+            # steps would reach nobody, so the demos wait for `status_publishers` >= 1 to start one
+            self._status_sub = self._subs[contract.index(TASK_STATUS)] if TASK_STATUS in contract else None
             self._status_name = TASK_STATUS.name
             self._status_cls = TASK_STATUS.msg_class()
             self._diag_pub = self.create_publisher(DIAGNOSTICS.msg_class(), DIAGNOSTICS.name, lq.STATE)
@@ -179,6 +182,7 @@ def make_node(node_name: str = "recorder"):
             values = {"bags_closed": s.bags_closed, "messages_written": s.messages_written,
                       "dropped_outside_episode": s.dropped_outside_episode, "dropped_late": s.dropped_late,
                       "current_bag": str(self.recorder.bag_path or ""),
+                      "status_publishers": self._status_sub.get_publisher_count() if self._status_sub else 0,
                       **{f"malformed_{k}": v for k, v in self.malformed.items()}}
             level = "warn" if self.malformed else "ok"
             self._diag_pub.publish(array(self.get_clock().now().nanoseconds,

@@ -126,7 +126,8 @@ def run_demo(config: DemoConfig) -> int:
             group.start()
             probe = GraphProbe(env)
             nodes = ["sim_bridge", "policy", "planner", "recorder"]
-            up = probe.wait_for(lambda: all(f"lcb_ros/{n}" in probe.diagnostics for n in nodes)
+            up = probe.wait_for(lambda: (all(f"lcb_ros/{n}" in probe.diagnostics for n in nodes)
+                                         and probe.recorder_hears_status())
                                 or signals.requested or len(group.running()) < len(specs),
                                 min(STARTUP_TIMEOUT_S, deadline - time.monotonic()))
             if signals.requested:

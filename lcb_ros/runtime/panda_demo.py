@@ -180,6 +180,7 @@ def run_panda_demo(config: PandaDemoConfig) -> dict:
         probe = GraphProbe(env)
         nodes = ["sim_bridge", "policy", "recorder"] + (["planner"] if config.method == "lcb" else [])
         if not probe.wait_for(lambda: (all(f"lcb_ros/{n}" in probe.diagnostics for n in nodes)
+                                       and probe.recorder_hears_status()
                                        and (oracle is None or oracle.connected()))
                               or len(group.running()) < len(specs), min(STARTUP_TIMEOUT_S, deadline - time.monotonic())) \
                 or len(group.running()) < len(specs):

@@ -137,6 +137,14 @@ class GraphProbe:
         entry = self.diag(node)
         return default if entry is None else entry["values"].get(key, default)
 
+    def recorder_hears_status(self) -> bool:
+        """The recorder's newest report says its task/status subscription has matched a publisher
+        (so a bag it opens holds the episode from its first step)."""
+        try:
+            return int(self.diag_value("recorder", "status_publishers", 0) or 0) >= 1
+        except ValueError:
+            return False
+
     def wait_for_nodes(self, nodes, timeout: float) -> bool:
         return self.wait_for(lambda: all(f"lcb_ros/{n}" in self.diagnostics for n in nodes), timeout)
 
