@@ -128,7 +128,7 @@ def register(top, groups) -> None:
     p.add_argument("--eval-episodes", type=int, default=0, help="episodes per family (0 = no evaluation)")
     p.add_argument("--eval-families", default="", help="comma list (default: the five LT families)")
     p.add_argument("--eval-seed", type=int, default=1_000_000)
-    p.add_argument("--max-minutes", type=float, default=0.0, help="wall-time limit (0 = none)")
+    p.add_argument("--max-minutes", type=float, default=0.0, help="wall-time budget: stop after it, the schedule annealing over it (0 = none)")
     p.add_argument("--resume", action="store_true", help="continue from OUT/train_state")
     p.add_argument("--set", nargs="*", metavar="KEY=VALUE", help="PolicyConfig overrides, e.g. hidden_dim=128")
     p.set_defaults(func=cmd_train_policy)

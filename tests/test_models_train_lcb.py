@@ -124,15 +124,23 @@ def test_train_lcb_end_to_end_resume_and_load(workdir, tmp_path):
     from lcb_ros.training.train_lcb import train_lcb
 
     out = tmp_path / "run"
-    metrics = train_lcb(_config(workdir, out, steps=2))
+    metrics = train_lcb(_config(workdir, out, steps=2, max_minutes=60))
     assert {"lm", "clip", "align", "policy", "z_top1"} <= set(metrics)
     log = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()]
     assert [m["step"] for m in log] == [0, 1, 2, 2]   # warm start, two steps, the closing refit
     assert log[0]["head_init"] == "ridge" and log[0]["rows"] == 8 and log[0]["instructions"] >= 2
     assert log[-1]["head_refit"] and metrics["head_refit_error"] == log[-1]["error_after"]
-    metrics = train_lcb(_config(workdir, out, steps=3, resume=True, head_refit=False))   # a resumed run keeps its head
-    assert [json.loads(line)["step"] for line in (out / "log.jsonl").read_text().splitlines()] == [0, 1, 2, 2, 3]
-    assert json.loads((out / "train_state" / "state.json").read_text())["step"] == 3
+    spent = json.loads((out / "train_state" / "state.json").read_text())["seconds"]
+    assert spent > 0
+    # a resumed run (it keeps its head) counts the first session's time against max_minutes: with half
+    # of it as the budget it makes one step, already at the schedule's floor, and stops
+    cfg = _config(workdir, out, steps=6, resume=True, head_refit=False, max_minutes=spent / 120)
+    train_lcb(cfg)
+    log = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()]
+    assert [m["step"] for m in log] == [0, 1, 2, 2, 3]
+    assert log[-1]["lr"] == pytest.approx(0.1 * cfg.lr)
+    state = json.loads((out / "train_state" / "state.json").read_text())
+    assert state["step"] == 3 and state["seconds"] > spent
     planner = Planner.from_pretrained(out / "planner")
     r = planner.plan(np.zeros((24, 32, 3), np.uint8), [{"role": "user", "content": "Can you push the red moon?"}])
     assert isinstance(r.text, str) and (r.z_act is None or r.z_act.shape == (384,))
@@ -180,9 +188,21 @@ def _ddp_worker(rank, workdir, out, port):
                       LOCAL_RANK=str(rank), LCB_CACHE=str(workdir["root"] / "cache"))
     from lcb_ros.training.train_lcb import train_lcb
 
-    metrics = train_lcb(_config(workdir, out, steps=2, replay_prob=0.0, device="cpu"))
+    # max_minutes: the ranks agree on the elapsed time each step (an all-reduce), so they stop together
+    metrics = train_lcb(_config(workdir, out, steps=2, replay_prob=0.0, device="cpu", max_minutes=60))
     (out.parent / f"rank{rank}.json").write_text(json.dumps(metrics))
     torch.distributed.destroy_process_group()
+
+
+def test_lr_schedule_anneals_over_the_step_or_time_budget():
+    from lcb_ros.training.train_lcb import _lr_factor
+
+    assert _lr_factor(0, 100, 10) == pytest.approx(0.1)            # warm-up
+    assert _lr_factor(10, 100, 10) == pytest.approx(1.0)
+    assert _lr_factor(99, 100, 10) == pytest.approx(0.1, abs=1e-3)
+    # a tenth of the steps but all of max_minutes spent: at the floor already
+    assert _lr_factor(19, 100, 10, time_used=1.0) == pytest.approx(0.1)
+    assert _lr_factor(55, 100, 10, time_used=0.2) == _lr_factor(55, 100, 10)   # the further budget counts
 
 
 def test_ddp_two_gloo_processes_stay_in_sync(workdir, tmp_path):

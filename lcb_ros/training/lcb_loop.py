@@ -41,6 +41,17 @@ def _distributed(device: torch.device) -> tuple[int, int]:
     return 0, 1
 
 
+def _elapsed(t_start: float, before: float, world: int, device: torch.device) -> float:
+    """Wall seconds of the run so far (`before`: earlier sessions', on resume), the slowest rank's on
+    every rank: ranks must anneal and stop at the same step, or one waits forever in an all-reduce."""
+    seconds = before + time.perf_counter() - t_start
+    if world > 1:
+        t = torch.tensor([seconds], dtype=torch.float64, device=device)
+        torch.distributed.all_reduce(t, op=torch.distributed.ReduceOp.MAX)
+        seconds = float(t)
+    return seconds
+
+
 def save_optimizer(opt, directory: Path, step: int, extra: dict) -> None:
     """Optimizer state as safetensors (tensors) + JSON (scalars): no pickle."""
     from safetensors.torch import save_file
@@ -213,9 +224,10 @@ def run(cfg: TrainLCBConfig) -> dict:
         policy_model = policy if world == 1 else torch.nn.parallel.DistributedDataParallel(policy)
         opt.add_param_group({"params": list(policy.parameters()), "lr": cfg.lr_policy, "base_lr": cfg.lr_policy})
 
-    start = 0
+    start, seconds_before = 0, 0.0
     if resuming:
-        start = json.loads((out / "train_state" / "state.json").read_text())["step"]
+        state = json.loads((out / "train_state" / "state.json").read_text())
+        start, seconds_before = state["step"], state.get("seconds", 0.0)
         if start >= cfg.steps and cfg.joint_steps:
             enter_joint()
         load_optimizer(opt, out / "train_state")
@@ -225,7 +237,9 @@ def run(cfg: TrainLCBConfig) -> dict:
         if head_fit is not None:
             with log_path.open("a") as f:
                 f.write(json.dumps({"step": 0, **head_fit}) + "\n")
-    t_start, metrics = time.time(), {}
+    t_start, metrics = time.perf_counter(), {}
+    seconds = seconds_before
+    time_used = seconds / (60 * cfg.max_minutes) if cfg.max_minutes else 0.0
     bar = tqdm(range(start, total), initial=start, total=total, disable=not cfg.progress or rank != 0,
                desc=f"train {cfg.interface}")
 
@@ -238,14 +252,14 @@ def run(cfg: TrainLCBConfig) -> dict:
              "metrics": metrics}, indent=1, default=str))
         if cfg.joint_steps and step > cfg.steps:
             policy.save_pretrained(out / "policy")
-        save_optimizer(opt, out / "train_state", step, {"seed": cfg.seed})
+        save_optimizer(opt, out / "train_state", step, {"seed": cfg.seed, "seconds": seconds})
 
     step = start
     for step in bar:
         if step == cfg.steps and cfg.joint_steps and policy_model is policy and not policy.training:
             enter_joint()
         for g in opt.param_groups:
-            g["lr"] = g["base_lr"] * _lr_factor(step, total, cfg.warmup_steps)
+            g["lr"] = g["base_lr"] * _lr_factor(step, total, cfg.warmup_steps, time_used)
         t0 = time.time()
         batch = sampler.sample(step, cfg.batch_size)
         ids, mask, labels = (batch[k].to(device) for k in ("input_ids", "attention_mask", "labels"))
@@ -278,9 +292,12 @@ def run(cfg: TrainLCBConfig) -> dict:
                 with log_path.open("a") as f:
                     f.write(json.dumps(metrics) + "\n")
                 bar.set_postfix({k: round(v, 3) for k, v in metrics.items() if k in ("lm", "clip", "align", "policy", "z_top1")})
+        if cfg.max_minutes:
+            seconds = _elapsed(t_start, seconds_before, world, device)
+            time_used = seconds / (60 * cfg.max_minutes)
         if (step + 1) % cfg.save_every == 0:
             save(step + 1)
-        if cfg.max_minutes and time.time() - t_start > 60 * cfg.max_minutes:
+        if time_used >= 1:
             bar.write(f"stopping at step {step + 1}: max_minutes={cfg.max_minutes} reached")
             break
     if cfg.interface == "act" and cfg.head_refit:

@@ -124,7 +124,8 @@ class TrainLCBConfig:
     save_every: int = 100
     """Steps between checkpoints (and at the end)."""
     max_minutes: float = 0.0
-    """Stop (and save) after this much wall time; 0 = no limit."""
+    """Stop (and save) after this much wall time, counted over resumes; 0 = no limit. The
+    learning-rate schedule then anneals over whichever budget, steps or minutes, runs out first."""
     resume: bool = False
     """Continue from OUT/train_state."""
     progress: bool = True
@@ -175,10 +176,12 @@ class TrainLCBConfig:
                 raise ValueError(f"dataset directory {p!r} does not exist")
 
 
-def _lr_factor(step: int, total: int, warmup: int) -> float:
+def _lr_factor(step: int, total: int, warmup: int, time_used: float = 0.0) -> float:
+    """Warm-up, then cosine to 10 %; progress is the step share or `time_used` (the share of
+    max_minutes spent), whichever is further, so a time-capped run still ends annealed."""
     if step < warmup:
         return (step + 1) / warmup
-    progress = (step - warmup) / max(1, total - warmup)
+    progress = max((step - warmup) / max(1, total - warmup), time_used)
     return 0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * min(1.0, progress)))
 
 
