@@ -70,7 +70,7 @@ class PlannerConfig:
     """Also write what the object-token detector finds on the frame into the prompt, after the image:
     "Scene: the red moon is closest to the top left corner; ..." (one clause per board corner). The
     LLM reads the relation as text; it does not learn it from the image tokens (see
-    docs/architecture.md, "Reasoning and the planner's perception"). Needs object_tokens."""
+    docs/reasoning.md). Needs object_tokens."""
     scene_blocks: bool = False
     """Also name the board's block set in the scene text: "Blocks: red moon, red pentagon, ...". The
     set is fixed (sim_bridge.constants.BLOCKS_8, listed in colour pairs), so this is knowledge, not

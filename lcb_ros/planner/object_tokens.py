@@ -17,8 +17,7 @@ work out from xy.
 
 Status: options, not in the shipped planner. Trained so far the LLM has not learnt to read either
 form of token; with `PlannerConfig.scene_text` the detector's corner relations are also written
-into the prompt as words, which it starts to copy (docs/architecture.md, "Reasoning and the
-planner's perception").
+into the prompt as words, which it starts to copy (docs/reasoning.md).
 
 The copy is saved inside the planner checkpoint (`object_tokens.detector.*`), so a planner needs no
 policy at run time; its PolicyConfig is `PlannerConfig.detector`.
