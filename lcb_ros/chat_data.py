@@ -50,6 +50,9 @@ STAGES = tuple(LONG_HORIZON_ANSWERS)
 LONG_HORIZON_FAMILIES = ("sort",)
 REASONING_FAMILIES = ("reasoning",)
 REASONING_ANSWER = "The {block} is closest to the {corner}, so I will {i} <ACT>."
+REASONING_TWO_HOP_ANSWER = ("The {block} is closest to the {corner}. The other block of the same {attribute} "
+                            "is the {partner}, so I will {i} <ACT>.")
+ATTRIBUTE_PART = {"color": 0, "shape": 1}   # which word of a block's name ("red moon") the attribute is
 
 
 @dataclass
@@ -64,12 +67,22 @@ class ChatDataConfig:
     """Share of pushing samples replaced by a question about the frame itself ("Which block is
     closest to the top left corner?"), answered from the simulator's block positions: it teaches
     the planner to read where each block is (the first hop of the reasoning task)."""
+    partner_question_prob: float = 0.0
+    """Share of pushing samples replaced by "Which block has the same shape as the red moon?",
+    answered from the board's block names ("The blue moon has the same shape as the red moon."):
+    the second hop of the reasoning task, which is knowledge of the names, not perception."""
+    reasoning_hops: int = 1
+    """What a detailed reasoning answer says before the step: 1 = the first hop ("The red moon is
+    closest to the top left corner, so I will ..."); 2 = both ("... The other block of the same
+    shape is the blue moon, so I will ..."), when the demonstration's goal names them."""
 
     def __post_init__(self):
-        for name in ("explain_first_prob", "short_prob", "scene_question_prob"):
+        for name in ("explain_first_prob", "short_prob", "scene_question_prob", "partner_question_prob"):
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:
                 raise ValueError(f"{name} must be in [0, 1], got {value!r}")
+        if self.reasoning_hops not in (1, 2):
+            raise ValueError(f"reasoning_hops must be 1 or 2, got {self.reasoning_hops!r}")
 
 
 @dataclass
@@ -214,6 +227,9 @@ def reasoning_sample(episode, t: int, rng: random.Random, config: ChatDataConfig
     mode = "short" if rng.random() < config.short_prob else "full"
     if mode == "short":
         answer = short_answer(rng)
+    elif fresh and config.reasoning_hops == 2 and {"attribute", "target_block"} <= set(goal):
+        answer = REASONING_TWO_HOP_ANSWER.format(block=goal["block"], corner=goal["corner"], attribute=goal["attribute"],
+                                                 partner=goal["target_block"], i=_check_text("low_level", low))
     elif fresh:
         answer = REASONING_ANSWER.format(block=goal["block"], corner=goal["corner"], i=_check_text("low_level", low))
     else:
@@ -251,6 +267,26 @@ def scene_question_sample(blocks: dict, rng: random.Random, margin: float = 0.03
     return ChatSample([{"role": "user", "content": f"Which block is closest to the {corner}?"},
                        {"role": "assistant", "content": f"The {closest} is closest to the {corner}."}],
                       mode, "scene_question")
+
+
+def partner_question_sample(blocks, rng: random.Random) -> ChatSample | None:
+    """"Which block has the same {color|shape} as the {block}?" over the block names `blocks` on the
+    board, answered with the one other block that shares it; None when no block has exactly one
+    such partner. A chat answer: no <ACT>, no latent."""
+    names = sorted(blocks)
+    options = []
+    for name in names:
+        for attribute, part in sorted(ATTRIBUTE_PART.items()):
+            partners = [m for m in names if m != name and m.split()[part] == name.split()[part]]
+            if len(partners) == 1:
+                options.append((name, attribute, partners[0]))
+    if not options:
+        return None
+    block, attribute, partner = rng.choice(options)
+    mode = rng.choice(("short", "full"))
+    return ChatSample([{"role": "user", "content": f"Which block has the same {attribute} as the {block}?"},
+                       {"role": "assistant", "content": f"The {partner} has the same {attribute} as the {block}."}],
+                      mode, "partner_question")
 
 
 def replay_sample(prompt: str, answer: str, mode: str) -> ChatSample:

@@ -3,6 +3,7 @@ input names the bad value."""
 from __future__ import annotations
 
 import random
+import re
 from types import SimpleNamespace
 
 import pytest
@@ -166,3 +167,49 @@ def test_reasoning_with_block_positions_states_the_first_hop_and_keeps_going_aft
     assert later[0].conversation[-1]["content"] == "I will keep going: push the blue moon to the blue cube <ACT>."
     still = {cd.episode_step_sample(episode, 1, rng, cfg).form for _ in range(40)}
     assert still == {"reasoning", "reasoning:continue"}
+
+
+def test_partner_questions_name_the_one_other_block_sharing_the_attribute():
+    from lcb_ros.chat_data import partner_question_sample
+    from sim_bridge.constants import BLOCKS_8
+
+    rng = random.Random(0)
+    seen = set()
+    for _ in range(60):
+        s = partner_question_sample({n: (0.3, 0.0) for n in BLOCKS_8}, rng)
+        block, attribute = re.fullmatch(r"Which block has the same (color|shape) as the (.+)\?",
+                                        s.conversation[0]["content"]).group(2, 1)
+        part = 0 if attribute == "color" else 1
+        (partner,) = [n for n in BLOCKS_8 if n != block and n.split()[part] == block.split()[part]]
+        assert s.conversation[1]["content"] == f"The {partner} has the same {attribute} as the {block}."
+        assert s.form == "partner_question" and s.target is None
+        seen.add(attribute)
+    assert seen == {"color", "shape"}
+    # the red moon's colour partner is off the board; the blue moon still shares its shape
+    s = partner_question_sample({"red moon": (0.3, 0.0), "blue moon": (0.4, 0.0)}, rng)
+    assert "same shape" in s.conversation[0]["content"]
+    assert partner_question_sample({"red moon": (0.3, 0.0), "green star": (0.4, 0.0)}, rng) is None
+
+
+def test_two_hop_reasoning_answers_state_the_partner_before_the_step():
+    episode = SimpleNamespace(family="reasoning", instruction="There is a block that is closest to the top left corner. "
+                              "Push that block to the other block of the same shape.", stages=["start"],
+                              low_level_instructions=["push the red moon to the blue moon"], blocks_xy=None,
+                              meta={"goal": {"block": "red moon", "target_block": "blue moon",
+                                             "corner": "top left corner", "attribute": "shape"}})
+    import numpy as np
+
+    from sim_bridge.constants import BLOCKS_8, CORNERS
+
+    xy = np.full((8, 2), [0.45, 0.1], np.float32) + np.arange(8, dtype=np.float32)[:, None] * [0.0, 0.02]
+    xy[BLOCKS_8.index("red moon")] = np.array(CORNERS["top left corner"]) + [0.02, 0.02]
+    episode.blocks_xy = xy[None]
+    cfg = cd.ChatDataConfig(explain_first_prob=0.0, short_prob=0.0, reasoning_hops=2)
+    answer = cd.episode_step_sample(episode, 0, random.Random(0), cfg).conversation[1]["content"]
+    assert answer == ("The red moon is closest to the top left corner. The other block of the same shape is the "
+                      "blue moon, so I will push the red moon to the blue moon <ACT>.")
+    assert cd.step_from_reply(answer) == "push the red moon to the blue moon"   # what a re-plan is told
+    with pytest.raises(ValueError, match="reasoning_hops must be 1 or 2, got 3"):
+        cd.ChatDataConfig(reasoning_hops=3)
+    with pytest.raises(ValueError, match="partner_question_prob.*-0.1"):
+        cd.ChatDataConfig(partner_question_prob=-0.1)

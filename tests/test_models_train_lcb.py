@@ -194,6 +194,40 @@ def _ddp_worker(rank, workdir, out, port):
     torch.distributed.destroy_process_group()
 
 
+def test_sampler_replaces_rows_with_questions_about_their_own_board(workdir, tmp_path):
+    import re
+
+    from lcb_ros.chat_data import ChatDataConfig
+    from lcb_ros.planner import PlannerConfig
+    from lcb_ros.planner.modeling_planner import LCBPlanner
+    from lcb_ros.text_encoder import TextEncoder
+    from lcb_ros.training.lcb_batches import PlannerBatchSampler
+    from lcb_ros.training.step_dataset import StepDataset, StepDatasetConfig
+    from sim_bridge.constants import BLOCKS_8
+    from sim_bridge.dataset import EpisodeDataset, generate
+
+    generate(tmp_path / "data", ["block_to_block"], 1, 11, workers=1, image_size=(64, 36), progress=False,
+             routes="named")
+    steps = StepDataset(EpisodeDataset(tmp_path / "data"), StepDatasetConfig(history_length=2, preload=True),
+                        encoder=TextEncoder.load())
+    planner = LCBPlanner.build(PlannerConfig(**{**TINY_PLANNER, "llm": workdir["llm"], "image_height": 18}))
+    sampler = PlannerBatchSampler([steps], planner.tokenizer, planner.config,
+                                  ChatDataConfig(partner_question_prob=1.0), {}, 0.0, seed=0)
+    batch = sampler.sample(0, 6)
+    assert batch["forms"] == ["partner_question"] * 6 and not batch["acts"].any()
+    on_board = {n for n, (x, _) in zip(BLOCKS_8, steps.episodes[0].blocks_xy[0]) if x == x}   # NaN = absent
+    assert len(on_board) == 8
+    for ids, labels in zip(batch["input_ids"], batch["labels"]):
+        text = planner.tokenizer.decode(ids[labels != -100], skip_special_tokens=True)
+        partner, attribute, block = re.search(r"The (.+) has the same (color|shape) as the (.+)\.", text).groups()
+        assert {partner, block} <= on_board and partner != block
+        part = 0 if attribute == "color" else 1
+        assert partner.split()[part] == block.split()[part]
+    # off, no row is replaced
+    plain = PlannerBatchSampler([steps], planner.tokenizer, planner.config, ChatDataConfig(), {}, 0.0, seed=0)
+    assert "partner_question" not in plain.sample(0, 6)["forms"]
+
+
 def test_lr_schedule_anneals_over_the_step_or_time_budget():
     from lcb_ros.training.train_lcb import _lr_factor
 

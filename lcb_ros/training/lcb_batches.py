@@ -15,7 +15,7 @@ import numpy as np
 import torch
 
 from lcb_ros.chat_data import (LONG_HORIZON_FAMILIES, ChatDataConfig, ChatSample, episode_step_sample,
-                               replay_sample, scene_question_sample)
+                               partner_question_sample, replay_sample, scene_question_sample)
 from lcb_ros.image_ops import resize_rgb
 from lcb_ros.planner.prompting import pad_batch, training_example
 from lcb_ros.planner.tokens import ACT_TOKEN
@@ -89,11 +89,16 @@ class PlannerBatchSampler:
                 row = int(fam_rows[np.searchsorted(ds.index[fam_rows, 0], local, side="right") - 1])  # last step
             rows.append(row)
         rows = np.array(rows)
-        samples, scene = [], []
+        samples, scene = [], {}
+        chat = self.chat_config
         for i, r in enumerate(rows):
             local, t = ds.index[r]
-            if self.chat_config.scene_question_prob and rng.random() < self.chat_config.scene_question_prob:
-                scene.append(i)   # built below from this row's block positions
+            if chat.scene_question_prob and rng.random() < chat.scene_question_prob:
+                scene[i] = scene_question_sample   # built below from this row's block positions
+                samples.append(None)
+                continue
+            if chat.partner_question_prob and rng.random() < chat.partner_question_prob:
+                scene[i] = partner_question_sample   # from the names of the blocks on this row's board
                 samples.append(None)
                 continue
             if self.replay and rng.random() < self.replay_prob:
@@ -107,8 +112,8 @@ class PlannerBatchSampler:
                 sample = as_language_sample(sample)
             samples.append(sample)
         policy_batch = ds.get_batch(rows)
-        for i in scene:
-            samples[i] = self._scene_question(policy_batch, i, rng) or \
+        for i, make in scene.items():
+            samples[i] = self._scene_question(policy_batch, i, rng, make) or \
                 self.step_sample(self.episodes[part][ds.index[rows[i], 0]], int(ds.index[rows[i], 1]), rng,
                                  self.chat_config)[0]
             if self.config.interface == "language":
@@ -116,14 +121,16 @@ class PlannerBatchSampler:
         return self.collate(samples, policy_batch)
 
     @staticmethod
-    def _scene_question(policy_batch: dict, i: int, rng: random.Random):
+    def _scene_question(policy_batch: dict, i: int, rng: random.Random, make=scene_question_sample):
+        """make(blocks {name: (x, y)} on row i's board, rng): a question about that board, or None."""
         from sim_bridge.constants import BLOCKS_8
 
         if "blocks_target" not in policy_batch:
-            raise ValueError("scene_question_prob > 0 needs block positions in the batch (pushing data)")
+            raise ValueError("scene_question_prob and partner_question_prob > 0 need block positions in the "
+                             "batch (pushing data)")
         xy = policy_batch["blocks_target"][i].numpy()                          # (8, 2) metres, NaN = absent
         blocks = {n: (float(x), float(y)) for n, (x, y) in zip(BLOCKS_8, xy) if np.isfinite(x)}
-        return scene_question_sample(blocks, rng)
+        return make(blocks, rng)
 
     def collate(self, samples: list[ChatSample], policy_batch: dict) -> dict:
         cfg = self.config

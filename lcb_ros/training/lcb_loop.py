@@ -180,7 +180,8 @@ def run(cfg: TrainLCBConfig) -> dict:
     layout.check(steps_ds, planner.config)
     replay = _replay(cfg, planner, dtype)
     chat_cfg = ChatDataConfig(explain_first_prob=cfg.explain_first_prob, short_prob=cfg.short_prob,
-                              scene_question_prob=cfg.scene_question_prob)
+                              scene_question_prob=cfg.scene_question_prob,
+                              partner_question_prob=cfg.partner_question_prob, reasoning_hops=cfg.reasoning_hops)
     sampler = PlannerBatchSampler(steps_ds, planner.tokenizer, planner.config, chat_cfg, replay,
                                   cfg.replay_prob, cfg.seed, rank, layout.step_sample, planner.image_texts)
     planner.to(device).train()
@@ -190,8 +191,8 @@ def run(cfg: TrainLCBConfig) -> dict:
     def fit_head() -> dict:
         from lcb_ros.training.head_fit import warm_start_act_head
 
-        # scene questions carry no <ACT>: the fit would only pay their forward passes
-        fit_cfg = replace(chat_cfg, scene_question_prob=0.0)
+        # the questions carry no <ACT>: the fit would only pay their forward passes
+        fit_cfg = replace(chat_cfg, scene_question_prob=0.0, partner_question_prob=0.0)
         fit_sampler = PlannerBatchSampler(steps_ds, planner.tokenizer, planner.config, fit_cfg, {}, 0.0,
                                           cfg.seed + 7919, step_sample=layout.step_sample,
                                           image_texts=planner.image_texts)
@@ -287,7 +288,7 @@ def run(cfg: TrainLCBConfig) -> dict:
                        "align": float(align.detach()),
                        "policy": float(pol.detach()), "z_top1": top1, "act_rows": int(acts.sum()),
                        "grad_norm": float(grad_norm), "lr": opt.param_groups[0]["lr"], "s_per_step": time.time() - t0,
-                       **reply_exact_by_form(result["logits"].detach(), labels, batch["forms"], ("scene_question", "reasoning"))}
+                       **reply_exact_by_form(result["logits"].detach(), labels, batch["forms"], ("scene_question", "partner_question", "reasoning"))}
             if rank == 0:
                 with log_path.open("a") as f:
                     f.write(json.dumps(metrics) + "\n")

@@ -109,6 +109,11 @@ class TrainLCBConfig:
     scene_question_prob: float = 0.0
     """Share of samples replaced by a question about the frame's block positions
     (chat_data.scene_question_sample; pushing data)."""
+    partner_question_prob: float = 0.0
+    """Share of samples replaced by a question about which block shares a colour or shape with
+    another (chat_data.partner_question_sample; pushing data)."""
+    reasoning_hops: int = 1
+    """1 or 2: the hops a detailed reasoning answer states before the step (ChatDataConfig)."""
     grad_clip: float = 1.0
     """Max global gradient norm."""
     seed: int = 0
@@ -169,6 +174,11 @@ class TrainLCBConfig:
             raise ValueError(f"device must be auto, cpu or cuda, got {self.device!r}")
         if not 0 < self.clip_temperature <= 1:
             raise ValueError(f"clip_temperature must be in (0, 1], got {self.clip_temperature!r}")
+        from lcb_ros.chat_data import ChatDataConfig
+
+        ChatDataConfig(explain_first_prob=self.explain_first_prob, short_prob=self.short_prob,   # its checks
+                       scene_question_prob=self.scene_question_prob, partner_question_prob=self.partner_question_prob,
+                       reasoning_hops=self.reasoning_hops)
         if self.replay_file is not None and not Path(self.replay_file).is_file():
             raise ValueError(f"replay_file {self.replay_file!r} does not exist")
         for p in self.data:
@@ -206,7 +216,8 @@ def _cmd_train(args, interface: str) -> int:
         lambda_clip=args.lambda_clip if interface == "act" else 0.0,
         lambda_align=args.lambda_align if interface == "act" else 0.0, clip_temperature=args.clip_temperature,
         replay_prob=args.replay_prob, replay_file=args.replay_file, explain_first_prob=args.explain_first_prob, short_prob=args.short_prob,
-        scene_question_prob=args.scene_question_prob,
+        scene_question_prob=args.scene_question_prob, partner_question_prob=args.partner_question_prob,
+        reasoning_hops=args.reasoning_hops,
         seed=args.seed, threads=args.threads, bf16=args.bf16, device=args.device, log_every=args.log_every,
         save_every=args.save_every, max_minutes=args.max_minutes, resume=args.resume,
         progress=not args.no_progress)
@@ -236,10 +247,11 @@ def register_commands(train_subparsers) -> None:
         p.add_argument("--head-init", choices=("ridge", "none"), default=d["head_init"].default,
                        help="warm start of the z_ACT head (lcb only; see TrainLCBConfig.head_init)")
         for arg in ("steps", "joint_steps", "batch_size", "warmup_steps", "seed", "threads", "log_every",
-                    "save_every", "head_init_rows"):
+                    "save_every", "head_init_rows", "reasoning_hops"):
             p.add_argument("--" + arg.replace("_", "-"), type=int, default=d[arg].default)
         for arg in ("lr", "lr_act_row", "lr_vision", "lr_policy", "lambda_policy", "lambda_lm", "lambda_clip",
-                    "lambda_align", "clip_temperature", "replay_prob", "explain_first_prob", "short_prob", "scene_question_prob", "max_minutes",
+                    "lambda_align", "clip_temperature", "replay_prob", "explain_first_prob", "short_prob", "scene_question_prob",
+                    "partner_question_prob", "max_minutes",
                     "head_slot_weight"):
             p.add_argument("--" + arg.replace("_", "-"), type=float, default=d[arg].default)
         p.add_argument("--replay-file", default=None, help="replay answers JSON {mode: {prompt: answer}}")
