@@ -1,0 +1,83 @@
+"""Which hop of the reasoning task does a planner's reply get wrong?
+
+    python benchmarks/reasoning_hops.py RESULTS.json [--method lcb] [--name reasoning_hops]
+
+RESULTS.json is an `lcb eval --families reasoning --planner-mode full --json` file. For each of its
+reasoning episodes the simulator is reset with the episode's seed (no rendering) to read the task's
+goal, and the planner's first reply ("The red moon is closest to the top left corner, so I will
+push the red moon to the red pentagon <ACT>.") is parsed for the step it states:
+- hop 1: the pushed block is the block closest to the corner;
+- hop 2: the target is the other block of the asked colour or shape, given hop 1;
+- success, and success with a wrong stated step (z_ACT read at `<ACT>` can still move the policy
+  to the right place).
+Saves JSON + a markdown table under benchmarks/results/.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from sim_common import save  # noqa: E402
+
+STEP = re.compile(r"push the (.+?) to the (.+?)\s*<ACT>")
+
+
+def stated_step(reply: str) -> tuple[str | None, str | None]:
+    """(block, target) of the step a reply states, or (None, None)."""
+    m = STEP.search(reply or "")
+    return m.groups() if m else (None, None)
+
+
+def main(argv=None) -> int:
+    from sim_bridge.pushing_env import PushingEnv, PushingEnvConfig
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("results", help="lcb eval --json file with reasoning episodes")
+    ap.add_argument("--method", default="lcb")
+    ap.add_argument("--name", default="reasoning_hops")
+    args = ap.parse_args(argv)
+
+    results = json.loads(Path(args.results).read_text())
+    episodes = [e for e in results.get("episodes", {}).get(args.method, []) if e["family"] == "reasoning"]
+    if not episodes:
+        raise SystemExit(f"no reasoning episodes of method {args.method!r} in {args.results!r}")
+    if results.get("config", {}).get("planner_mode") != "full":
+        print("note: the replies state the step only in --planner-mode full; short replies count as wrong")
+    env = PushingEnv(PushingEnvConfig(render=False, num_blocks=results.get("config", {}).get("num_blocks", 8)))
+    rows = []
+    for e in episodes:
+        env.reset(seed=e["seed"], family="reasoning")
+        goal = env.task_info.goal
+        block, target = stated_step(e["planner_texts"][0] if e["planner_texts"] else "")
+        hop1 = block == goal["block"]
+        rows.append({"seed": e["seed"], "attribute": goal["attribute"], "hop1": hop1,
+                     "both": hop1 and target == goal["target_block"], "success": bool(e["success"]),
+                     "stated": [block, target], "task": [goal["block"], goal["target_block"]]})
+    n = len(rows)
+    share = {k: sum(r[k] for r in rows) / n for k in ("hop1", "both", "success")}
+    wrong_but_solved = sum(r["success"] and not r["both"] for r in rows)
+    by_attribute = {a: {"episodes": sum(r["attribute"] == a for r in rows),
+                        "both": sum(r["both"] for r in rows if r["attribute"] == a)} for a in ("color", "shape")}
+    md = (f"`python benchmarks/reasoning_hops.py {args.results} --method {args.method}`; "
+          f"{n} reasoning episodes (checkpoint `{results.get('checkpoint', '?')}`).\n\n"
+          "| measure | share |\n|---|---|\n"
+          f"| first reply pushes the block closest to the corner (hop 1) | {share['hop1']:.2f} |\n"
+          f"| ... and names its colour / shape partner as the target (both hops) | {share['both']:.2f} |\n"
+          f"| success | {share['success']:.2f} |\n"
+          f"| success although the stated step was wrong | {wrong_but_solved / n:.2f} |\n\n"
+          + "Both hops right by attribute: " + ", ".join(f"{a} {v['both']} of {v['episodes']}"
+                                                        for a, v in by_attribute.items()) + ".\n")
+    print(md)
+    save(args.name, {"results": args.results, "method": args.method, "episodes": n, **share,
+                     "success_with_wrong_step": wrong_but_solved / n, "by_attribute": by_attribute, "rows": rows}, md)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
