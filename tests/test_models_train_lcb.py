@@ -124,7 +124,7 @@ def test_train_lcb_end_to_end_resume_and_load(workdir, tmp_path):
     from lcb_ros.training.train_lcb import train_lcb
 
     out = tmp_path / "run"
-    metrics = train_lcb(_config(workdir, out, steps=2, max_minutes=60))
+    metrics = train_lcb(_config(workdir, out, steps=2))   # no max_minutes: its time is recorded all the same
     assert {"lm", "clip", "align", "policy", "z_top1"} <= set(metrics)
     log = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()]
     assert [m["step"] for m in log] == [0, 1, 2, 2]   # warm start, two steps, the closing refit

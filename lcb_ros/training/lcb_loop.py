@@ -293,8 +293,9 @@ def run(cfg: TrainLCBConfig) -> dict:
                 with log_path.open("a") as f:
                     f.write(json.dumps(metrics) + "\n")
                 bar.set_postfix({k: round(v, 3) for k, v in metrics.items() if k in ("lm", "clip", "align", "policy", "z_top1")})
+        # every run records its time (a resumed run may be given max_minutes); ranks agree only when it counts
+        seconds = _elapsed(t_start, seconds_before, world if cfg.max_minutes else 1, device)
         if cfg.max_minutes:
-            seconds = _elapsed(t_start, seconds_before, world, device)
             time_used = seconds / (60 * cfg.max_minutes)
         if (step + 1) % cfg.save_every == 0:
             save(step + 1)
