@@ -25,12 +25,11 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from sim_common import save  # noqa: E402
 
-STEP = re.compile(r"push the (.+?) to the (.+?)\s*<ACT>")
-
-
 def stated_step(reply: str) -> tuple[str | None, str | None]:
-    """(block, target) of the step a reply states, or (None, None)."""
-    m = STEP.search(reply or "")
+    """(block, target) of the step a reply states (read as a re-plan reads it), or (None, None)."""
+    from lcb_ros.chat_data import step_from_reply
+
+    m = re.fullmatch(r"push the (.+?) to the (.+)", step_from_reply(reply) or "")
     return m.groups() if m else (None, None)
 
 

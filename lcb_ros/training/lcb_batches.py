@@ -89,16 +89,16 @@ class PlannerBatchSampler:
                 row = int(fam_rows[np.searchsorted(ds.index[fam_rows, 0], local, side="right") - 1])  # last step
             rows.append(row)
         rows = np.array(rows)
-        samples, scene = [], {}
+        samples, board_questions = [], {}
         chat = self.chat_config
         for i, r in enumerate(rows):
             local, t = ds.index[r]
             if chat.scene_question_prob and rng.random() < chat.scene_question_prob:
-                scene[i] = scene_question_sample   # built below from this row's block positions
+                board_questions[i] = scene_question_sample   # built below from this row's block positions
                 samples.append(None)
                 continue
             if chat.partner_question_prob and rng.random() < chat.partner_question_prob:
-                scene[i] = partner_question_sample   # from the names of the blocks on this row's board
+                board_questions[i] = partner_question_sample   # from the names of the blocks on this row's board
                 samples.append(None)
                 continue
             if self.replay and rng.random() < self.replay_prob:
@@ -112,8 +112,8 @@ class PlannerBatchSampler:
                 sample = as_language_sample(sample)
             samples.append(sample)
         policy_batch = ds.get_batch(rows)
-        for i, make in scene.items():
-            samples[i] = self._scene_question(policy_batch, i, rng, make) or \
+        for i, make in board_questions.items():
+            samples[i] = self._board_question(policy_batch, i, rng, make) or \
                 self.step_sample(self.episodes[part][ds.index[rows[i], 0]], int(ds.index[rows[i], 1]), rng,
                                  self.chat_config)[0]
             if self.config.interface == "language":
@@ -121,7 +121,7 @@ class PlannerBatchSampler:
         return self.collate(samples, policy_batch)
 
     @staticmethod
-    def _scene_question(policy_batch: dict, i: int, rng: random.Random, make=scene_question_sample):
+    def _board_question(policy_batch: dict, i: int, rng: random.Random, make):
         """make(blocks {name: (x, y)} on row i's board, rng): a question about that board, or None."""
         from sim_bridge.constants import BLOCKS_8
 
