@@ -179,3 +179,25 @@ def test_scene_blocks_lists_the_block_set_before_the_relations(workdir):  # noqa
     listed = text.split("\nBlocks: ")[1].split(".\nScene: ")[0].split(", ")
     assert listed == list(BLOCKS_8)
     assert "is closest to the" in text.split("\nScene: ")[1]
+
+
+def test_block_pairs_state_each_blocks_one_partner_per_attribute_in_both_system_prompts():
+    """block_pairs: the system prompt of both modes names, per attribute, the partner that the
+    partner questions and two-hop answers are trained to say, and nothing changes without it."""
+    import re
+
+    from lcb_ros.planner import PlannerConfig
+    from lcb_ros.planner.configuration_planner import FULL_SYSTEM_PROMPT, SHORT_SYSTEM_PROMPT, block_pairs_sentence
+    from sim_bridge.constants import BLOCKS_8
+
+    off, on = PlannerConfig(), PlannerConfig(block_pairs=True)
+    assert (off.system_prompt("short"), off.system_prompt("full")) == (SHORT_SYSTEM_PROMPT, FULL_SYSTEM_PROMPT)
+    for mode, base in (("short", SHORT_SYSTEM_PROMPT), ("full", FULL_SYSTEM_PROMPT)):
+        assert on.system_prompt(mode) == f"{base} {block_pairs_sentence()}"
+    for part, attribute in enumerate(("color", "shape")):
+        listed = re.search(rf"Blocks of the same {attribute}: ([^.]+)\.", block_pairs_sentence()).group(1)
+        pairs = [tuple(p.split(" and ")) for p in listed.split(", ")]
+        assert sorted(n for p in pairs for n in p) == sorted(BLOCKS_8)       # each block once
+        for a, b in pairs:
+            assert a.split()[part] == b.split()[part]
+            assert [n for n in BLOCKS_8 if n != a and n.split()[part] == a.split()[part]] == [b]

@@ -17,6 +17,21 @@ MODES = ("short", "full")
 OBJECT_TOKEN_FORMS = ("identity_xy", "named_geometry")
 
 
+def block_pairs_sentence() -> str:
+    """"Blocks of the same color: red moon and red pentagon, ... Blocks of the same shape: red moon
+    and blue moon, ..." over the 8-block set, in the set's order."""
+    from sim_bridge.constants import BLOCKS_8
+
+    sentences = []
+    for part, attribute in enumerate(("color", "shape")):
+        groups: dict[str, list[str]] = {}
+        for name in BLOCKS_8:
+            groups.setdefault(name.split()[part], []).append(name)
+        pairs = [" and ".join(g) for g in groups.values()]
+        sentences.append(f"Blocks of the same {attribute}: {', '.join(pairs)}.")
+    return " ".join(sentences)
+
+
 @dataclass
 class PlannerConfig:
     llm: str = "smollm2-135m-instruct"
@@ -76,6 +91,11 @@ class PlannerConfig:
     set is fixed (sim_bridge.constants.BLOCKS_8, listed in colour pairs), so this is knowledge, not
     perception: it lets the LLM copy a same-colour or same-shape partner's name from the prompt
     instead of recalling it. Needs scene_text."""
+    block_pairs: bool = False
+    """Also state in both system prompts which blocks of the 8-block set share a colour and which
+    share a shape (block_pairs_sentence). Knowledge, like scene_blocks, but with the shape pairs
+    written out, which the colour-ordered block list leaves for the LLM to recall. The system
+    prompt is a cached prefix, so this costs nothing per plan."""
 
     def __post_init__(self):
         self.vision_channels = tuple(int(c) for c in self.vision_channels)
@@ -144,7 +164,8 @@ class PlannerConfig:
     def system_prompt(self, mode: str) -> str:
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
-        return self.short_system_prompt if mode == "short" else self.full_system_prompt
+        prompt = self.short_system_prompt if mode == "short" else self.full_system_prompt
+        return f"{prompt} {block_pairs_sentence()}" if self.block_pairs else prompt
 
     def to_dict(self) -> dict:
         return asdict(self)
