@@ -49,9 +49,14 @@ LONG_HORIZON_ANSWERS = {
 STAGES = tuple(LONG_HORIZON_ANSWERS)
 LONG_HORIZON_FAMILIES = ("sort",)
 REASONING_FAMILIES = ("reasoning",)
-REASONING_ANSWER = "The {block} is closest to the {corner}, so I will {i} <ACT>."
-REASONING_TWO_HOP_ANSWER = ("The {block} is closest to the {corner}. The other block of the same {attribute} "
-                            "is the {partner}, so I will {i} <ACT>.")
+# How a sentence says which block is closest to a corner: in the planner's scene text
+# (PlannerConfig.scene_text_form) and in the answers that state the first hop. "corner_first" puts
+# the corner, which the request names, before the block, so the LLM copies the block that follows
+# the matching corner in its prompt instead of recalling it before the corner is written.
+FIRST_HOP_FORMS = {"block_first": "the {block} is closest to the {corner}",
+                   "corner_first": "the block closest to the {corner} is the {block}"}
+REASONING_ANSWER = "{hop1}, so I will {i} <ACT>."
+REASONING_TWO_HOP_ANSWER = "{hop1}. The other block of the same {attribute} is the {partner}, so I will {i} <ACT>."
 ATTRIBUTE_PART = {"color": 0, "shape": 1}   # which word of a block's name ("red moon") the attribute is
 
 
@@ -75,6 +80,10 @@ class ChatDataConfig:
     """What a detailed reasoning answer says before the step: 1 = the first hop ("The red moon is
     closest to the top left corner, so I will ..."); 2 = both ("... The other block of the same
     shape is the blue moon, so I will ..."), when the demonstration's goal names them."""
+    first_hop_form: str = "block_first"
+    """How answers state the first hop (FIRST_HOP_FORMS): "The red moon is closest to the top left
+    corner" or "The block closest to the top left corner is the red moon". Training takes it from
+    the planner's scene_text_form, so answers and scene text say it the same way."""
 
     def __post_init__(self):
         for name in ("explain_first_prob", "short_prob", "scene_question_prob", "partner_question_prob"):
@@ -83,6 +92,8 @@ class ChatDataConfig:
                 raise ValueError(f"{name} must be in [0, 1], got {value!r}")
         if self.reasoning_hops not in (1, 2):
             raise ValueError(f"reasoning_hops must be 1 or 2, got {self.reasoning_hops!r}")
+        if self.first_hop_form not in FIRST_HOP_FORMS:
+            raise ValueError(f"first_hop_form must be one of {tuple(FIRST_HOP_FORMS)}, got {self.first_hop_form!r}")
 
 
 @dataclass
@@ -228,14 +239,22 @@ def reasoning_sample(episode, t: int, rng: random.Random, config: ChatDataConfig
     if mode == "short":
         answer = short_answer(rng)
     elif fresh and config.reasoning_hops == 2 and {"attribute", "target_block"} <= set(goal):
-        answer = REASONING_TWO_HOP_ANSWER.format(block=goal["block"], corner=goal["corner"], attribute=goal["attribute"],
-                                                 partner=goal["target_block"], i=_check_text("low_level", low))
+        answer = REASONING_TWO_HOP_ANSWER.format(hop1=first_hop(goal["block"], goal["corner"], config.first_hop_form),
+                                                 attribute=goal["attribute"], partner=goal["target_block"],
+                                                 i=_check_text("low_level", low))
     elif fresh:
-        answer = REASONING_ANSWER.format(block=goal["block"], corner=goal["corner"], i=_check_text("low_level", low))
+        answer = REASONING_ANSWER.format(hop1=first_hop(goal["block"], goal["corner"], config.first_hop_form),
+                                         i=_check_text("low_level", low))
     else:
         answer = LONG_HORIZON_ANSWERS["regular"].format(i=_check_text("low_level", low))
     return ChatSample([{"role": "user", "content": user}, {"role": "assistant", "content": answer}],
                       mode, "reasoning" if fresh else "reasoning:continue", low.strip().rstrip("."))
+
+
+def first_hop(block: str, corner: str, form: str) -> str:
+    """"The red moon is closest to the top left corner" (or the corner-first form), capitalised."""
+    text = FIRST_HOP_FORMS[form].format(block=block, corner=corner)
+    return text[0].upper() + text[1:]
 
 
 def closest_block(blocks: dict, corner: str, margin: float) -> str | None:
@@ -251,10 +270,12 @@ def closest_block(blocks: dict, corner: str, margin: float) -> str | None:
     return ranked[0]
 
 
-def scene_question_sample(blocks: dict, rng: random.Random, margin: float = 0.03) -> ChatSample | None:
+def scene_question_sample(blocks: dict, rng: random.Random, margin: float = 0.03,
+                          form: str = "block_first") -> ChatSample | None:
     """"Which block is closest to the {corner}?" answered from `blocks` {name: (x, y) metres} of the
     frame; None when the two closest are within `margin` of each other (the reasoning task rejects
-    such boards too). A chat answer: no <ACT>, no latent."""
+    such boards too). `form`: how the answer says it (FIRST_HOP_FORMS). A chat answer: no <ACT>,
+    no latent."""
     from sim_bridge.constants import CORNERS
 
     if len(blocks) < 2:
@@ -265,7 +286,7 @@ def scene_question_sample(blocks: dict, rng: random.Random, margin: float = 0.03
         return None
     mode = rng.choice(("short", "full"))
     return ChatSample([{"role": "user", "content": f"Which block is closest to the {corner}?"},
-                       {"role": "assistant", "content": f"The {closest} is closest to the {corner}."}],
+                       {"role": "assistant", "content": first_hop(closest, corner, form) + "."}],
                       mode, "scene_question")
 
 

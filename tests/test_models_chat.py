@@ -209,6 +209,18 @@ def test_two_hop_reasoning_answers_state_the_partner_before_the_step():
     assert answer == ("The red moon is closest to the top left corner. The other block of the same shape is the "
                       "blue moon, so I will push the red moon to the blue moon <ACT>.")
     assert cd.step_from_reply(answer) == "push the red moon to the blue moon"   # what a re-plan is told
+    # corner first: the corner the request names, then the block, in answers and scene questions alike
+    corner_first = cd.ChatDataConfig(explain_first_prob=0.0, short_prob=0.0, reasoning_hops=2, first_hop_form="corner_first")
+    answer = cd.episode_step_sample(episode, 0, random.Random(0), corner_first).conversation[1]["content"]
+    assert answer == ("The block closest to the top left corner is the red moon. The other block of the same shape is "
+                      "the blue moon, so I will push the red moon to the blue moon <ACT>.")
+    assert cd.step_from_reply(answer) == "push the red moon to the blue moon"
+    question, reply = cd.scene_question_sample({"red moon": xy[0].tolist(), "blue cube": (0.55, 0.25)},
+                                               random.Random(1), form="corner_first").conversation
+    corner = question["content"].removeprefix("Which block is closest to the ").removesuffix("?")
+    assert reply["content"].startswith(f"The block closest to the {corner} is the ")
+    with pytest.raises(ValueError, match="first_hop_form.*'middle'"):
+        cd.ChatDataConfig(first_hop_form="middle")
     with pytest.raises(ValueError, match="reasoning_hops must be 1 or 2, got 3"):
         cd.ChatDataConfig(reasoning_hops=3)
     with pytest.raises(ValueError, match="partner_question_prob.*-0.1"):

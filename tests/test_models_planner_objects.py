@@ -156,6 +156,16 @@ def test_scene_text_states_the_detected_block_closest_to_each_corner(workdir):  
         assert f"the {BLOCKS_8[k]} is closest to the {corner}" in first
     assert f"the {BLOCKS_8[4]} is closest to the {sorted(CORNERS)[0]}" in second
     assert first.startswith(config.image_placeholder + "\nScene: ") and first.endswith(".")
+    # corner first: the same detections, each clause naming the corner before its block
+    model.config.scene_text_form = "corner_first"
+    text = model.image_texts(images)[1]
+    assert f"the block closest to the {sorted(CORNERS)[0]} is the {BLOCKS_8[4]}" in text
+    assert text.count(" is the ") == len(CORNERS)
+    with pytest.raises(ValueError, match="scene_text_form.*'middle'"):
+        PlannerConfig(scene_text_form="middle")
+    from lcb_ros.chat_data import FIRST_HOP_FORMS
+    from lcb_ros.planner.configuration_planner import SCENE_TEXT_FORMS
+    assert SCENE_TEXT_FORMS == tuple(FIRST_HOP_FORMS)     # every planner form has its answer form
 
 
 def test_scene_blocks_lists_the_block_set_before_the_relations(workdir):  # noqa: F811
@@ -184,8 +194,10 @@ def test_scene_blocks_lists_the_block_set_before_the_relations(workdir):  # noqa
 def test_block_pairs_state_each_blocks_one_partner_per_attribute_in_both_system_prompts():
     """block_pairs: the system prompt of both modes names, per attribute, the partner that the
     partner questions and two-hop answers are trained to say, and nothing changes without it."""
+    import random
     import re
 
+    from lcb_ros.chat_data import partner_question_sample
     from lcb_ros.planner import PlannerConfig
     from lcb_ros.planner.configuration_planner import FULL_SYSTEM_PROMPT, SHORT_SYSTEM_PROMPT, block_pairs_sentence
     from sim_bridge.constants import BLOCKS_8
@@ -196,8 +208,9 @@ def test_block_pairs_state_each_blocks_one_partner_per_attribute_in_both_system_
         assert on.system_prompt(mode) == f"{base} {block_pairs_sentence()}"
     for part, attribute in enumerate(("color", "shape")):
         listed = re.search(rf"Blocks of the same {attribute}: ([^.]+)\.", block_pairs_sentence()).group(1)
-        pairs = [tuple(p.split(" and ")) for p in listed.split(", ")]
-        assert sorted(n for p in pairs for n in p) == sorted(BLOCKS_8)       # each block once
+        pairs = [tuple(p.split(" → ")) for p in listed.split(", ")]
+        assert [a for a, _ in pairs] == list(BLOCKS_8)                       # each block first once
         for a, b in pairs:
-            assert a.split()[part] == b.split()[part]
-            assert [n for n in BLOCKS_8 if n != a and n.split()[part] == a.split()[part]] == [b]
+            answer = partner_question_sample({a: (0.3, 0.0), b: (0.4, 0.0)}, random.Random(0)).conversation[1]
+            assert answer["content"] in (f"The {b} has the same {attribute} as the {a}.",
+                                         f"The {a} has the same {attribute} as the {b}.")

@@ -15,19 +15,19 @@ FULL_SYSTEM_PROMPT = ("You are a helpful assistant that also controls a robot pu
                       "table. Say what the robot will do before acting.")
 MODES = ("short", "full")
 OBJECT_TOKEN_FORMS = ("identity_xy", "named_geometry")
+SCENE_TEXT_FORMS = ("block_first", "corner_first")   # chat_data.FIRST_HOP_FORMS' keys
 
 
 def block_pairs_sentence() -> str:
-    """"Blocks of the same color: red moon and red pentagon, ... Blocks of the same shape: red moon
-    and blue moon, ..." over the 8-block set, in the set's order."""
+    """"Blocks of the same color: red moon → red pentagon, red pentagon → red moon, ... Blocks of the
+    same shape: red moon → blue moon, ..." over the 8-block set, in the set's order. Each block
+    comes first once per attribute, so its partner is the name that follows it (a copy, whichever
+    of the two the reply has just named)."""
     from sim_bridge.constants import BLOCKS_8
 
     sentences = []
     for part, attribute in enumerate(("color", "shape")):
-        groups: dict[str, list[str]] = {}
-        for name in BLOCKS_8:
-            groups.setdefault(name.split()[part], []).append(name)
-        pairs = [" and ".join(g) for g in groups.values()]
+        pairs = [f"{a} → {b}" for a in BLOCKS_8 for b in BLOCKS_8 if b != a and b.split()[part] == a.split()[part]]
         sentences.append(f"Blocks of the same {attribute}: {', '.join(pairs)}.")
     return " ".join(sentences)
 
@@ -86,16 +86,20 @@ class PlannerConfig:
     "Scene: the red moon is closest to the top left corner; ..." (one clause per board corner). The
     LLM reads the relation as text; it does not learn it from the image tokens (see
     docs/reasoning.md). Needs object_tokens."""
+    scene_text_form: str = "block_first"
+    """How the scene text says each relation (chat_data.FIRST_HOP_FORMS): "block_first" ("the red
+    moon is closest to the top left corner") or "corner_first" ("the block closest to the top left
+    corner is the red moon"). Training states the first hop of its answers the same way."""
     scene_blocks: bool = False
     """Also name the board's block set in the scene text: "Blocks: red moon, red pentagon, ...". The
     set is fixed (sim_bridge.constants.BLOCKS_8, listed in colour pairs), so this is knowledge, not
     perception: it lets the LLM copy a same-colour or same-shape partner's name from the prompt
     instead of recalling it. Needs scene_text."""
     block_pairs: bool = False
-    """Also state in both system prompts which blocks of the 8-block set share a colour and which
-    share a shape (block_pairs_sentence). Knowledge, like scene_blocks, but with the shape pairs
-    written out, which the colour-ordered block list leaves for the LLM to recall. The system
-    prompt is a cached prefix, so this costs nothing per plan."""
+    """Also state in both system prompts each block's partner of the same colour and of the same
+    shape in the 8-block set (block_pairs_sentence). Knowledge, like scene_blocks, but with the
+    shape partners written out, which the colour-ordered block list leaves for the LLM to recall.
+    The system prompt is a cached prefix, so this costs nothing per plan."""
 
     def __post_init__(self):
         self.vision_channels = tuple(int(c) for c in self.vision_channels)
@@ -130,6 +134,8 @@ class PlannerConfig:
         if self.scene_text and not self.object_tokens:
             raise ValueError("scene_text needs object_tokens (their detector finds the blocks), got "
                              f"object_tokens={self.object_tokens!r}")
+        if self.scene_text_form not in SCENE_TEXT_FORMS:
+            raise ValueError(f"scene_text_form must be one of {SCENE_TEXT_FORMS}, got {self.scene_text_form!r}")
         if self.scene_blocks and not self.scene_text:
             raise ValueError(f"scene_blocks needs scene_text (it extends the scene text), got scene_text={self.scene_text!r}")
         if self.object_tokens:

@@ -105,7 +105,7 @@ class LCBPlanner(nn.Module):
 
             blocks = f"\nBlocks: {', '.join(BLOCKS_8)}."
         return [f"{self.config.image_placeholder}{blocks}\nScene: {relations}." for relations in
-                self.object_tokens.corner_relations(images)]
+                self.object_tokens.corner_relations(images, self.config.scene_text_form)]
 
     def load_detector(self, policy, reference_latent) -> None:
         """Give the object tokens a trained policy's block detector (a planner trained before them)."""

@@ -76,16 +76,18 @@ class ObjectTokens(nn.Module):
         return self.detector.block_slot_xy(rgb, latent)                        # (B, S, 2)
 
     @torch.no_grad()
-    def corner_relations(self, images: torch.Tensor) -> list[str]:
-        """Per image, which detected block is closest to each board corner, as one clause per corner:
-        "the red moon is closest to the top left corner; ..." (PlannerConfig.scene_text)."""
+    def corner_relations(self, images: torch.Tensor, form: str = "block_first") -> list[str]:
+        """Per image, which detected block is closest to each board corner, as one clause per corner
+        in chat_data.FIRST_HOP_FORMS[form]: "the red moon is closest to the top left corner; ..."
+        (PlannerConfig.scene_text, scene_text_form)."""
+        from lcb_ros.chat_data import FIRST_HOP_FORMS
         from sim_bridge.constants import BLOCKS_8, CORNERS
 
         d = self.detector
         xy = self.detect(images) * d.aux_std[:2] + d.aux_mean[:2]               # (B, S, 2) metres
         closest = torch.cdist(xy, self.corners.expand(len(xy), -1, -1)).argmin(1)   # (B, 4) slot per corner
         names = sorted(CORNERS)
-        return ["; ".join(f"the {BLOCKS_8[int(i)]} is closest to the {names[k]}" for k, i in enumerate(row))
+        return ["; ".join(FIRST_HOP_FORMS[form].format(block=BLOCKS_8[int(i)], corner=names[k]) for k, i in enumerate(row))
                 for row in closest]
 
     def features(self, slots: torch.Tensor) -> torch.Tensor:

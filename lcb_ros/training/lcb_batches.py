@@ -10,6 +10,7 @@ Sampling is a pure function of (seed, step, rank), so a resumed run sees the sam
 from __future__ import annotations
 
 import random
+from functools import partial
 
 import numpy as np
 import torch
@@ -94,7 +95,7 @@ class PlannerBatchSampler:
         for i, r in enumerate(rows):
             local, t = ds.index[r]
             if chat.scene_question_prob and rng.random() < chat.scene_question_prob:
-                board_questions[i] = scene_question_sample   # built below from this row's block positions
+                board_questions[i] = partial(scene_question_sample, form=chat.first_hop_form)   # from this row's board
                 samples.append(None)
                 continue
             if chat.partner_question_prob and rng.random() < chat.partner_question_prob:

@@ -181,7 +181,8 @@ def run(cfg: TrainLCBConfig) -> dict:
     replay = _replay(cfg, planner, dtype)
     chat_cfg = ChatDataConfig(explain_first_prob=cfg.explain_first_prob, short_prob=cfg.short_prob,
                               scene_question_prob=cfg.scene_question_prob,
-                              partner_question_prob=cfg.partner_question_prob, reasoning_hops=cfg.reasoning_hops)
+                              partner_question_prob=cfg.partner_question_prob, reasoning_hops=cfg.reasoning_hops,
+                              first_hop_form=planner.config.scene_text_form)
     sampler = PlannerBatchSampler(steps_ds, planner.tokenizer, planner.config, chat_cfg, replay,
                                   cfg.replay_prob, cfg.seed, rank, layout.step_sample, planner.image_texts)
     planner.to(device).train()
