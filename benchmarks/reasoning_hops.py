@@ -1,6 +1,7 @@
 """Which hop of the reasoning task does a planner's reply get wrong?
 
-    python benchmarks/reasoning_hops.py RESULTS.json [--method lcb] [--name reasoning_hops]
+    python benchmarks/reasoning_hops.py RESULTS.json [--method lcb] [--planner DIR] [--name reasoning_hops]
+    python benchmarks/reasoning_hops.py --planner DIR --first-replies 20 [--seed 3] [--name ...]
 
 RESULTS.json is an `lcb eval --families reasoning --planner-mode full --json` file. For each of its
 reasoning episodes the simulator is reset with the episode's seed (no rendering) to read the task's
@@ -14,6 +15,9 @@ With `--planner DIR` (a planner with scene_text), each episode's first frame is 
 planner's scene text for it is read: does it name the closest block for the task's corner? That
 splits hop-1 errors into perception (the detector's text is wrong) and reading (the text is right,
 the reply is not).
+With `--first-replies N` and no results file, the planner at DIR writes the first reply itself on
+the first frames of the first N reasoning episodes of `lcb eval --seed S` (no episode is run, so
+there is no success column): the hops of a checkpoint in half a minute, during training.
 Saves JSON + a markdown table under benchmarks/results/.
 """
 from __future__ import annotations
@@ -37,80 +41,119 @@ def stated_step(reply: str) -> tuple[str | None, str | None]:
     return m.groups() if m else (None, None)
 
 
-def load_scene_text(planner_dir: str):
-    """rgb frame -> the scene text the planner at planner_dir writes into its prompt for it."""
-    import torch
-
+def load_planner(planner_dir: str):
     from lcb_ros.planner import Planner
-    from lcb_ros.planner.inference import image_to_tensor
 
     planner = Planner.from_pretrained(planner_dir)
     if not planner.config.scene_text:
         raise SystemExit(f"--planner {planner_dir!r} has scene_text off: its prompt has no scene text to check")
-    w, h = planner.config.image_width, planner.config.image_height
+    return planner
 
-    @torch.inference_mode()
-    def scene_text(rgb):
-        return planner.model.image_texts(image_to_tensor(rgb, w, h))[0]
-    return scene_text
+
+def scene_block(planner, rgb, corner: str) -> str | None:
+    """The block the planner's scene text for this frame names as closest to `corner`."""
+    import torch
+
+    from lcb_ros.chat_data import block_named_closest
+    from lcb_ros.planner.inference import image_to_tensor
+
+    with torch.inference_mode():
+        text = planner.model.image_texts(image_to_tensor(rgb, planner.config.image_width,
+                                                         planner.config.image_height))[0]
+    return block_named_closest(text, corner, planner.config.scene_text_form)
+
+
+def planned_episodes(planner, n: int, seed: int) -> list[dict]:
+    """The first reply of the planner on the first frame of each of the first n reasoning episodes."""
+    from lcb_ros.chat_data import request_message
+    from lcb_ros.evaluation.loop import EvalConfig
+    from sim_bridge.pushing_env import PushingEnv, PushingEnvConfig
+
+    cfg = EvalConfig(families=("reasoning",), episodes=n, seed=seed)
+    env = PushingEnv(PushingEnvConfig(num_blocks=8))
+    out = []
+    try:
+        for i in range(n):
+            obs = env.reset(seed=cfg.seed_for("reasoning", i), family="reasoning")
+            request = request_message("reasoning", env.task_info.instruction)
+            reply = planner.plan(obs.rgb, [{"role": "user", "content": request}], mode="full").text
+            out.append({"seed": cfg.seed_for("reasoning", i), "planner_texts": [reply], "success": None})
+    finally:
+        env.close()
+    return out
 
 
 def main(argv=None) -> int:
     from sim_bridge.pushing_env import PushingEnv, PushingEnvConfig
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("results", help="lcb eval --json file with reasoning episodes")
+    ap.add_argument("results", nargs="?", help="lcb eval --json file with reasoning episodes")
     ap.add_argument("--method", default="lcb")
     ap.add_argument("--name", default="reasoning_hops")
     ap.add_argument("--planner", default=None,
                     help="planner directory with scene_text: also check its scene text on each first frame")
+    ap.add_argument("--first-replies", type=int, default=0,
+                    help="without RESULTS.json: let --planner write the first reply of this many episodes")
+    ap.add_argument("--seed", type=int, default=3, help="with --first-replies: lcb eval's base seed")
     args = ap.parse_args(argv)
+    if (args.results is None) == (args.first_replies <= 0) or (args.first_replies > 0 and not args.planner):
+        raise SystemExit("give RESULTS.json, or --planner DIR with --first-replies N > 0 (not both)")
 
-    results = json.loads(Path(args.results).read_text())
-    episodes = [e for e in results.get("episodes", {}).get(args.method, []) if e["family"] == "reasoning"]
-    if not episodes:
-        raise SystemExit(f"no reasoning episodes of method {args.method!r} in {args.results!r}")
-    if results.get("config", {}).get("planner_mode") != "full":
-        print("note: the replies state the step only in --planner-mode full; short replies count as wrong")
-    scene_text = load_scene_text(args.planner) if args.planner else None
-    env = PushingEnv(PushingEnvConfig(render=scene_text is not None,
-                                      num_blocks=results.get("config", {}).get("num_blocks", 8)))
+    planner = load_planner(args.planner) if args.planner else None
+    if args.results:
+        results = json.loads(Path(args.results).read_text())
+        episodes = [e for e in results.get("episodes", {}).get(args.method, []) if e["family"] == "reasoning"]
+        if not episodes:
+            raise SystemExit(f"no reasoning episodes of method {args.method!r} in {args.results!r}")
+        if results.get("config", {}).get("planner_mode") != "full":
+            print("note: the replies state the step only in --planner-mode full; short replies count as wrong")
+        command = f"{args.results} --method {args.method}" + (f" --planner {args.planner}" if planner else "")
+        source = f"checkpoint `{results.get('checkpoint', '?')}`"
+    else:
+        episodes = planned_episodes(planner, args.first_replies, args.seed)
+        command = f"--planner {args.planner} --first-replies {args.first_replies} --seed {args.seed}"
+        source = "first replies only, no episode run"
+    env = PushingEnv(PushingEnvConfig(render=planner is not None, num_blocks=8))
     rows = []
-    for e in episodes:
-        obs = env.reset(seed=e["seed"], family="reasoning")
-        goal = env.task_info.goal
-        block, target = stated_step(e["planner_texts"][0] if e["planner_texts"] else "")
-        hop1 = block == goal["block"]
-        rows.append({"seed": e["seed"], "attribute": goal["attribute"], "hop1": hop1,
-                     "both": hop1 and target == goal["target_block"], "success": bool(e["success"]),
-                     "stated": [block, target], "task": [goal["block"], goal["target_block"]]})
-        if scene_text is not None:
-            m = re.search(rf"the ([a-z]+ [a-z]+) is closest to the {goal['corner']}", scene_text(obs.rgb))
-            rows[-1]["scene_block"] = m.group(1) if m else None
+    try:
+        for e in episodes:
+            obs = env.reset(seed=e["seed"], family="reasoning")
+            goal = env.task_info.goal
+            block, target = stated_step(e["planner_texts"][0] if e["planner_texts"] else "")
+            hop1 = block == goal["block"]
+            rows.append({"seed": e["seed"], "attribute": goal["attribute"], "hop1": hop1,
+                         "both": hop1 and target == goal["target_block"], "success": e["success"],
+                         "stated": [block, target], "task": [goal["block"], goal["target_block"]],
+                         "reply": e["planner_texts"][0] if e["planner_texts"] else ""})
+            if planner is not None:
+                rows[-1]["scene_block"] = scene_block(planner, obs.rgb, goal["corner"])
+    finally:
+        env.close()
     n = len(rows)
-    share = {k: sum(r[k] for r in rows) / n for k in ("hop1", "both", "success")}
-    wrong_but_solved = sum(r["success"] and not r["both"] for r in rows)
+    share = {k: sum(r[k] for r in rows) / n for k in ("hop1", "both")}
     by_attribute = {a: {"episodes": sum(r["attribute"] == a for r in rows),
                         "both": sum(r["both"] for r in rows if r["attribute"] == a)} for a in ("color", "shape")}
-    md = (f"`python benchmarks/reasoning_hops.py {args.results} --method {args.method}`; "
-          f"{n} reasoning episodes (checkpoint `{results.get('checkpoint', '?')}`).\n\n"
+    md = (f"`python benchmarks/reasoning_hops.py {command}`; {n} reasoning episodes ({source}).\n\n"
           "| measure | share |\n|---|---|\n"
           f"| first reply pushes the block closest to the corner (hop 1) | {share['hop1']:.2f} |\n"
-          f"| ... and names its colour / shape partner as the target (both hops) | {share['both']:.2f} |\n"
-          f"| success | {share['success']:.2f} |\n"
-          f"| success although the stated step was wrong | {wrong_but_solved / n:.2f} |\n\n"
-          + "Both hops right by attribute: " + ", ".join(f"{a} {v['both']} of {v['episodes']}"
-                                                        for a, v in by_attribute.items()) + ".\n")
-    if scene_text is not None:
+          f"| ... and names its colour / shape partner as the target (both hops) | {share['both']:.2f} |\n")
+    if args.results:
+        share["success"] = sum(bool(r["success"]) for r in rows) / n
+        share["success_with_wrong_step"] = sum(bool(r["success"]) and not r["both"] for r in rows) / n
+        md += (f"| success | {share['success']:.2f} |\n"
+               f"| success although the stated step was wrong | {share['success_with_wrong_step']:.2f} |\n")
+    md += "\nBoth hops right by attribute: " + ", ".join(f"{a} {v['both']} of {v['episodes']}"
+                                                     for a, v in by_attribute.items()) + ".\n"
+    if planner is not None:
         right = [r for r in rows if r["scene_block"] == r["task"][0]]
         wrong = [r for r in rows if r["scene_block"] != r["task"][0]]
         share["scene_names_hop1"] = len(right) / n
-        md += (f"\nThe scene text (`--planner {args.planner}`) names the block closest to the task's corner in "
-               f"{len(right)} of {n} first frames. Hop 1 right when it does: {sum(r['hop1'] for r in right)} of "
-               f"{len(right)}; when it does not: {sum(r['hop1'] for r in wrong)} of {len(wrong)}.\n")
+        md += (f"\nThe scene text names the block closest to the task's corner in {len(right)} of {n} first "
+               f"frames. Hop 1 right when it does: {sum(r['hop1'] for r in right)} of {len(right)}; when it "
+               f"does not: {sum(r['hop1'] for r in wrong)} of {len(wrong)}.\n")
     print(md)
-    save(args.name, {"results": args.results, "method": args.method, "episodes": n, **share,
-                     "success_with_wrong_step": wrong_but_solved / n, "by_attribute": by_attribute, "rows": rows}, md)
+    save(args.name, {"results": args.results, "planner": args.planner, "method": args.method, "episodes": n,
+                     **share, "by_attribute": by_attribute, "rows": rows}, md)
     return 0
 
 

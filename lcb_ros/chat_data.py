@@ -257,6 +257,14 @@ def first_hop(block: str, corner: str, form: str) -> str:
     return text[0].upper() + text[1:]
 
 
+def block_named_closest(text: str, corner: str, form: str) -> str | None:
+    """The block that `text` (a scene text or an answer, in FIRST_HOP_FORMS[form], any case) says
+    is closest to `corner`, or None."""
+    pattern = re.escape(FIRST_HOP_FORMS[form]).replace(re.escape("{block}"), "([a-z]+ [a-z]+)")
+    m = re.search(pattern.replace(re.escape("{corner}"), re.escape(corner)), text, re.IGNORECASE)
+    return m.group(1).lower() if m else None
+
+
 def closest_block(blocks: dict, corner: str, margin: float) -> str | None:
     """The block of {name: (x, y) metres} closest to `corner`, or None when the two closest are
     within `margin` of each other (or there are fewer than two)."""

@@ -219,6 +219,11 @@ def test_two_hop_reasoning_answers_state_the_partner_before_the_step():
                                                random.Random(1), form="corner_first").conversation
     corner = question["content"].removeprefix("Which block is closest to the ").removesuffix("?")
     assert reply["content"].startswith(f"The block closest to the {corner} is the ")
+    # what the hop benchmark reads back, from an answer or a scene text of either form
+    assert cd.block_named_closest(answer, "top left corner", "corner_first") == "red moon"
+    assert cd.block_named_closest(answer, "top right corner", "corner_first") is None
+    scene = "Scene: the green cube is closest to the bottom left corner; the red moon is closest to the top left corner."
+    assert cd.block_named_closest(scene, "top left corner", "block_first") == "red moon"
     with pytest.raises(ValueError, match="first_hop_form.*'middle'"):
         cd.ChatDataConfig(first_hop_form="middle")
     with pytest.raises(ValueError, match="reasoning_hops must be 1 or 2, got 3"):
