@@ -95,10 +95,14 @@ def main(argv=None) -> int:
     ap.add_argument("--first-replies", type=int, default=0,
                     help="without RESULTS.json: let --planner write the first reply of this many episodes")
     ap.add_argument("--seed", type=int, default=3, help="with --first-replies: lcb eval's base seed")
+    ap.add_argument("--threads", type=int, default=2, help="torch threads (1 beside a training run)")
     args = ap.parse_args(argv)
     if (args.results is None) == (args.first_replies <= 0) or (args.first_replies > 0 and not args.planner):
         raise SystemExit("give RESULTS.json, or --planner DIR with --first-replies N > 0 (not both)")
 
+    import torch
+
+    torch.set_num_threads(args.threads)
     planner = load_planner(args.planner) if args.planner else None
     if args.results:
         results = json.loads(Path(args.results).read_text())
