@@ -41,10 +41,10 @@ def stated_step(reply: str) -> tuple[str | None, str | None]:
     return m.groups() if m else (None, None)
 
 
-def load_planner(planner_dir: str):
+def load_planner(planner_dir: str, overrides: dict):
     from lcb_ros.planner import Planner
 
-    planner = Planner.from_pretrained(planner_dir)
+    planner = Planner.from_pretrained(planner_dir, **overrides)
     if not planner.config.scene_text:
         raise SystemExit(f"--planner {planner_dir!r} has scene_text off: its prompt has no scene text to check")
     return planner
@@ -96,6 +96,9 @@ def main(argv=None) -> int:
                     help="without RESULTS.json: let --planner write the first reply of this many episodes")
     ap.add_argument("--seed", type=int, default=3, help="with --first-replies: lcb eval's base seed")
     ap.add_argument("--threads", type=int, default=2, help="torch threads (1 beside a training run)")
+    ap.add_argument("--planner-set", default="{}",
+                    help='with --first-replies: PlannerConfig fields to change at load, as JSON (e.g. '
+                         '\'{"block_pairs": false}\': does the reply use what that option writes?)')
     args = ap.parse_args(argv)
     if (args.results is None) == (args.first_replies <= 0) or (args.first_replies > 0 and not args.planner):
         raise SystemExit("give RESULTS.json, or --planner DIR with --first-replies N > 0 (not both)")
@@ -103,7 +106,11 @@ def main(argv=None) -> int:
     import torch
 
     torch.set_num_threads(args.threads)
-    planner = load_planner(args.planner) if args.planner else None
+    overrides = json.loads(args.planner_set)
+    if overrides and not args.first_replies:
+        raise SystemExit("--planner-set changes the prompt, so it needs --first-replies (an eval file's replies "
+                         "were written with the saved config)")
+    planner = load_planner(args.planner, overrides) if args.planner else None
     if args.results:
         results = json.loads(Path(args.results).read_text())
         episodes = [e for e in results.get("episodes", {}).get(args.method, []) if e["family"] == "reasoning"]
@@ -115,7 +122,8 @@ def main(argv=None) -> int:
         source = f"checkpoint `{results.get('checkpoint', '?')}`"
     else:
         episodes = planned_episodes(planner, args.first_replies, args.seed)
-        command = f"--planner {args.planner} --first-replies {args.first_replies} --seed {args.seed}"
+        command = f"--planner {args.planner} --first-replies {args.first_replies} --seed {args.seed}" + \
+            (f" --planner-set '{args.planner_set}'" if overrides else "")
         source = "first replies only, no episode run"
     env = PushingEnv(PushingEnvConfig(render=planner is not None, num_blocks=8))
     rows = []
@@ -156,7 +164,8 @@ def main(argv=None) -> int:
                f"frames. Hop 1 right when it does: {sum(r['hop1'] for r in right)} of {len(right)}; when it "
                f"does not: {sum(r['hop1'] for r in wrong)} of {len(wrong)}.\n")
     print(md)
-    save(args.name, {"results": args.results, "planner": args.planner, "method": args.method, "episodes": n,
+    save(args.name, {"results": args.results, "planner": args.planner, "planner_set": overrides,
+                     "method": args.method, "episodes": n,
                      **share, "by_attribute": by_attribute, "rows": rows}, md)
     return 0
 
