@@ -257,6 +257,13 @@ def first_hop(block: str, corner: str, form: str) -> str:
     return text[0].upper() + text[1:]
 
 
+def partner_of(block: str, attribute: str, names) -> str | None:
+    """The one other block among `names` of the same colour or shape as `block`, or None."""
+    part = ATTRIBUTE_PART[attribute]
+    partners = [n for n in names if n != block and n.split()[part] == block.split()[part]]
+    return partners[0] if len(partners) == 1 else None
+
+
 def block_named_closest(text: str, corner: str, form: str) -> str | None:
     """The block that `text` (a scene text or an answer, in FIRST_HOP_FORMS[form], any case) says
     is closest to `corner`, or None."""
@@ -303,12 +310,9 @@ def partner_question_sample(blocks, rng: random.Random) -> ChatSample | None:
     board, answered with the one other block that shares it; None when no block has exactly one
     such partner. A chat answer: no <ACT>, no latent."""
     names = sorted(blocks)
-    options = []
-    for name in names:
-        for attribute, part in sorted(ATTRIBUTE_PART.items()):
-            partners = [m for m in names if m != name and m.split()[part] == name.split()[part]]
-            if len(partners) == 1:
-                options.append((name, attribute, partners[0]))
+    options = [(name, attribute, partner_of(name, attribute, names))
+               for name in names for attribute in sorted(ATTRIBUTE_PART)]
+    options = [o for o in options if o[2] is not None]
     if not options:
         return None
     block, attribute, partner = rng.choice(options)

@@ -161,6 +161,13 @@ def test_scene_text_states_the_detected_block_closest_to_each_corner(workdir):  
     text = model.image_texts(images)[1]
     assert f"the block closest to the {sorted(CORNERS)[0]} is the {BLOCKS_8[4]}" in text
     assert text.count(" is the ") == len(CORNERS)
+    # with partners, each clause carries the block's colour and shape partners
+    model.config.scene_partners = True
+    text = model.image_texts(images)[1]
+    assert f"is the {BLOCKS_8[4]} (same color: green star, same shape: blue cube)" in text
+    assert text.count("same shape: ") == len(CORNERS)
+    with pytest.raises(ValueError, match="scene_partners needs scene_text"):
+        PlannerConfig(scene_partners=True)
     with pytest.raises(ValueError, match="scene_text_form.*'middle'"):
         PlannerConfig(scene_text_form="middle")
     from lcb_ros.chat_data import FIRST_HOP_FORMS

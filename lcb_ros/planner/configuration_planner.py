@@ -90,6 +90,11 @@ class PlannerConfig:
     """How the scene text says each relation (chat_data.FIRST_HOP_FORMS): "block_first" ("the red
     moon is closest to the top left corner") or "corner_first" ("the block closest to the top left
     corner is the red moon"). Training states the first hop of its answers the same way."""
+    scene_partners: bool = False
+    """Also end each scene-text clause with the block's partners in the 8-block set: "... is the red
+    moon (same color: red pentagon, same shape: blue moon)". Knowledge put where the first hop is
+    read, so the reasoning task's second hop is a copy from a few tokens after it (docs/reasoning.md:
+    the trained planners did not read the same pairs from the system prompt). Needs scene_text."""
     scene_blocks: bool = False
     """Also name the board's block set in the scene text: "Blocks: red moon, red pentagon, ...". The
     set is fixed (sim_bridge.constants.BLOCKS_8, listed in colour pairs), so this is knowledge, not
@@ -136,6 +141,8 @@ class PlannerConfig:
                              f"object_tokens={self.object_tokens!r}")
         if self.scene_text_form not in SCENE_TEXT_FORMS:
             raise ValueError(f"scene_text_form must be one of {SCENE_TEXT_FORMS}, got {self.scene_text_form!r}")
+        if self.scene_partners and not self.scene_text:
+            raise ValueError(f"scene_partners needs scene_text (it extends the scene text), got scene_text={self.scene_text!r}")
         if self.scene_blocks and not self.scene_text:
             raise ValueError(f"scene_blocks needs scene_text (it extends the scene text), got scene_text={self.scene_text!r}")
         if self.object_tokens:

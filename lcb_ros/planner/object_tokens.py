@@ -76,18 +76,25 @@ class ObjectTokens(nn.Module):
         return self.detector.block_slot_xy(rgb, latent)                        # (B, S, 2)
 
     @torch.no_grad()
-    def corner_relations(self, images: torch.Tensor, form: str = "block_first") -> list[str]:
+    def corner_relations(self, images: torch.Tensor, form: str = "block_first", partners: bool = False) -> list[str]:
         """Per image, which detected block is closest to each board corner, as one clause per corner
         in chat_data.FIRST_HOP_FORMS[form]: "the red moon is closest to the top left corner; ..."
-        (PlannerConfig.scene_text, scene_text_form)."""
-        from lcb_ros.chat_data import FIRST_HOP_FORMS
+        (PlannerConfig.scene_text, scene_text_form). With `partners` each clause ends with the
+        block's partners in the set: "... (same color: red pentagon, same shape: blue moon)"."""
+        from lcb_ros.chat_data import FIRST_HOP_FORMS, partner_of
         from sim_bridge.constants import BLOCKS_8, CORNERS
+
+        def clause(block: str, corner: str) -> str:
+            text = FIRST_HOP_FORMS[form].format(block=block, corner=corner)
+            if partners:
+                text += " (" + ", ".join(f"same {a}: {partner_of(block, a, BLOCKS_8)}" for a in ("color", "shape")) + ")"
+            return text
 
         d = self.detector
         xy = self.detect(images) * d.aux_std[:2] + d.aux_mean[:2]               # (B, S, 2) metres
         closest = torch.cdist(xy, self.corners.expand(len(xy), -1, -1)).argmin(1)   # (B, 4) slot per corner
         names = sorted(CORNERS)
-        return ["; ".join(FIRST_HOP_FORMS[form].format(block=BLOCKS_8[int(i)], corner=names[k]) for k, i in enumerate(row))
+        return ["; ".join(clause(BLOCKS_8[int(i)], names[k]) for k, i in enumerate(row))
                 for row in closest]
 
     def features(self, slots: torch.Tensor) -> torch.Tensor:
