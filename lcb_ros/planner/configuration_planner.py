@@ -23,13 +23,12 @@ def block_pairs_sentence() -> str:
     same shape: red moon → blue moon, ..." over the 8-block set, in the set's order. Each block
     comes first once per attribute, so its partner is the name that follows it (a copy, whichever
     of the two the reply has just named)."""
+    from lcb_ros.chat_data import partner_of
     from sim_bridge.constants import BLOCKS_8
 
-    sentences = []
-    for part, attribute in enumerate(("color", "shape")):
-        pairs = [f"{a} → {b}" for a in BLOCKS_8 for b in BLOCKS_8 if b != a and b.split()[part] == a.split()[part]]
-        sentences.append(f"Blocks of the same {attribute}: {', '.join(pairs)}.")
-    return " ".join(sentences)
+    return " ".join(f"Blocks of the same {attribute}: "
+                    + ", ".join(f"{a} → {partner_of(a, attribute, BLOCKS_8)}" for a in BLOCKS_8) + "."
+                    for attribute in ("color", "shape"))
 
 
 @dataclass
