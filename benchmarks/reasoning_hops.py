@@ -63,27 +63,8 @@ def scene_block(planner, rgb, corner: str) -> str | None:
     return block_named_closest(text, corner, planner.config.scene_text_form)
 
 
-def planned_episodes(planner, n: int, seed: int) -> list[dict]:
-    """The first reply of the planner on the first frame of each of the first n reasoning episodes."""
-    from lcb_ros.chat_data import request_message
-    from lcb_ros.evaluation.loop import EvalConfig
-    from sim_bridge.pushing_env import PushingEnv, PushingEnvConfig
-
-    cfg = EvalConfig(families=("reasoning",), episodes=n, seed=seed)
-    env = PushingEnv(PushingEnvConfig(num_blocks=8))
-    out = []
-    try:
-        for i in range(n):
-            obs = env.reset(seed=cfg.seed_for("reasoning", i), family="reasoning")
-            request = request_message("reasoning", env.task_info.instruction)
-            reply = planner.plan(obs.rgb, [{"role": "user", "content": request}], mode="full").text
-            out.append({"seed": cfg.seed_for("reasoning", i), "planner_texts": [reply], "success": None})
-    finally:
-        env.close()
-    return out
-
-
 def main(argv=None) -> int:
+    from lcb_ros.chat_data import request_message
     from sim_bridge.pushing_env import PushingEnv, PushingEnvConfig
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -120,8 +101,12 @@ def main(argv=None) -> int:
             print("note: the replies state the step only in --planner-mode full; short replies count as wrong")
         command = f"{args.results} --method {args.method}" + (f" --planner {args.planner}" if planner else "")
         source = f"checkpoint `{results.get('checkpoint', '?')}`"
-    else:
-        episodes = planned_episodes(planner, args.first_replies, args.seed)
+    else:   # the reply is written below, on the frame the loop resets to
+        from lcb_ros.evaluation.loop import EvalConfig
+
+        cfg = EvalConfig(families=("reasoning",), episodes=args.first_replies, seed=args.seed)
+        episodes = [{"seed": cfg.seed_for("reasoning", i), "planner_texts": None, "success": None}
+                    for i in range(args.first_replies)]
         command = f"--planner {args.planner} --first-replies {args.first_replies} --seed {args.seed}" + \
             (f" --planner-set '{args.planner_set}'" if overrides else "")
         source = "first replies only, no episode run"
@@ -131,6 +116,9 @@ def main(argv=None) -> int:
         for e in episodes:
             obs = env.reset(seed=e["seed"], family="reasoning")
             goal = env.task_info.goal
+            if e["planner_texts"] is None:
+                request = request_message("reasoning", env.task_info.instruction)
+                e["planner_texts"] = [planner.plan(obs.rgb, [{"role": "user", "content": request}], mode="full").text]
             block, target = stated_step(e["planner_texts"][0] if e["planner_texts"] else "")
             hop1 = block == goal["block"]
             rows.append({"seed": e["seed"], "attribute": goal["attribute"], "hop1": hop1,
