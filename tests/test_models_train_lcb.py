@@ -276,3 +276,30 @@ def test_reply_exact_counts_a_form_right_only_when_its_whole_reply_is():
     out = reply_exact_by_form(logits, labels, ["scene_question", "scene_question", "reasoning"],
                               ("scene_question", "reasoning", "replay"))
     assert out == {"exact_scene_question": 0.5, "exact_reasoning": 1.0}
+
+
+def test_sampler_drops_and_counts_rows_longer_than_max_prompt_tokens(workdir):
+    """One over-long row (a prompt option made it longer than the limit) is dropped from its batch
+    and counted, not raised: the other rows, their policy rows and their order are kept."""
+    from dataclasses import replace
+
+    _, planner, sampler = _setup(workdir)
+    full = sampler.sample(3, 8)
+    lengths = full["attention_mask"].sum(1).tolist()
+    limit = sorted(lengths)[len(lengths) // 2]
+    assert min(lengths) <= limit < max(lengths)
+    short = type(sampler)(sampler.parts, sampler.tokenizer, replace(planner.config, max_prompt_tokens=limit),
+                          sampler.chat_config, {}, 0.0, seed=0)
+    batch = short.sample(3, 8)
+    kept = [i for i, n in enumerate(lengths) if n <= limit]
+    assert sorted(short.too_long) == sorted(n for n in lengths if n > limit)
+    assert batch["forms"] == [full["forms"][i] for i in kept]
+    for row, i in enumerate(kept):
+        n = lengths[i]
+        assert torch.equal(batch["input_ids"][row, :n], full["input_ids"][i, :n])
+    assert torch.equal(batch["policy"]["latent"], full["policy"]["latent"][kept])
+    assert torch.equal(batch["images"], full["images"][kept])
+    tiny = type(sampler)(sampler.parts, sampler.tokenizer, replace(planner.config, max_prompt_tokens=min(lengths) - 1),
+                         sampler.chat_config, {}, 0.0, seed=0)
+    with pytest.raises(ValueError, match=f"every row of the batch is longer than max_prompt_tokens={min(lengths) - 1}"):
+        tiny.sample(3, 8)

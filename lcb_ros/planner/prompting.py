@@ -68,9 +68,17 @@ def encode(tokenizer, text: str) -> list[int]:
     return tokenizer(text, add_special_tokens=False)["input_ids"]
 
 
+class PromptTooLong(ValueError):
+    """A conversation longer than max_prompt_tokens (a ValueError, with both numbers kept)."""
+
+    def __init__(self, n_tokens: int, limit: int):
+        super().__init__(f"conversation is too long: {n_tokens} tokens > max_prompt_tokens={limit}")
+        self.n_tokens, self.limit = n_tokens, limit
+
+
 def check_length(n_tokens: int, limit: int) -> None:
     if n_tokens > limit:
-        raise ValueError(f"conversation is too long: {n_tokens} tokens > max_prompt_tokens={limit}")
+        raise PromptTooLong(n_tokens, limit)
 
 
 @dataclass

@@ -18,7 +18,7 @@ import torch
 from lcb_ros.chat_data import (LONG_HORIZON_FAMILIES, ChatDataConfig, ChatSample, episode_step_sample,
                                partner_question_sample, replay_sample, scene_question_sample)
 from lcb_ros.image_ops import resize_rgb
-from lcb_ros.planner.prompting import pad_batch, training_example
+from lcb_ros.planner.prompting import PromptTooLong, pad_batch, training_example
 from lcb_ros.planner.tokens import ACT_TOKEN
 
 STOP_REPLY = "The task is complete."
@@ -72,6 +72,10 @@ class PlannerBatchSampler:
             self.family_rows.append({f: np.flatnonzero(fam == f) for f in sorted(set(fam))})
         self.replay_prob, self.seed, self.rank, self.step_sample = replay_prob, seed, rank, step_sample
         self.image_texts = image_texts or (lambda images: [planner_config.image_placeholder] * len(images))
+        # Token counts of the rows dropped for exceeding max_prompt_tokens. Prompt options (scene
+        # text, block pairs, partners, a re-plan's previous step) make a rare row longer than the
+        # limit; one such row must not end a run, but the count is logged so it is never silent.
+        self.too_long: list[int] = []
 
     def _rng(self, step: int) -> random.Random:
         return random.Random(f"{self.seed}:{self.rank}:{step}")
@@ -138,8 +142,22 @@ class PlannerBatchSampler:
         rgb = policy_batch["rgb"].numpy()                                     # (B, h, w, 3) uint8
         frames = np.stack([resize_rgb(f, cfg.image_width, cfg.image_height) for f in rgb])
         images = torch.from_numpy(frames).permute(0, 3, 1, 2).float() / 255.0  # (B, 3, H, W)
-        examples = [training_example(self.tokenizer, cfg.system_prompt(s.mode), s.conversation, text,
-                                     cfg.max_prompt_tokens) for s, text in zip(samples, self.image_texts(images))]
+        examples, keep, dropped = [], [], []
+        for i, (s, text) in enumerate(zip(samples, self.image_texts(images))):
+            try:
+                examples.append(training_example(self.tokenizer, cfg.system_prompt(s.mode), s.conversation, text,
+                                                 cfg.max_prompt_tokens))
+                keep.append(i)
+            except PromptTooLong as err:
+                dropped.append(err.n_tokens)
+        self.too_long += dropped
+        if not examples:
+            raise ValueError(f"every row of the batch is longer than max_prompt_tokens={cfg.max_prompt_tokens} "
+                             f"({dropped} tokens); raise max_prompt_tokens in the planner config")
+        if dropped:   # the batch keeps its other rows, in order
+            idx = torch.tensor(keep)
+            samples, images = [samples[i] for i in keep], images[idx]
+            policy_batch = {k: v[idx] if isinstance(v, torch.Tensor) else v for k, v in policy_batch.items()}
         batch = pad_batch(examples, self.tokenizer.pad_token_id)
         batch["images"] = images
         # rows whose reply acts on the demonstrated step: policy and CLIP terms apply to these

@@ -256,7 +256,7 @@ def run(cfg: TrainLCBConfig) -> dict:
             policy.save_pretrained(out / "policy")
         save_optimizer(opt, out / "train_state", step, {"seed": cfg.seed, "seconds": seconds})
 
-    step = start
+    step, warned_too_long = start, False
     for step in bar:
         if step == cfg.steps and cfg.joint_steps and policy_model is policy and not policy.training:
             enter_joint()
@@ -264,6 +264,10 @@ def run(cfg: TrainLCBConfig) -> dict:
             g["lr"] = g["base_lr"] * _lr_factor(step, total, cfg.warmup_steps, time_used)
         t0 = time.time()
         batch = sampler.sample(step, cfg.batch_size)
+        if sampler.too_long and not warned_too_long and rank == 0:
+            bar.write(f"step {step + 1}: dropped a {sampler.too_long[0]}-token row (max_prompt_tokens="
+                      f"{planner.config.max_prompt_tokens}); later drops are counted in log.jsonl (too_long_rows)")
+        warned_too_long = warned_too_long or bool(sampler.too_long)
         ids, mask, labels = (batch[k].to(device) for k in ("input_ids", "attention_mask", "labels"))
         acts = batch["acts"].to(device)
         pb = {k: v[batch["acts"]].to(device) for k, v in batch["policy"].items() if k in layout.policy_keys}
@@ -288,6 +292,7 @@ def run(cfg: TrainLCBConfig) -> dict:
             metrics = {"step": step + 1, "loss": float(loss.detach()), "lm": float(lm.detach()), "clip": float(clip.detach()),
                        "align": float(align.detach()),
                        "policy": float(pol.detach()), "z_top1": top1, "act_rows": int(acts.sum()),
+                       "too_long_rows": len(sampler.too_long),
                        "grad_norm": float(grad_norm), "lr": opt.param_groups[0]["lr"], "s_per_step": time.time() - t0,
                        **reply_exact_by_form(result["logits"].detach(), labels, batch["forms"], ("scene_question", "partner_question", "reasoning"))}
             if rank == 0:
