@@ -256,18 +256,18 @@ def run(cfg: TrainLCBConfig) -> dict:
             policy.save_pretrained(out / "policy")
         save_optimizer(opt, out / "train_state", step, {"seed": cfg.seed, "seconds": seconds})
 
-    step, warned_too_long = start, False
+    step = start
     for step in bar:
         if step == cfg.steps and cfg.joint_steps and policy_model is policy and not policy.training:
             enter_joint()
         for g in opt.param_groups:
             g["lr"] = g["base_lr"] * _lr_factor(step, total, cfg.warmup_steps, time_used)
         t0 = time.time()
+        first_drop = not sampler.too_long
         batch = sampler.sample(step, cfg.batch_size)
-        if sampler.too_long and not warned_too_long and rank == 0:
+        if first_drop and sampler.too_long and rank == 0:
             bar.write(f"step {step + 1}: dropped a {sampler.too_long[0]}-token row (max_prompt_tokens="
                       f"{planner.config.max_prompt_tokens}); later drops are counted in log.jsonl (too_long_rows)")
-        warned_too_long = warned_too_long or bool(sampler.too_long)
         ids, mask, labels = (batch[k].to(device) for k in ("input_ids", "attention_mask", "labels"))
         acts = batch["acts"].to(device)
         pb = {k: v[batch["acts"]].to(device) for k, v in batch["policy"].items() if k in layout.policy_keys}
