@@ -39,6 +39,18 @@ def percentiles(samples_s: list[float]) -> dict:
             "p99": float(np.percentile(ms, 99)), "mean": float(ms.mean())}
 
 
+def cpu_jiffies() -> tuple[int, int] | None:
+    """(steal, total) CPU jiffies since boot from /proc/stat, or None off Linux. On a VM, steal is
+    the time the host gave this machine's CPUs to others: the share of it during a timed loop says
+    how much of a slow run is the host's doing rather than the code's."""
+    try:
+        with open("/proc/stat") as f:
+            fields = [int(v) for v in f.readline().split()[1:]]
+    except (OSError, ValueError):
+        return None
+    return (fields[7] if len(fields) > 7 else 0), sum(fields[:8])
+
+
 def machine_info() -> dict:
     import torch
 
@@ -125,12 +137,17 @@ def main(argv=None) -> int:
         runners["baseline"] = PolicyRunner.from_pretrained(args.baseline, num_threads=args.threads, trace=True)
     # Round robin over the runners, step by step, so load bursts hit them alike.
     stamps: dict = {name: [] for name in runners}
+    jiffies_before = cpu_jiffies()
     for i in range(args.warmup + args.iters):
         for name, r in runners.items():
             t = time.perf_counter()
             r.act(obs, latent, 0.0)
             if i >= args.warmup:
                 stamps[name].append(time.perf_counter() - t)
+    jiffies_after = cpu_jiffies()
+    steal_share = None
+    if jiffies_before and jiffies_after and jiffies_after[1] > jiffies_before[1]:
+        steal_share = (jiffies_after[0] - jiffies_before[0]) / (jiffies_after[1] - jiffies_before[1])
     runner_t, eager_t, base_t = stamps["runner"], stamps["eager"], stamps.get("baseline", [])
     batch = runner._prepare(obs)
     batch["latent"] = torch.from_numpy(latent)[None]
@@ -141,11 +158,13 @@ def main(argv=None) -> int:
             model.predict(batch)
     baseline_t = timed(no_grad_forward)
 
-    res = {"benchmark": "policy_latency", "checkpoint": source, "parameters": model.num_parameters(),
+    command = " ".join(["python benchmarks/policy_latency.py", *(sys.argv[1:] if argv is None else argv)])
+    res = {"benchmark": "policy_latency", "command": command, "checkpoint": source, "parameters": model.num_parameters(),
            "image": f"{cfg.image_width}x{cfg.image_height}", "camera": "320x180", "iters": args.iters,
            "runner_ms": percentiles(runner_t), "model_ms": percentiles(model_t),
            "model_no_inference_mode_ms": percentiles(baseline_t), "eager_runner_ms": percentiles(eager_t),
            "recomputed_latent_runner_ms": percentiles(stamps["recomputed"]), "machine": machine_info()}
+    res["machine"]["steal_share_timed_loop"] = steal_share
     res["traced_over_eager_p50"] = res["runner_ms"]["p50"] / res["eager_runner_ms"]["p50"]
     res["cached_over_recomputed_p50"] = res["runner_ms"]["p50"] / res["recomputed_latent_runner_ms"]["p50"]
     if base_t:
@@ -164,10 +183,11 @@ def main(argv=None) -> int:
         rows.insert(2, (f"baseline checkpoint {args.baseline}: PolicyRunner.act, traced", res["baseline_runner_ms"]))
     table = ["| path | p50 ms | p95 ms | p99 ms |", "|---|---|---|---|"]
     table += [f"| {name} | {r['p50']:.3f} | {r['p95']:.3f} | {r['p99']:.3f} |" for name, r in rows]
-    md = (f"# policy_latency\n\n`python benchmarks/policy_latency.py --threads {args.threads}` at commit "
+    steal = "" if steal_share is None else f", {100 * steal_share:.1f} % of CPU time stolen by the host in the timed loop"
+    md = (f"# policy_latency\n\n`{command}` at commit "
           f"`{res['machine']['commit'][:10]}`; {source}, {res['parameters']:,} params, input {res['image']}, "
           f"batch 1, {args.iters} iters; {res['machine']['cpu']} ({res['machine']['cpu_count']} cores, "
-          f"load {res['machine']['load_avg_1min']:.2f}).\n\n" + "\n".join(table) +
+          f"load {res['machine']['load_avg_1min']:.2f}{steal}).\n\n" + "\n".join(table) +
           f"\n\np99 (runner) = {res['p99_ms']:.3f} ms; target <= 2 ms: {'met' if res['meets_target'] else 'NOT met'}. "
           f"Traced runner p50 / eager runner p50 (alternating steps) = {res['traced_over_eager_p50']:.2f}; "
           f"/ recomputed-latent runner p50 = {res['cached_over_recomputed_p50']:.2f}."

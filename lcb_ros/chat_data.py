@@ -80,6 +80,11 @@ class ChatDataConfig:
     """What a detailed reasoning answer says before the step: 1 = the first hop ("The red moon is
     closest to the top left corner, so I will ..."); 2 = both ("... The other block of the same
     shape is the blue moon, so I will ..."), when the demonstration's goal names them."""
+    shuffle_partners: bool = False
+    """Training only, with PlannerConfig.scene_partners: each scene-text clause lists its two
+    partners in a random order (drawn per clause and step), so the reply must find the partner by
+    its label ("same shape:") and cannot copy whichever name comes first. Inference keeps the
+    fixed order (color, shape)."""
     first_hop_form: str = "block_first"
     """How answers state the first hop (FIRST_HOP_FORMS): "The red moon is closest to the top left
     corner" or "The block closest to the top left corner is the red moon". Training takes it from

@@ -166,6 +166,19 @@ def test_scene_text_states_the_detected_block_closest_to_each_corner(workdir):  
     text = model.image_texts(images)[1]
     assert f"is the {BLOCKS_8[4]} (same color: green star, same shape: blue cube)" in text
     assert text.count("same shape: ") == len(CORNERS)
+    # training's shuffle_partners: the order is drawn per clause, each name stays under its label
+    import random
+
+    rng, orders = random.Random(0), set()
+    for _ in range(6):
+        for clause in model.image_texts(images, rng)[1].split("; "):
+            if clause.startswith(f"Scene: the block closest to the {sorted(CORNERS)[0]}") or \
+                    clause.startswith(f"the block closest to the {sorted(CORNERS)[0]}"):
+                assert clause.endswith(("(same color: green star, same shape: blue cube)",
+                                        "(same shape: blue cube, same color: green star)"))
+            orders.add(clause.split("(same ")[1].split(":")[0])
+    assert orders == {"color", "shape"}
+    assert model.image_texts(images)[1] == text                   # without a generator: the fixed order
     with pytest.raises(ValueError, match="scene_partners needs scene_text"):
         PlannerConfig(scene_partners=True)
     with pytest.raises(ValueError, match="scene_text_form.*'middle'"):

@@ -226,6 +226,10 @@ def test_sampler_replaces_rows_with_questions_about_their_own_board(workdir, tmp
     # off, no row is replaced
     plain = PlannerBatchSampler([steps], planner.tokenizer, planner.config, ChatDataConfig(), {}, 0.0, seed=0)
     assert "partner_question" not in plain.sample(0, 6)["forms"]
+    # shuffling the scene text's partners needs a planner that writes them
+    with pytest.raises(ValueError, match="scene_partners=False"):
+        PlannerBatchSampler([steps], planner.tokenizer, planner.config, ChatDataConfig(shuffle_partners=True),
+                            {}, 0.0, seed=0)
 
 
 def test_lr_schedule_anneals_over_the_step_or_time_budget():

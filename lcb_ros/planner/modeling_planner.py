@@ -93,10 +93,11 @@ class LCBPlanner(nn.Module):
                              "them, or call load_detector(policy, reference_latent)")
         return torch.cat([grid, self.object_tokens(images).to(grid.dtype)], 1)  # (B, N, hidden)
 
-    def image_texts(self, images: torch.Tensor) -> list[str]:
+    def image_texts(self, images: torch.Tensor, partner_rng=None) -> list[str]:
         """The prompt text standing for each image (B, 3, H, W): config.image_placeholder, followed
         with config.scene_text by the detector's corner relations on that image (after the block set,
-        with config.scene_blocks)."""
+        with config.scene_blocks). partner_rng: a random.Random that orders each clause's partners
+        (training's ChatDataConfig.shuffle_partners); None = the fixed order."""
         if not self.config.scene_text:
             return [self.config.image_placeholder] * len(images)
         blocks = ""
@@ -106,7 +107,7 @@ class LCBPlanner(nn.Module):
             blocks = f"\nBlocks: {', '.join(BLOCKS_8)}."
         return [f"{self.config.image_placeholder}{blocks}\nScene: {relations}." for relations in
                 self.object_tokens.corner_relations(images, self.config.scene_text_form,
-                                                    self.config.scene_partners)]
+                                                    self.config.scene_partners, partner_rng)]
 
     def load_detector(self, policy, reference_latent) -> None:
         """Give the object tokens a trained policy's block detector (a planner trained before them)."""

@@ -76,18 +76,22 @@ class ObjectTokens(nn.Module):
         return self.detector.block_slot_xy(rgb, latent)                        # (B, S, 2)
 
     @torch.no_grad()
-    def corner_relations(self, images: torch.Tensor, form: str = "block_first", partners: bool = False) -> list[str]:
+    def corner_relations(self, images: torch.Tensor, form: str = "block_first", partners: bool = False,
+                         partner_rng=None) -> list[str]:
         """Per image, which detected block is closest to each board corner, as one clause per corner
         in chat_data.FIRST_HOP_FORMS[form]: "the red moon is closest to the top left corner; ..."
         (PlannerConfig.scene_text, scene_text_form). With `partners` each clause ends with the
-        block's partners in the set: "... (same color: red pentagon, same shape: blue moon)"."""
+        block's partners in the set: "... (same color: red pentagon, same shape: blue moon)", in that
+        order, or in an order drawn per clause from `partner_rng` (a random.Random; training's
+        ChatDataConfig.shuffle_partners)."""
         from lcb_ros.chat_data import FIRST_HOP_FORMS, partner_of
         from sim_bridge.constants import BLOCKS_8, CORNERS
 
         def clause(block: str, corner: str) -> str:
             text = FIRST_HOP_FORMS[form].format(block=block, corner=corner)
             if partners:
-                text += " (" + ", ".join(f"same {a}: {partner_of(block, a, BLOCKS_8)}" for a in ("color", "shape")) + ")"
+                order = partner_rng.sample(PARTNER_ORDER, 2) if partner_rng is not None else PARTNER_ORDER
+                text += " (" + ", ".join(f"same {a}: {partner_of(block, a, BLOCKS_8)}" for a in order) + ")"
             return text
 
         d = self.detector
@@ -110,6 +114,7 @@ class ObjectTokens(nn.Module):
         return torch.cat([slots, to_corners / GEOMETRY_SCALE, nearness], -1)    # (B, S, 10)
 
 
+PARTNER_ORDER = ("color", "shape")   # the scene text's partner order at inference
 GEOMETRY_SCALE = 0.3    # metres: the board is 0.45 x 0.61 m
 NEARNESS_SCALE = 0.02   # metres: the reasoning task's closest block leads the next by >= 3 cm
 

@@ -71,7 +71,10 @@ class PlannerBatchSampler:
             fam = np.array([eps[j].family for j in ds.index[:, 0]])
             self.family_rows.append({f: np.flatnonzero(fam == f) for f in sorted(set(fam))})
         self.replay_prob, self.seed, self.rank, self.step_sample = replay_prob, seed, rank, step_sample
-        self.image_texts = image_texts or (lambda images: [planner_config.image_placeholder] * len(images))
+        self.image_texts = image_texts or (lambda images, partner_rng=None: [planner_config.image_placeholder] * len(images))
+        if chat_config.shuffle_partners and not getattr(planner_config, "scene_partners", False):
+            raise ValueError("shuffle_partners needs a planner with scene_partners (it orders their names), got "
+                             f"scene_partners={getattr(planner_config, 'scene_partners', None)!r}")
         # Token counts of the rows dropped for exceeding max_prompt_tokens. Prompt options (scene
         # text, block pairs, partners, a re-plan's previous step) make a rare row longer than the
         # limit; one such row must not end a run, but the count is logged so it is never silent.
@@ -123,7 +126,7 @@ class PlannerBatchSampler:
                                  self.chat_config)[0]
             if self.config.interface == "language":
                 samples[i] = as_language_sample(samples[i])
-        return self.collate(samples, policy_batch)
+        return self.collate(samples, policy_batch, rng)
 
     @staticmethod
     def _board_question(policy_batch: dict, i: int, rng: random.Random, make):
@@ -137,13 +140,15 @@ class PlannerBatchSampler:
         blocks = {n: (float(x), float(y)) for n, (x, y) in zip(BLOCKS_8, xy) if np.isfinite(x)}
         return make(blocks, rng)
 
-    def collate(self, samples: list[ChatSample], policy_batch: dict) -> dict:
+    def collate(self, samples: list[ChatSample], policy_batch: dict, rng: random.Random | None = None) -> dict:
+        """rng: the step's generator, which orders the scene text's partners with shuffle_partners."""
         cfg = self.config
         rgb = policy_batch["rgb"].numpy()                                     # (B, h, w, 3) uint8
         frames = np.stack([resize_rgb(f, cfg.image_width, cfg.image_height) for f in rgb])
         images = torch.from_numpy(frames).permute(0, 3, 1, 2).float() / 255.0  # (B, 3, H, W)
         examples, keep, dropped = [], [], []
-        for i, (s, text) in enumerate(zip(samples, self.image_texts(images))):
+        partner_rng = rng if self.chat_config.shuffle_partners else None
+        for i, (s, text) in enumerate(zip(samples, self.image_texts(images, partner_rng))):
             try:
                 examples.append(training_example(self.tokenizer, cfg.system_prompt(s.mode), s.conversation, text,
                                                  cfg.max_prompt_tokens))

@@ -114,6 +114,9 @@ class TrainLCBConfig:
     another (chat_data.partner_question_sample; pushing data)."""
     reasoning_hops: int = 1
     """1 or 2: the hops a detailed reasoning answer states before the step (ChatDataConfig)."""
+    shuffle_partners: bool = False
+    """Random partner order in the scene text's clauses (ChatDataConfig.shuffle_partners; needs
+    the planner's scene_partners)."""
     grad_clip: float = 1.0
     """Max global gradient norm."""
     seed: int = 0
@@ -178,7 +181,7 @@ class TrainLCBConfig:
 
         ChatDataConfig(explain_first_prob=self.explain_first_prob, short_prob=self.short_prob,   # its checks
                        scene_question_prob=self.scene_question_prob, partner_question_prob=self.partner_question_prob,
-                       reasoning_hops=self.reasoning_hops)
+                       reasoning_hops=self.reasoning_hops, shuffle_partners=self.shuffle_partners)
         if self.replay_file is not None and not Path(self.replay_file).is_file():
             raise ValueError(f"replay_file {self.replay_file!r} does not exist")
         for p in self.data:
@@ -217,7 +220,7 @@ def _cmd_train(args, interface: str) -> int:
         lambda_align=args.lambda_align if interface == "act" else 0.0, clip_temperature=args.clip_temperature,
         replay_prob=args.replay_prob, replay_file=args.replay_file, explain_first_prob=args.explain_first_prob, short_prob=args.short_prob,
         scene_question_prob=args.scene_question_prob, partner_question_prob=args.partner_question_prob,
-        reasoning_hops=args.reasoning_hops,
+        reasoning_hops=args.reasoning_hops, shuffle_partners=args.shuffle_partners,
         seed=args.seed, threads=args.threads, bf16=args.bf16, device=args.device, log_every=args.log_every,
         save_every=args.save_every, max_minutes=args.max_minutes, resume=args.resume,
         progress=not args.no_progress)
@@ -257,6 +260,8 @@ def register_commands(train_subparsers) -> None:
         p.add_argument("--replay-file", default=None, help="replay answers JSON {mode: {prompt: answer}}")
         p.add_argument("--bf16", choices=("auto", "on", "off"), default="auto")
         p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
+        p.add_argument("--shuffle-partners", action="store_true",
+                       help="random partner order in the scene text (TrainLCBConfig.shuffle_partners)")
         p.add_argument("--no-head-refit", action="store_true", help="keep the gradient-trained z_ACT head at the end")
         p.add_argument("--resume", action="store_true", help="continue from OUT/train_state")
         p.add_argument("--no-progress", action="store_true", help="no tqdm bar")
