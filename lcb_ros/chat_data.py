@@ -56,7 +56,13 @@ REASONING_FAMILIES = ("reasoning",)
 FIRST_HOP_FORMS = {"block_first": "the {block} is closest to the {corner}",
                    "corner_first": "the block closest to the {corner} is the {block}"}
 REASONING_ANSWER = "{hop1}, so I will {i} <ACT>."
-REASONING_TWO_HOP_ANSWER = "{hop1}. The other block of the same {attribute} is the {partner}, so I will {i} <ACT>."
+REASONING_TWO_HOP_ANSWER = "{hop1}. {hop2}, so I will {i} <ACT>."
+# How a partner is said (PlannerConfig.partner_form), in the scene text's clauses and in the
+# second hop of answers. "value" names the word the two blocks share ("the other moon is the red
+# moon"), so the answer's second hop repeats a phrase of its own clause and the partner is a copy
+# of the words that follow it there, where "label" ("same shape: red moon") leaves the reply to
+# find the label that matches the request.
+PARTNER_FORMS = ("label", "value")
 ATTRIBUTE_PART = {"color": 0, "shape": 1}   # which word of a block's name ("red moon") the attribute is
 
 
@@ -85,6 +91,10 @@ class ChatDataConfig:
     partners in a random order (drawn per clause and step), so the reply must find the partner by
     its label ("same shape:") and cannot copy whichever name comes first. Inference keeps the
     fixed order (color, shape)."""
+    partner_form: str = "label"
+    """How two-hop answers state the second hop (PARTNER_FORMS): "The other block of the same
+    shape is the blue moon" or, with "value", "The other moon is the blue moon". Training takes it
+    from the planner's partner_form, so answers and scene text say it the same way."""
     first_hop_form: str = "block_first"
     """How answers state the first hop (FIRST_HOP_FORMS): "The red moon is closest to the top left
     corner" or "The block closest to the top left corner is the red moon". Training takes it from
@@ -99,6 +109,8 @@ class ChatDataConfig:
             raise ValueError(f"reasoning_hops must be 1 or 2, got {self.reasoning_hops!r}")
         if self.first_hop_form not in FIRST_HOP_FORMS:
             raise ValueError(f"first_hop_form must be one of {tuple(FIRST_HOP_FORMS)}, got {self.first_hop_form!r}")
+        if self.partner_form not in PARTNER_FORMS:
+            raise ValueError(f"partner_form must be one of {PARTNER_FORMS}, got {self.partner_form!r}")
 
 
 @dataclass
@@ -245,7 +257,8 @@ def reasoning_sample(episode, t: int, rng: random.Random, config: ChatDataConfig
         answer = short_answer(rng)
     elif fresh and config.reasoning_hops == 2 and {"attribute", "target_block"} <= set(goal):
         answer = REASONING_TWO_HOP_ANSWER.format(hop1=first_hop(goal["block"], goal["corner"], config.first_hop_form),
-                                                 attribute=goal["attribute"], partner=goal["target_block"],
+                                                 hop2=second_hop(goal["block"], goal["attribute"], goal["target_block"],
+                                                                 config.partner_form),
                                                  i=_check_text("low_level", low))
     elif fresh:
         answer = REASONING_ANSWER.format(hop1=first_hop(goal["block"], goal["corner"], config.first_hop_form),
@@ -259,6 +272,25 @@ def reasoning_sample(episode, t: int, rng: random.Random, config: ChatDataConfig
 def first_hop(block: str, corner: str, form: str) -> str:
     """"The red moon is closest to the top left corner" (or the corner-first form), capitalised."""
     text = FIRST_HOP_FORMS[form].format(block=block, corner=corner)
+    return text[0].upper() + text[1:]
+
+
+def partner_phrase(block: str, attribute: str, partner: str, form: str) -> str:
+    """How a scene-text clause names `block`'s partner (PARTNER_FORMS): "same shape: blue moon",
+    or with "value" "the other moon is the blue moon" / "the other red block is the red pentagon"."""
+    if form == "label":
+        return f"same {attribute}: {partner}"
+    value = block.split()[ATTRIBUTE_PART[attribute]]
+    return f"the other {value} is the {partner}" if attribute == "shape" else \
+        f"the other {value} block is the {partner}"
+
+
+def second_hop(block: str, attribute: str, partner: str, form: str) -> str:
+    """The second hop of a two-hop answer: "The other block of the same shape is the blue moon"
+    ("label"), or the clause's own phrase capitalised ("value"): "The other moon is the blue moon"."""
+    if form == "label":
+        return f"The other block of the same {attribute} is the {partner}"
+    text = partner_phrase(block, attribute, partner, form)
     return text[0].upper() + text[1:]
 
 

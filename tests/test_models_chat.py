@@ -215,6 +215,17 @@ def test_two_hop_reasoning_answers_state_the_partner_before_the_step():
     assert answer == ("The block closest to the top left corner is the red moon. The other block of the same shape is "
                       "the blue moon, so I will push the red moon to the blue moon <ACT>.")
     assert cd.step_from_reply(answer) == "push the red moon to the blue moon"
+    # the value form's second hop is its scene clause's phrase: the word the two blocks share
+    by_value = cd.ChatDataConfig(explain_first_prob=0.0, short_prob=0.0, reasoning_hops=2, partner_form="value")
+    answer_value = cd.episode_step_sample(episode, 0, random.Random(0), by_value).conversation[1]["content"]
+    assert answer_value == ("The red moon is closest to the top left corner. The other moon is the "
+                            "blue moon, so I will push the red moon to the blue moon <ACT>.")
+    assert cd.step_from_reply(answer_value) == "push the red moon to the blue moon"
+    assert cd.partner_phrase("red moon", "shape", "blue moon", "value") == "the other moon is the blue moon"
+    assert cd.partner_phrase("red moon", "color", "red pentagon", "value") == "the other red block is the red pentagon"
+    assert cd.partner_phrase("red moon", "color", "red pentagon", "label") == "same color: red pentagon"
+    with pytest.raises(ValueError, match="partner_form.*'other'"):
+        cd.ChatDataConfig(partner_form="other")
     question, reply = cd.scene_question_sample({"red moon": xy[0].tolist(), "blue cube": (0.55, 0.25)},
                                                random.Random(1), form="corner_first").conversation
     corner = question["content"].removeprefix("Which block is closest to the ").removesuffix("?")

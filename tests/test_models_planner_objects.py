@@ -179,6 +179,13 @@ def test_scene_text_states_the_detected_block_closest_to_each_corner(workdir):  
             orders.add(clause.split("(same ")[1].split(":")[0])
     assert orders == {"color", "shape"}
     assert model.image_texts(images)[1] == text                   # without a generator: the fixed order
+    # partner_form "value": each partner after the word it shares, as two-hop answers say it
+    model.config.partner_form = "value"
+    assert (f"is the {BLOCKS_8[4]} (the other green block is the green star, the other cube is the blue cube)"
+            in model.image_texts(images)[1])
+    model.config.partner_form = "label"
+    with pytest.raises(ValueError, match="partner_form.*'named'"):
+        PlannerConfig(partner_form="named")
     with pytest.raises(ValueError, match="scene_partners needs scene_text"):
         PlannerConfig(scene_partners=True)
     with pytest.raises(ValueError, match="scene_text_form.*'middle'"):

@@ -16,6 +16,7 @@ FULL_SYSTEM_PROMPT = ("You are a helpful assistant that also controls a robot pu
 MODES = ("short", "full")
 OBJECT_TOKEN_FORMS = ("identity_xy", "named_geometry")
 SCENE_TEXT_FORMS = ("block_first", "corner_first")   # chat_data.FIRST_HOP_FORMS' keys
+PARTNER_FORMS = ("label", "value")                   # chat_data.PARTNER_FORMS
 
 
 def block_pairs_sentence() -> str:
@@ -94,6 +95,12 @@ class PlannerConfig:
     moon (same color: red pentagon, same shape: blue moon)". Knowledge put where the first hop is
     read, so the reasoning task's second hop is a copy from a few tokens after it (docs/reasoning.md:
     the trained planners did not read the same pairs from the system prompt). Needs scene_text."""
+    partner_form: str = "label"
+    """How scene_partners' clauses and the two-hop answers training writes name a partner
+    (chat_data.PARTNER_FORMS): "label" ("(same color: red pentagon, same shape: blue moon)") or
+    "value" ("(the other red block is the red pentagon, the other moon is the blue moon)"), whose
+    answers repeat the phrase ("The other moon is the blue moon"), so the partner is copied from
+    after it instead of looked up by the label that matches the request (docs/reasoning.md)."""
     scene_blocks: bool = False
     """Also name the board's block set in the scene text: "Blocks: red moon, red pentagon, ...". The
     set is fixed (sim_bridge.constants.BLOCKS_8, listed in colour pairs), so this is knowledge, not
@@ -140,6 +147,8 @@ class PlannerConfig:
                              f"object_tokens={self.object_tokens!r}")
         if self.scene_text_form not in SCENE_TEXT_FORMS:
             raise ValueError(f"scene_text_form must be one of {SCENE_TEXT_FORMS}, got {self.scene_text_form!r}")
+        if self.partner_form not in PARTNER_FORMS:
+            raise ValueError(f"partner_form must be one of {PARTNER_FORMS}, got {self.partner_form!r}")
         if self.scene_partners and not self.scene_text:
             raise ValueError(f"scene_partners needs scene_text (it extends the scene text), got scene_text={self.scene_text!r}")
         if self.scene_blocks and not self.scene_text:

@@ -107,7 +107,8 @@ class LCBPlanner(nn.Module):
             blocks = f"\nBlocks: {', '.join(BLOCKS_8)}."
         return [f"{self.config.image_placeholder}{blocks}\nScene: {relations}." for relations in
                 self.object_tokens.corner_relations(images, self.config.scene_text_form,
-                                                    self.config.scene_partners, partner_rng)]
+                                                    self.config.scene_partners, partner_rng,
+                                                    self.config.partner_form)]
 
     def load_detector(self, policy, reference_latent) -> None:
         """Give the object tokens a trained policy's block detector (a planner trained before them)."""

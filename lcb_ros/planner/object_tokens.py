@@ -77,21 +77,22 @@ class ObjectTokens(nn.Module):
 
     @torch.no_grad()
     def corner_relations(self, images: torch.Tensor, form: str = "block_first", partners: bool = False,
-                         partner_rng=None) -> list[str]:
+                         partner_rng=None, partner_form: str = "label") -> list[str]:
         """Per image, which detected block is closest to each board corner, as one clause per corner
         in chat_data.FIRST_HOP_FORMS[form]: "the red moon is closest to the top left corner; ..."
         (PlannerConfig.scene_text, scene_text_form). With `partners` each clause ends with the
         block's partners in the set: "... (same color: red pentagon, same shape: blue moon)", in that
         order, or in an order drawn per clause from `partner_rng` (a random.Random; training's
-        ChatDataConfig.shuffle_partners)."""
-        from lcb_ros.chat_data import FIRST_HOP_FORMS, partner_of
+        ChatDataConfig.shuffle_partners), each said in chat_data.partner_phrase's `partner_form`."""
+        from lcb_ros.chat_data import FIRST_HOP_FORMS, partner_of, partner_phrase
         from sim_bridge.constants import BLOCKS_8, CORNERS
 
         def clause(block: str, corner: str) -> str:
             text = FIRST_HOP_FORMS[form].format(block=block, corner=corner)
             if partners:
                 order = partner_rng.sample(PARTNER_ORDER, 2) if partner_rng is not None else PARTNER_ORDER
-                text += " (" + ", ".join(f"same {a}: {partner_of(block, a, BLOCKS_8)}" for a in order) + ")"
+                text += " (" + ", ".join(partner_phrase(block, a, partner_of(block, a, BLOCKS_8), partner_form)
+                                         for a in order) + ")"
             return text
 
         d = self.detector

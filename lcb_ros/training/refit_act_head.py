@@ -71,7 +71,8 @@ def refit_act_head(cfg: RefitActHeadConfig) -> dict:
     layout.check(steps_ds, planner.config)
     sampler = PlannerBatchSampler(steps_ds, planner.tokenizer, planner.config,
                                   ChatDataConfig(explain_first_prob=cfg.explain_first_prob, short_prob=cfg.short_prob,
-                                                 first_hop_form=planner.config.scene_text_form),
+                                                 first_hop_form=planner.config.scene_text_form,
+                                                 partner_form=planner.config.partner_form),
                                   {}, 0.0, cfg.seed + 7919, step_sample=layout.step_sample,
                                   image_texts=planner.image_texts)
     # fp32 states: what Planner.plan computes at run time
