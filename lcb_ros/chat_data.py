@@ -61,7 +61,7 @@ REASONING_TWO_HOP_ANSWER = "{hop1}. {hop2}, so I will {i} <ACT>."
 # second hop of answers. "value" names the word the two blocks share ("the other moon is the red
 # moon"), so the answer's second hop repeats a phrase of its own clause and the partner is a copy
 # of the words that follow it there, where "label" ("same shape: red moon") leaves the reply to
-# find the label that matches the request.
+# find the label that matches the request (docs/reasoning.md).
 PARTNER_FORMS = ("label", "value")
 ATTRIBUTE_PART = {"color": 0, "shape": 1}   # which word of a block's name ("red moon") the attribute is
 
@@ -93,7 +93,8 @@ class ChatDataConfig:
     fixed order (color, shape)."""
     partner_form: str = "label"
     """How two-hop answers state the second hop (PARTNER_FORMS): "The other block of the same
-    shape is the blue moon" or, with "value", "The other moon is the blue moon". Training takes it
+    shape is the blue moon" or, with "value", "Of the same shape, the other moon is the blue moon".
+    Training takes it
     from the planner's partner_form, so answers and scene text say it the same way."""
     first_hop_form: str = "block_first"
     """How answers state the first hop (FIRST_HOP_FORMS): "The red moon is closest to the top left
@@ -287,11 +288,13 @@ def partner_phrase(block: str, attribute: str, partner: str, form: str) -> str:
 
 def second_hop(block: str, attribute: str, partner: str, form: str) -> str:
     """The second hop of a two-hop answer: "The other block of the same shape is the blue moon"
-    ("label"), or the clause's own phrase capitalised ("value"): "The other moon is the blue moon"."""
+    ("label"), or ("value") the request's attribute, then the clause's own phrase: "Of the same
+    shape, the other moon is the blue moon". Each word then depends on the few before it: the
+    attribute is copied from the request's last words, the shared word follows from it and the
+    first hop's block, and the partner from the clause that has the same phrase."""
     if form == "label":
         return f"The other block of the same {attribute} is the {partner}"
-    text = partner_phrase(block, attribute, partner, form)
-    return text[0].upper() + text[1:]
+    return f"Of the same {attribute}, {partner_phrase(block, attribute, partner, form)}"
 
 
 def partner_of(block: str, attribute: str, names) -> str | None:

@@ -218,8 +218,8 @@ def test_two_hop_reasoning_answers_state_the_partner_before_the_step():
     # the value form's second hop is its scene clause's phrase: the word the two blocks share
     by_value = cd.ChatDataConfig(explain_first_prob=0.0, short_prob=0.0, reasoning_hops=2, partner_form="value")
     answer_value = cd.episode_step_sample(episode, 0, random.Random(0), by_value).conversation[1]["content"]
-    assert answer_value == ("The red moon is closest to the top left corner. The other moon is the "
-                            "blue moon, so I will push the red moon to the blue moon <ACT>.")
+    assert answer_value == ("The red moon is closest to the top left corner. Of the same shape, the other moon is "
+                            "the blue moon, so I will push the red moon to the blue moon <ACT>.")
     assert cd.step_from_reply(answer_value) == "push the red moon to the blue moon"
     assert cd.partner_phrase("red moon", "shape", "blue moon", "value") == "the other moon is the blue moon"
     assert cd.partner_phrase("red moon", "color", "red pentagon", "value") == "the other red block is the red pentagon"
