@@ -99,8 +99,9 @@ class PlannerConfig:
     """How scene_partners' clauses and the two-hop answers training writes name a partner
     (chat_data.PARTNER_FORMS): "label" ("(same color: red pentagon, same shape: blue moon)") or
     "value" ("(the other red block is the red pentagon, the other moon is the blue moon)"), whose
-    answers repeat the phrase ("Of the same shape, the other moon is the blue moon"), so the partner is copied from
-    after it instead of looked up by the label that matches the request (docs/reasoning.md)."""
+    answers repeat the phrase ("Of the same shape, the other moon is the blue moon"), so the
+    partner is copied from after it instead of looked up by the label that matches the request
+    (docs/reasoning.md)."""
     scene_blocks: bool = False
     """Also name the board's block set in the scene text: "Blocks: red moon, red pentagon, ...". The
     set is fixed (sim_bridge.constants.BLOCKS_8, listed in colour pairs), so this is knowledge, not
