@@ -94,8 +94,7 @@ class ChatDataConfig:
     partner_form: str = "label"
     """How two-hop answers state the second hop (PARTNER_FORMS): "The other block of the same
     shape is the blue moon" or, with "value", "Of the same shape, the other moon is the blue moon".
-    Training takes it
-    from the planner's partner_form, so answers and scene text say it the same way."""
+    Training takes it from the planner's partner_form, so answers and scene text say it the same way."""
     first_hop_form: str = "block_first"
     """How answers state the first hop (FIRST_HOP_FORMS): "The red moon is closest to the top left
     corner" or "The block closest to the top left corner is the red moon". Training takes it from
