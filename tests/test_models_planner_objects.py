@@ -193,6 +193,9 @@ def test_scene_text_states_the_detected_block_closest_to_each_corner(workdir):  
     from lcb_ros.chat_data import FIRST_HOP_FORMS
     from lcb_ros.planner.configuration_planner import SCENE_TEXT_FORMS
     assert SCENE_TEXT_FORMS == tuple(FIRST_HOP_FORMS)     # every planner form has its answer form
+    from lcb_ros.chat_data import PARTNER_FORMS as ANSWER_PARTNER_FORMS
+    from lcb_ros.planner.configuration_planner import PARTNER_FORMS
+    assert PARTNER_FORMS == ANSWER_PARTNER_FORMS           # the config's check and the phrases agree
 
 
 def test_scene_blocks_lists_the_block_set_before_the_relations(workdir):  # noqa: F811
