@@ -19,6 +19,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from .adapter_widening import adapter_settings, needs_widening, widen_adapter
 from .configuration_planner import PlannerConfig
 from .prompting import IGNORE
 from .tokens import add_planner_tokens
@@ -229,7 +230,12 @@ class LCBPlanner(nn.Module):
             if "added_rows.lm_head" in tensors:
                 out = model.llm.get_output_embeddings().weight
                 out[model.base_vocab:] = tensors["added_rows.lm_head"].to(out.dtype)
-        model.llm = PeftModel.from_pretrained(model.llm, str(directory / ADAPTER_DIR), is_trainable=True)
+        saved_adapter = adapter_settings(directory / ADAPTER_DIR)
+        if needs_widening(saved_adapter, config):  # more rank or modules than saved: see adapter_widening
+            model.llm = cls._wrap_lora(model.llm, config, model.act_id)
+            widen_adapter(model.llm, directory / ADAPTER_DIR, saved_adapter, config.lora_r, config.lora_alpha)
+        else:
+            model.llm = PeftModel.from_pretrained(model.llm, str(directory / ADAPTER_DIR), is_trainable=True)
         for name, module in (("vision", model.vision), ("projector", model.projector), ("act_head", model.act_head)):
             module.load_state_dict({k[len(name) + 1:]: v for k, v in tensors.items() if k.startswith(name + ".")})
         objects = {k[len("object_tokens."):]: v for k, v in tensors.items() if k.startswith("object_tokens.")}
