@@ -61,8 +61,11 @@ REASONING_TWO_HOP_ANSWER = "{hop1}. {hop2}, so I will {i} <ACT>."
 # second hop of answers. "value" names the word the two blocks share ("the other moon is the red
 # moon"), so the answer's second hop repeats a phrase of its own clause and the partner is a copy
 # of the words that follow it there, where "label" ("same shape: red moon") leaves the reply to
-# find the label that matches the request (docs/reasoning.md).
-PARTNER_FORMS = ("label", "value")
+# find the label that matches the request (docs/reasoning.md). "keyed" keeps the label clauses and
+# puts both keys of the lookup, the attribute and the block, right before the partner in the answer
+# ("The block of the same shape as the red moon is the blue moon"), in the order the partner
+# questions' answers put them.
+PARTNER_FORMS = ("label", "value", "keyed")
 ATTRIBUTE_PART = {"color": 0, "shape": 1}   # which word of a block's name ("red moon") the attribute is
 
 
@@ -93,7 +96,8 @@ class ChatDataConfig:
     fixed order (color, shape)."""
     partner_form: str = "label"
     """How two-hop answers state the second hop (PARTNER_FORMS): "The other block of the same
-    shape is the blue moon" or, with "value", "Of the same shape, the other moon is the blue moon".
+    shape is the blue moon"; with "value", "Of the same shape, the other moon is the blue moon";
+    with "keyed", "The block of the same shape as the red moon is the blue moon".
     Training takes it from the planner's partner_form, so answers and scene text say it the same way."""
     first_hop_form: str = "block_first"
     """How answers state the first hop (FIRST_HOP_FORMS): "The red moon is closest to the top left
@@ -277,8 +281,9 @@ def first_hop(block: str, corner: str, form: str) -> str:
 
 def partner_phrase(block: str, attribute: str, partner: str, form: str) -> str:
     """How a scene-text clause names `block`'s partner (PARTNER_FORMS): "same shape: blue moon",
-    or with "value" "the other moon is the blue moon" / "the other red block is the red pentagon"."""
-    if form == "label":
+    or with "value" "the other moon is the blue moon" / "the other red block is the red pentagon"
+    ("keyed" clauses are the label ones)."""
+    if form in ("label", "keyed"):
         return f"same {attribute}: {partner}"
     value = block.split()[ATTRIBUTE_PART[attribute]]
     return f"the other {value} is the {partner}" if attribute == "shape" else \
@@ -290,9 +295,13 @@ def second_hop(block: str, attribute: str, partner: str, form: str) -> str:
     ("label"), or ("value") the request's attribute, then the clause's own phrase: "Of the same
     shape, the other moon is the blue moon". Each word then depends on the few before it: the
     attribute is copied from the request's last words, the shared word follows from it and the
-    first hop's block, and the partner from the clause that has the same phrase."""
+    first hop's block, and the partner from the clause that has the same phrase. Or ("keyed") both
+    keys of the lookup just before the partner: "The block of the same shape as the red moon is the
+    blue moon"."""
     if form == "label":
         return f"The other block of the same {attribute} is the {partner}"
+    if form == "keyed":
+        return f"The block of the same {attribute} as the {block} is the {partner}"
     return f"Of the same {attribute}, {partner_phrase(block, attribute, partner, form)}"
 
 

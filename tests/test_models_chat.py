@@ -224,6 +224,14 @@ def test_two_hop_reasoning_answers_state_the_partner_before_the_step():
     assert cd.partner_phrase("red moon", "shape", "blue moon", "value") == "the other moon is the blue moon"
     assert cd.partner_phrase("red moon", "color", "red pentagon", "value") == "the other red block is the red pentagon"
     assert cd.partner_phrase("red moon", "color", "red pentagon", "label") == "same color: red pentagon"
+    # the keyed form: label clauses; the answer puts the attribute and the block right before the partner
+    keyed = cd.ChatDataConfig(explain_first_prob=0.0, short_prob=0.0, reasoning_hops=2, partner_form="keyed",
+                              first_hop_form="corner_first")
+    answer_keyed = cd.episode_step_sample(episode, 0, random.Random(0), keyed).conversation[1]["content"]
+    assert answer_keyed == ("The block closest to the top left corner is the red moon. The block of the same shape as "
+                            "the red moon is the blue moon, so I will push the red moon to the blue moon <ACT>.")
+    assert cd.step_from_reply(answer_keyed) == "push the red moon to the blue moon"
+    assert cd.partner_phrase("red moon", "shape", "blue moon", "keyed") == "same shape: blue moon"
     with pytest.raises(ValueError, match="partner_form.*'other'"):
         cd.ChatDataConfig(partner_form="other")
     question, reply = cd.scene_question_sample({"red moon": xy[0].tolist(), "blue cube": (0.55, 0.25)},

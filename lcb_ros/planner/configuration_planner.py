@@ -16,7 +16,7 @@ FULL_SYSTEM_PROMPT = ("You are a helpful assistant that also controls a robot pu
 MODES = ("short", "full")
 OBJECT_TOKEN_FORMS = ("identity_xy", "named_geometry")
 SCENE_TEXT_FORMS = ("block_first", "corner_first")   # chat_data.FIRST_HOP_FORMS' keys
-PARTNER_FORMS = ("label", "value")                   # chat_data.PARTNER_FORMS
+PARTNER_FORMS = ("label", "value", "keyed")          # chat_data.PARTNER_FORMS
 
 
 def block_pairs_sentence() -> str:
@@ -100,8 +100,9 @@ class PlannerConfig:
     (chat_data.PARTNER_FORMS): "label" ("(same color: red pentagon, same shape: blue moon)") or
     "value" ("(the other red block is the red pentagon, the other moon is the blue moon)"), whose
     answers repeat the phrase ("Of the same shape, the other moon is the blue moon"), so the
-    partner is copied from after it instead of looked up by the label that matches the request
-    (docs/reasoning.md)."""
+    partner is copied from after it instead of looked up by the label that matches the request;
+    or "keyed": the label clauses, and answers that name the attribute and the block just before
+    the partner ("The block of the same shape as the red moon is the blue moon") (docs/reasoning.md)."""
     scene_blocks: bool = False
     """Also name the board's block set in the scene text: "Blocks: red moon, red pentagon, ...". The
     set is fixed (sim_bridge.constants.BLOCKS_8, listed in colour pairs), so this is knowledge, not
