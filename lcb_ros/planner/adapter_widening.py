@@ -19,9 +19,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-LORA_FIELDS = ("lora_r", "lora_alpha", "lora_targets")
-
-
 def adapter_settings(adapter_dir: Path) -> dict:
     """The saved adapter's rank, alpha and target modules, as PlannerConfig field names."""
     import json
