@@ -104,3 +104,13 @@ def test_report_pairs_each_method_with_the_oracle_instruction_by_episode(tmp_pat
     md = write_report(tmp_path / "run.json")[0].read_text()
     assert "LCB (z_ACT) against the oracle instruction, paired by episode: 6 shared LT5 episodes, 1 solved " \
            "by it alone, 3 by the oracle instruction alone; exact McNemar p = 0.62" in md
+
+
+def test_report_of_a_run_without_lt5_families_has_no_empty_table_i(tmp_path):
+    results = {"lcb": {"reasoning": FamilyResult(40, 31, 70.0).to_json(), "mean_lt5": None},
+               "config": {"episodes": 40}, "commit": "abc123"}
+    path = tmp_path / "reasoning.json"
+    path.write_text(json.dumps(results))
+    md = write_report(path)[0].read_text()
+    assert "| model | reasoning |" in md and "| LCB (z_ACT) | 0.78 [" in md
+    assert "block to block" not in md and "| – |" not in md

@@ -35,17 +35,20 @@ def _cell(entry: dict | None) -> str:
 
 def markdown(results: dict) -> str:
     methods = _methods(results)
-    lines = ["| model | " + " | ".join(h for _, h in TABLE1_COLUMNS) + " | avg |",
-             "|---" * (len(TABLE1_COLUMNS) + 2) + "|"]
-    for m in methods:
-        row = [_cell(results[m].get(f)) for f, _ in TABLE1_COLUMNS]
-        avg = results[m].get("mean_lt5")
-        avg_cell = f"{avg:.2f}" if avg is not None else "–"
-        lines.append(f"| {METHOD_LABELS.get(m, m)} | " + " | ".join(row) + f" | {avg_cell} |")
+    lines = []
+    # Table I's layout only when an LT5 family was run: a row of dashes says nothing.
+    if any(f in results[m] for m in methods for f, _ in TABLE1_COLUMNS):
+        lines += ["| model | " + " | ".join(h for _, h in TABLE1_COLUMNS) + " | avg |",
+                  "|---" * (len(TABLE1_COLUMNS) + 2) + "|"]
+        for m in methods:
+            row = [_cell(results[m].get(f)) for f, _ in TABLE1_COLUMNS]
+            avg = results[m].get("mean_lt5")
+            avg_cell = f"{avg:.2f}" if avg is not None else "–"
+            lines.append(f"| {METHOD_LABELS.get(m, m)} | " + " | ".join(row) + f" | {avg_cell} |")
     others = [(f, h) for f, h in OTHER_COLUMNS if any(f in results[m] for m in methods)]
     if others:
-        lines += ["", "| model | " + " | ".join(h for _, h in others) + " |",
-                  "|---" * (len(others) + 1) + "|"]
+        lines += ([""] if lines else []) + ["| model | " + " | ".join(h for _, h in others) + " |",
+                                            "|---" * (len(others) + 1) + "|"]
         for m in methods:
             lines.append(f"| {METHOD_LABELS.get(m, m)} | "
                          + " | ".join(_cell(results[m].get(f)) for f, _ in others) + " |")
