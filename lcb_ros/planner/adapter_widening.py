@@ -17,16 +17,16 @@ Dropping a saved module or lowering the rank would lose what was trained, so tho
 """
 from __future__ import annotations
 
+import json
 from pathlib import Path
+
 
 def adapter_settings(adapter_dir: Path) -> dict:
     """The saved adapter's rank, alpha and target modules, as PlannerConfig field names."""
-    import json
-
     saved = json.loads((Path(adapter_dir) / "adapter_config.json").read_text())
     targets = saved["target_modules"]
-    return {"lora_r": int(saved["r"]), "lora_alpha": int(saved["lora_alpha"]),
-            "lora_targets": tuple(sorted(targets) if isinstance(targets, (list, set, tuple)) else [targets])}
+    targets = [targets] if isinstance(targets, str) else targets  # peft saves one module as a string
+    return {"lora_r": int(saved["r"]), "lora_alpha": int(saved["lora_alpha"]), "lora_targets": tuple(sorted(targets))}
 
 
 def needs_widening(saved: dict, config) -> bool:
