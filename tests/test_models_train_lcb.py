@@ -167,6 +167,15 @@ def test_language_planner_replies_with_the_instruction(workdir, tmp_path):
                                        {"role": "assistant", "content": "Sure, <ACT>."}], "short", "question",
                                       "push the red moon"))
     assert s.conversation[-1]["content"] == "push the red moon." and not s.actionable
+    # chat answers stay answers: a board question is not turned into "The task is complete."
+    import random
+
+    from lcb_ros.chat_data import partner_question_sample, scene_question_sample
+    from sim_bridge.constants import CORNERS
+    names = ("red moon", "red pentagon", "blue moon", "blue cube")   # one block beside each corner
+    blocks = {n: (x + (0.05 if x < 0.4 else -0.05), y * 0.8) for n, (x, y) in zip(names, CORNERS.values())}
+    for question in (scene_question_sample(blocks, random.Random(0)), partner_question_sample(blocks, random.Random(0))):
+        assert as_language_sample(question).conversation == question.conversation
     out = tmp_path / "lang"
     train_lcb(_config(workdir, out, interface="language", lambda_policy=0.0, lambda_clip=0.0, lambda_align=0.0, steps=1, save_every=1))
     assert PlannerConfig.load(out / "planner" / "config.json").interface == "language"

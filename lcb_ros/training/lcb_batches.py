@@ -37,8 +37,9 @@ def pushing_step_sample(episode, t: int, rng: random.Random, config: ChatDataCon
 
 
 def as_language_sample(sample: ChatSample) -> ChatSample:
-    """The baseline's version of a sample: the reply is the low-level instruction itself."""
-    if sample.form == "replay":
+    """The baseline's version of a sample: the reply is the low-level instruction itself. Chat (a
+    reply without `<ACT>`: replay, the scene and partner questions) is kept as is."""
+    if ACT_TOKEN not in sample.conversation[-1]["content"] and not sample.form.startswith("long_horizon"):
         return sample
     reply = STOP_REPLY if sample.target is None else sample.target + "."
     conversation = sample.conversation[:-1] + [{"role": "assistant", "content": reply}]
