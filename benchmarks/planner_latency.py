@@ -8,7 +8,7 @@ full   `Planner.plan(mode="full")`: greedy decoding on the KV cache until <ACT>,
 naive  what a first implementation does: `model.generate(...)` for the whole reply from the whole
        prompt (system turn included, no prefix cache), then a separate full forward of prompt + reply
        to read the <ACT> state. Same merged weights, same greedy decoding.
-Writes benchmarks/results/planner_latency[_bf16][_tN].{json,md} (and --json PATH); JSON keys short_p50_ms,
+Writes benchmarks/results/planner_latency[_bf16][_tN].{json,md} (or --name NAME.{json,md}; and --json PATH); JSON keys short_p50_ms,
 full_p50_ms, naive_p50_ms. Targets: short p50 <= 100 ms, naive/short >= 6.
 """
 from __future__ import annotations
@@ -92,6 +92,8 @@ def main(argv=None) -> int:
     parser.add_argument("--dtype", choices=("float32", "bfloat16"), default=None,
                         help="override the checkpoint's inference_dtype")
     parser.add_argument("--json", default=None, help="also write the JSON here")
+    parser.add_argument("--name", default=None, help="results file stem under benchmarks/results "
+                        "(default: planner_latency[_bf16][_tN])")
     args = parser.parse_args(argv)
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     import torch
@@ -131,7 +133,7 @@ def main(argv=None) -> int:
     RESULTS.mkdir(parents=True, exist_ok=True)
     text = json.dumps(payload, indent=1)
     # one file pair per setting, so a bf16 or 2-thread run does not overwrite the default one
-    stem = "planner_latency" + ("_bf16" if args.dtype == "bfloat16" else "") + \
+    stem = args.name or "planner_latency" + ("_bf16" if args.dtype == "bfloat16" else "") + \
         (f"_t{args.threads}" if args.threads != 1 else "")
     (RESULTS / f"{stem}.json").write_text(text)
     if args.json:
@@ -141,7 +143,8 @@ def main(argv=None) -> int:
     (RESULTS / f"{stem}.md").write_text(
         f"# planner_latency\n\ncommit `{payload['commit']}` · {m['cpu']} × {m['cores']} · torch threads "
         f"{m['torch_threads']} · load {m['load_avg_1m']:.1f}\n\n`python benchmarks/planner_latency.py "
-        f"--runs {args.runs} --threads {args.threads}" + (f" --dtype {args.dtype}" if args.dtype else "") + "`\n\n| mode | time-to-latent p50 ms | p95 ms | <ACT> rate |\n"
+        f"--runs {args.runs} --threads {args.threads}" + (f" --dtype {args.dtype}" if args.dtype else "")
+        + (f" --checkpoint {args.checkpoint}" if args.checkpoint else "") + "`\n\n| mode | time-to-latent p50 ms | p95 ms | <ACT> rate |\n"
         f"|---|---|---|---|\n{rows}\n\nnaive / short = {payload['naive_over_short']:.1f}×\n")
     return 0
 
