@@ -182,14 +182,15 @@ def step_from_reply(reply: str | None) -> str | None:
 
 
 def request_message(family: str | None, instruction: str, previous_reply: str | None = None,
-                    template: str = "Can you {i}?") -> str:
+                    template: str = "Can you {i}?", previous_step: str | None = None) -> str:
     """The user turn the planner gets at inference, built the way the training data builds it.
 
     planner_node and in-process evaluation both call this, so the two see identical prompts.
-    Long-horizon requests carry the previous step, read from the planner's own last reply.
+    Long-horizon requests carry the previous step, read from the planner's own last reply, or given
+    as `previous_step` (the language baseline, whose reply is the step itself).
     """
     if family in LONG_HORIZON_FAMILIES or family in REASONING_FAMILIES:
-        return long_horizon_user_message(instruction, step_from_reply(previous_reply))
+        return long_horizon_user_message(instruction, previous_step or step_from_reply(previous_reply))
     return question(instruction, template)
 
 

@@ -169,3 +169,35 @@ def test_the_planner_mode_reaches_the_lcb_planner(tmp_path, monkeypatch):
     assert modes == ["full"]
     with pytest.raises(ValueError, match="'long'"):
         _short(planner_mode="long")
+
+
+def test_language_baseline_gets_the_user_turn_lcb_gets():
+    """The fine-tuned language planner is asked as LCB's planner is (and as both were trained):
+    a question for a basic task; the request plus the previous step, its own last instruction, for
+    a reasoning task."""
+    from types import SimpleNamespace
+
+    from lcb_ros.chat_data import request_message
+    from lcb_ros.evaluation.text_writers import LanguagePlannerWriter
+
+    class RecordingPlanner:
+        def __init__(self):
+            self.asked = []
+
+        def plan(self, image, conversation, mode):
+            self.asked.append(conversation[-1]["content"])
+            return SimpleNamespace(text="push the red moon to the red pentagon.")
+
+    obs = SimpleNamespace(rgb=np.zeros((180, 320, 3), np.uint8))
+    writer = LanguagePlannerWriter(RecordingPlanner())
+    request = "There is a block that is closest to the top left corner. Push that block to the other block of the same color"
+    writer.reset(SimpleNamespace(family="reasoning"))
+    assert writer.write(obs, request) == "push the red moon to the red pentagon"
+    writer.write(obs, request)
+    writer.reset(SimpleNamespace(family="block_to_block"))
+    writer.write(obs, "push the red moon to the blue cube")
+    first, later, basic = writer.planner.asked
+    assert first == request_message("reasoning", request)
+    assert later == first + " The previous step was: push the red moon to the red pentagon."
+    assert basic == request_message("block_to_block", "push the red moon to the blue cube") == \
+        "Can you push the red moon to the blue cube?"

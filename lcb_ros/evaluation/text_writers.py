@@ -61,6 +61,7 @@ class LanguagePlannerWriter:
 
     def __init__(self, planner):
         self.planner = planner
+        self.family, self.previous = None, None
 
     @classmethod
     def from_pretrained(cls, directory) -> "LanguagePlannerWriter":
@@ -69,8 +70,15 @@ class LanguagePlannerWriter:
         return cls(Planner.from_pretrained(directory))
 
     def reset(self, task_info, scene: str = "") -> None:
-        pass
+        self.family, self.previous = task_info.family, None
 
     def write(self, obs, request: str) -> str:
-        reply = self.planner.plan(obs.rgb, [{"role": "user", "content": request}], mode="full").text
-        return reply.strip().splitlines()[0].strip(" .") if reply.strip() else ""
+        """The user turn is LCB's (`chat_data.request_message`, the one both trainers build), with
+        the previous instruction as the previous step of long-horizon and reasoning requests."""
+        from lcb_ros.chat_data import request_message
+
+        content = request_message(self.family, request, previous_step=self.previous)
+        reply = self.planner.plan(obs.rgb, [{"role": "user", "content": content}], mode="full").text
+        text = reply.strip().splitlines()[0].strip(" .") if reply.strip() else ""
+        self.previous = text or None
+        return text
