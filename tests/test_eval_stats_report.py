@@ -114,3 +114,15 @@ def test_report_of_a_run_without_lt5_families_has_no_empty_table_i(tmp_path):
     md = write_report(path)[0].read_text()
     assert "| model | reasoning |" in md and "| LCB (z_ACT) | 0.78 [" in md
     assert "block to block" not in md and "| – |" not in md
+
+
+def test_report_without_oracle_pairs_each_method_with_the_first_one(tmp_path):
+    fam = lambda k, n: FamilyResult(n, k, 50.0).to_json()  # noqa: E731
+    eps = lambda wins: [{"family": "reasoning", "seed": s, "success": w} for s, w in enumerate(wins)]  # noqa: E731
+    run = {"finetuned-llm": {"reasoning": fam(2, 4)}, "lcb": {"reasoning": fam(3, 4)},
+           "episodes": {"finetuned-llm": eps([1, 1, 0, 0]), "lcb": eps([1, 0, 1, 1])}}
+    (tmp_path / "run.json").write_text(json.dumps(run))
+    md = write_report(tmp_path / "run.json")[0].read_text()
+    assert "LCB (z_ACT) against policy + LLM fine-tuned to emit the instruction, paired by episode: 4 shared " \
+           "episodes, 2 solved by it alone, 1 by policy + LLM fine-tuned to emit the instruction alone; " \
+           "exact McNemar p = 1" in md

@@ -66,27 +66,31 @@ def markdown(results: dict) -> str:
 
 
 def paired_lines(results: dict) -> list[str]:
-    """Markdown lines: each method against oracle-language on the episodes both ran (same family
-    and seed; the LT5 families when there are any, as the mean): how many only one of them solved,
-    and the exact McNemar p-value of that split."""
+    """Markdown lines: each method against a reference on the episodes both ran (same family and
+    seed; the LT5 families when there are any, as the mean): how many only one of them solved, and
+    the exact McNemar p-value of that split. The reference is oracle-language when the run has it,
+    else the run's first method."""
     from lcb_ros.evaluation.stats import mcnemar_exact
     from sim_bridge.constants import LT5
 
-    reference = _episode_outcomes(results, "oracle-language")
+    methods = _methods(results)
+    ref = "oracle-language" if "oracle-language" in methods else (methods[0] if methods else None)
+    ref_name = "the oracle instruction" if ref == "oracle-language" else METHOD_LABELS.get(ref, ref)
+    reference = _episode_outcomes(results, ref)
     lines = []
-    for m in _methods(results):
+    for m in methods:
         here = _episode_outcomes(results, m)
         shared = sorted(set(here) & set(reference))
-        if m == "oracle-language" or not shared:
+        if m == ref or not shared:
             continue
         scope = "episodes"
         if any(f in LT5 for f, _ in shared):
             shared, scope = [k for k in shared if k[0] in LT5], "LT5 episodes"
         only_m = sum(here[k] and not reference[k] for k in shared)
         only_ref = sum(reference[k] and not here[k] for k in shared)
-        lines.append(f"- {METHOD_LABELS.get(m, m)} against the oracle instruction, paired by episode: "
-                     f"{len(shared)} shared {scope}, {only_m} solved by it alone, {only_ref} by the oracle "
-                     f"instruction alone; exact McNemar p = {mcnemar_exact(only_m, only_ref):.2g}")
+        lines.append(f"- {METHOD_LABELS.get(m, m)} against {ref_name}, paired by episode: "
+                     f"{len(shared)} shared {scope}, {only_m} solved by it alone, {only_ref} by "
+                     f"{ref_name} alone; exact McNemar p = {mcnemar_exact(only_m, only_ref):.2g}")
     return lines
 
 
