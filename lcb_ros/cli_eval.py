@@ -95,7 +95,8 @@ def cmd_report(args) -> int:
     from lcb_ros.evaluation.report import write_report
 
     against = Path(args.against) if args.against else None
-    for path in write_report(Path(args.results), Path(args.out) if args.out else None, against):
+    chat = [Path(c) for c in args.chat or ()]
+    for path in write_report(Path(args.results), Path(args.out) if args.out else None, against, chat):
         print(f"wrote {path}")
     return 0
 
@@ -137,4 +138,7 @@ def register(top, groups) -> None:
     r.add_argument("--out", help="output directory (default: next to the results)")
     r.add_argument("--against", help="another results JSON (e.g. templated vs paraphrase, in-process vs "
                    "--ros, two panda checkpoints on the same chains): adds a comparison table")
+    r.add_argument("--chat", nargs="+", metavar="ACT_RELIABILITY_JSON",
+                   help="results of benchmarks/act_reliability.py: adds the <ACT>-reliability and "
+                   "chat-retention table (e.g. the shipped planner, and with and without replay)")
     r.set_defaults(func=cmd_report)

@@ -126,3 +126,37 @@ def test_report_without_oracle_pairs_each_method_with_the_first_one(tmp_path):
     assert "LCB (z_ACT) against policy + LLM fine-tuned to emit the instruction, paired by episode: 4 shared " \
            "episodes, 2 solved by it alone, 1 by policy + LLM fine-tuned to emit the instruction alone; " \
            "exact McNemar p = 1" in md
+
+
+def _act_reliability_entry(checkpoint, act_short, general, retention, z_top1):
+    return {"checkpoint": checkpoint, "actionable_requests": 108, "act_rate_short": act_short,
+            "act_rate_full": float("nan") if z_top1 is None else 1.0, "full_subset": 0 if z_top1 is None else 20,
+            "general_prompts": 32, "general_act_rate": general, "retention_cosine_mean": retention,
+            "action_like_answers": 0.0625, "z_top1": z_top1, "z_groups": 3, "z_group_size": 8}
+
+
+def test_report_with_chat_files_adds_a_row_per_planner(tmp_path):
+    fam = lambda k, n: FamilyResult(n, k, 50.0).to_json()  # noqa: E731
+    (tmp_path / "run.json").write_text(json.dumps({"lcb": {"block_to_block": fam(9, 10), "mean_lt5": 0.9}}))
+    chat = tmp_path / "act_reliability_replay.json"
+    # json.dumps writes NaN, as the benchmark does for a part it did not run (--chat-only)
+    chat.write_text(json.dumps({"benchmark": "act_reliability", "commit": "def4567890abc", "data": "heldout",
+                                "main": _act_reliability_entry("runs/full", 0.991, 0.0, 0.738, 0.917),
+                                "compare": _act_reliability_entry("runs/noreplay", float("nan"), 0.094, 0.573, None)}))
+    md = write_report(tmp_path / "run.json", chat=[chat])[0].read_text()
+    assert "## Chat: `<ACT>` reliability and retention" in md
+    full = next(line for line in md.splitlines() if line.startswith("| `runs/full`"))
+    assert "0.991 (108)" in full and "0.000 (32)" in full and "0.738" in full and "0.917 (3 groups of 8)" in full
+    no_replay = next(line for line in md.splitlines() if line.startswith("| `runs/noreplay`"))
+    cells = [c.strip() for c in no_replay.strip("|").split("|")]
+    assert cells[2] == "–" and cells[3] == "–" and cells[4] == "0.094 (32)" and cells[5] == "0.573" and cells[7] == "–"
+    assert "def4567890" in md
+
+
+def test_report_refuses_a_chat_file_of_another_kind(tmp_path):
+    fam = lambda k, n: FamilyResult(n, k, 50.0).to_json()  # noqa: E731
+    (tmp_path / "run.json").write_text(json.dumps({"lcb": {"block_to_block": fam(9, 10)}}))
+    (tmp_path / "latency.json").write_text(json.dumps({"benchmark": "planner_latency"}))
+    with pytest.raises(ValueError, match="latency.json.*'planner_latency'"):
+        write_report(tmp_path / "run.json", chat=[tmp_path / "latency.json"])
+    assert not (tmp_path / "run.md").exists()

@@ -172,8 +172,10 @@ def bar_plot(results: dict, path: Path) -> None:
     plt.close(fig)
 
 
-def write_report(results_path: Path, out_dir: Path | None = None, against: Path | None = None) -> list[Path]:
-    """RESULTS.md (table, and with `against` a comparison with that results file) + RESULTS.png.
+def write_report(results_path: Path, out_dir: Path | None = None, against: Path | None = None,
+                 chat=()) -> list[Path]:
+    """RESULTS.md (table, and with `against` a comparison with that results file; with `chat`, the
+    `<ACT>`-reliability / retention table of those act_reliability files) + RESULTS.png.
     Panda chain results (`"protocol": "chains"`) get the CALVIN-style table instead (chains_report)."""
     results = json.loads(Path(results_path).read_text())
     from lcb_ros.evaluation import chains_report  # here: chains_report imports this module
@@ -192,6 +194,9 @@ def write_report(results_path: Path, out_dir: Path | None = None, against: Path 
     if against is not None:
         baseline = json.loads(Path(against).read_text())
         text += f"\n## Against `{Path(against).name}`\n\n" + compare(results, baseline, (stem, Path(against).stem))
+    if chat:
+        from lcb_ros.evaluation.chat_report import chat_markdown
+        text += "\n## Chat: `<ACT>` reliability and retention\n\n" + chat_markdown(chat)
     md_path.write_text(text + f"\n![bars]({png_path.name})\n")
     plot(results, png_path)
     return [md_path, png_path]
