@@ -160,3 +160,16 @@ def test_report_refuses_a_chat_file_of_another_kind(tmp_path):
     with pytest.raises(ValueError, match="latency.json.*'planner_latency'"):
         write_report(tmp_path / "run.json", chat=[tmp_path / "latency.json"])
     assert not (tmp_path / "run.md").exists()
+
+
+def test_report_says_how_long_each_method_took(tmp_path):
+    fam = lambda k, n: FamilyResult(n, k, 50.0).to_json()  # noqa: E731
+    results = {"oracle-language": {"block_to_block": fam(9, 10), "throughput": {
+                   "episodes_per_minute": 90.17, "sim_time_over_wall_time": 13.87, "wall_seconds": 53.2}},
+               "lcb": {"block_to_block": fam(8, 10), "throughput": {
+                   "episodes_per_minute": 40.01, "sim_time_over_wall_time": 11.41, "wall_seconds": 120.0}}}
+    (tmp_path / "run.json").write_text(json.dumps(results))
+    md = write_report(tmp_path / "run.json")[0].read_text()
+    assert "| language-conditioned policy alone (oracle instruction) | 0.9 min | 90.2 | 13.9× |" in md
+    assert "| LCB (z_ACT) | 2.0 min | 40.0 | 11.4× |" in md
+    assert "Wall time of the run: 2.9 min" in md

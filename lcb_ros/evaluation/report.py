@@ -58,11 +58,25 @@ def markdown(results: dict) -> str:
     paired = paired_lines(results)
     if paired:
         lines += [""] + paired
+    lines += throughput_lines(results)
     config = results.get("config")
     if config:
         lines += ["", "Config: `" + json.dumps(config, sort_keys=True) + "`"]
     lines += provenance(results, "")
     return "\n".join(lines) + "\n"
+
+
+def throughput_lines(results: dict) -> list[str]:
+    """Markdown table: how long each method's episodes took, and simulated over wall time."""
+    rows = [(m, results[m]["throughput"]) for m in _methods(results) if "throughput" in results[m]]
+    if not rows:
+        return []
+    lines = ["", "| model | wall time | episodes per minute | simulated / wall time |", "|---|---|---|---|"]
+    for m, t in rows:
+        lines.append(f"| {METHOD_LABELS.get(m, m)} | {t['wall_seconds'] / 60:.1f} min | "
+                     f"{t['episodes_per_minute']:.1f} | {t['sim_time_over_wall_time']:.1f}× |")
+    total = sum(t["wall_seconds"] for _, t in rows)
+    return lines + ["", f"Wall time of the run: {total / 60:.1f} min (sim time: success does not depend on it)."]
 
 
 def paired_lines(results: dict) -> list[str]:
