@@ -215,8 +215,10 @@ def long_horizon_sample(instruction: str, low_level: str, stage: str, previous: 
                         rng: random.Random, config: ChatDataConfig) -> ChatSample:
     if stage not in STAGES:
         raise ValueError(f"stage must be one of {STAGES}, got {stage!r}")
-    user = long_horizon_user_message(instruction, None if stage == "start" else previous)
     mode = "short" if rng.random() < config.short_prob else "full"
+    # A short reply states no step, so at inference a short-mode re-plan is asked without one
+    # (request_message): train it that way, and the image alone must say which step is current.
+    user = long_horizon_user_message(instruction, None if stage == "start" or mode == "short" else previous)
     if stage == "stop":
         return ChatSample([{"role": "user", "content": user},
                            {"role": "assistant", "content": LONG_HORIZON_ANSWERS["stop"]}], mode, "long_horizon:stop")
@@ -256,8 +258,10 @@ def reasoning_sample(episode, t: int, rng: random.Random, config: ChatDataConfig
     on_board = {n: (float(x), float(y)) for n, (x, y) in zip(BLOCKS_8, blocks[t]) if x == x}   # NaN = absent
     fresh = t == 0 or (closest_block(on_board, goal["corner"], REASONING_CLOSEST_MARGIN) == goal["block"]
                        and rng.random() < 0.5)
-    user = long_horizon_user_message(episode.instruction, None if fresh else episode.low_level_instructions[t - 1])
     mode = "short" if rng.random() < config.short_prob else "full"
+    # as in long_horizon_sample: a short-mode re-plan has no previous step to carry
+    previous = None if fresh or mode == "short" else episode.low_level_instructions[t - 1]
+    user = long_horizon_user_message(episode.instruction, previous)
     if mode == "short":
         answer = short_answer(rng)
     elif fresh and config.reasoning_hops == 2 and {"attribute", "target_block"} <= set(goal):

@@ -70,6 +70,45 @@ def test_long_horizon_stages_and_previous_subgoal():
     assert not stop.actionable and stop.target is None and stop.form == "long_horizon:stop"
 
 
+def test_a_short_mode_replan_is_trained_as_inference_asks_it():
+    """A short reply states no step, so request_message asks every short-mode re-plan without
+    one; training must not give the previous step only there, or the planner reads its step from
+    text that inference never sends."""
+    rng = random.Random(0)
+    short, full = cd.ChatDataConfig(short_prob=1.0), cd.ChatDataConfig(short_prob=0.0)
+    for t in range(3):   # start, regular, transition
+        sample = cd.episode_step_sample(SORT, t, rng, short)
+        previous_reply = cd.short_answer(rng)
+        assert sample.mode == "short" and sample.conversation[0]["content"] == \
+            cd.request_message("sort", SORT.instruction, previous_reply)
+        assert sample.target == SORT.low_level_instructions[t]
+    # full mode: the previous step comes back from the planner's own reply, and training gives it
+    transition = cd.episode_step_sample(SORT, 2, rng, full)
+    previous_reply = cd.LONG_HORIZON_ANSWERS["regular"].format(i=SORT.low_level_instructions[1])
+    assert transition.conversation[0]["content"] == cd.request_message("sort", SORT.instruction, previous_reply)
+    assert "The previous step was" in transition.conversation[0]["content"]
+
+
+def test_a_short_mode_reasoning_replan_carries_no_previous_step():
+    import numpy as np
+
+    from sim_bridge.constants import BLOCKS_8
+    # t = 0: the blue moon is closest to the top right corner; t = 1: pushed away, so the row is a
+    # re-plan ("reasoning:continue"), which full mode asks with the previous step and short mode without
+    board = np.array([[0.45, -0.2 + 0.05 * i] for i in range(8)], np.float32)
+    moved = board.copy()
+    board[BLOCKS_8.index("blue moon")] = (0.17, 0.28)
+    episode = SimpleNamespace(family="reasoning", instruction="push the block closest to the top right corner "
+                              "to the other block of the same color", low_level_instructions=["push the blue moon "
+                              "to the blue cube"] * 2, blocks_xy=np.stack([board, moved]),
+                              meta={"goal": {"corner": "top right corner", "block": "blue moon"}})
+    for short_prob, carries in ((1.0, False), (0.0, True)):
+        sample = cd.episode_step_sample(episode, 1, random.Random(0), cd.ChatDataConfig(short_prob=short_prob))
+        assert sample.form == "reasoning:continue"
+        assert ("The previous step was: push the blue moon to the blue cube." in sample.conversation[0]["content"]) \
+            is carries
+
+
 def test_reasoning_answers_the_abstract_goal_with_the_concrete_step():
     rng, cfg = random.Random(0), cd.ChatDataConfig(explain_first_prob=0.0, short_prob=0.0)
     s = cd.episode_step_sample(REASON, 0, rng, cfg)

@@ -183,6 +183,34 @@ def test_language_planner_replies_with_the_instruction(workdir, tmp_path):
         TrainLCBConfig(data=(workdir["data"],), interface="language")
 
 
+def test_language_baseline_rows_keep_the_previous_step_its_inference_sends(workdir):
+    """Short-mode LCB rows drop a re-plan's previous step (a short reply states none), but the
+    baseline is always asked with its previous instruction, so its rows keep it at any short_prob."""
+    import random
+    from types import SimpleNamespace
+
+    from lcb_ros.chat_data import ChatDataConfig, request_message
+    from lcb_ros.planner import PlannerConfig
+    from lcb_ros.text_encoder import TextEncoder
+    from lcb_ros.training.lcb_batches import PlannerBatchSampler, as_language_sample
+    from lcb_ros.training.step_dataset import StepDataset, StepDatasetConfig
+    from sim_bridge.dataset import EpisodeDataset
+
+    steps = StepDataset(EpisodeDataset(workdir["data"]), StepDatasetConfig(history_length=2, preload=True),
+                        encoder=TextEncoder.load())
+    first, second = "push the red moon to the top left corner", "push the blue cube to the top right corner"
+    sort = SimpleNamespace(family="sort", instruction="sort the blocks by color into corners",
+                           low_level_instructions=[first, first, second], stages=["start", "regular", "transition"])
+    for interface, previous in (("language", first), ("act", None)):
+        config = PlannerConfig(**{**TINY_PLANNER, "llm": workdir["llm"], "interface": interface})
+        sampler = PlannerBatchSampler([steps], None, config, ChatDataConfig(short_prob=1.0), {}, 0.0, seed=0)
+        sample, _ = sampler.step_sample(sort, 2, random.Random(0), sampler.chat_config)
+        if interface == "language":
+            sample = as_language_sample(sample)
+            assert sample.conversation[-1]["content"] == second + "."
+        assert sample.conversation[0]["content"] == request_message("sort", sort.instruction, previous_step=previous)
+
+
 def test_bad_config_names_the_value(workdir):
     from lcb_ros.training.train_lcb import TrainLCBConfig
 

@@ -48,7 +48,7 @@ def test_no_evaluation_paraphrase_is_ever_used():
 def test_chain_samples_follow_the_sampled_chain_and_stop_without_act():
     import random
 
-    samples = chain_samples(7, random.Random(0), ChatDataConfig())
+    samples = chain_samples(7, random.Random(0), ChatDataConfig(short_prob=0.0))   # full mode: the previous step is given
     _, tasks = sample_chain(7)
     assert [s.form for s in samples] == ["long_horizon:start"] + ["long_horizon:transition"] * 4 + ["long_horizon:stop"]
     request = samples[0].conversation[0]["content"]

@@ -9,6 +9,7 @@ Sampling is a pure function of (seed, step, rank), so a resumed run sees the sam
 """
 from __future__ import annotations
 
+import dataclasses
 import random
 from functools import partial
 
@@ -63,6 +64,10 @@ class PlannerBatchSampler:
         self.parts = list(step_datasets)
         self.episodes = [[ds.episodes[i] for i in ds.episode_ids] for ds in self.parts]
         self.sizes = np.array([len(ds) for ds in self.parts])
+        if planner_config.interface == "language" and chat_config.short_prob:
+            # The baseline always answers with its step as text, and its inference always carries
+            # the previous step: no sample may drop it, as short-mode LCB samples do (chat_data).
+            chat_config = dataclasses.replace(chat_config, short_prob=0.0)
         self.tokenizer, self.config, self.chat_config = tokenizer, planner_config, chat_config
         self.replay = {m: sorted(a.items()) for m, a in replay.items() if a}
         # rows per family: families are sampled uniformly (long-horizon episodes are ~10x longer
