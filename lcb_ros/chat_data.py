@@ -173,6 +173,13 @@ def long_horizon_user_message(instruction: str, previous: str | None) -> str:
     return text
 
 
+def replan_user_message(instruction: str, previous: str | None, mode: str) -> str:
+    """The user turn of a training re-plan, as inference asks it: a short reply states no step, so
+    request_message sends a short-mode re-plan without one, and the image alone must say which
+    step is current."""
+    return long_horizon_user_message(instruction, None if mode == "short" else previous)
+
+
 def step_from_reply(reply: str | None) -> str | None:
     """The sub-goal a detailed reply states ("... I will {i} <ACT>."), or None (short replies)."""
     if not reply:
@@ -216,9 +223,7 @@ def long_horizon_sample(instruction: str, low_level: str, stage: str, previous: 
     if stage not in STAGES:
         raise ValueError(f"stage must be one of {STAGES}, got {stage!r}")
     mode = "short" if rng.random() < config.short_prob else "full"
-    # A short reply states no step, so at inference a short-mode re-plan is asked without one
-    # (request_message): train it that way, and the image alone must say which step is current.
-    user = long_horizon_user_message(instruction, None if stage == "start" or mode == "short" else previous)
+    user = replan_user_message(instruction, None if stage == "start" else previous, mode)
     if stage == "stop":
         return ChatSample([{"role": "user", "content": user},
                            {"role": "assistant", "content": LONG_HORIZON_ANSWERS["stop"]}], mode, "long_horizon:stop")
@@ -259,9 +264,7 @@ def reasoning_sample(episode, t: int, rng: random.Random, config: ChatDataConfig
     fresh = t == 0 or (closest_block(on_board, goal["corner"], REASONING_CLOSEST_MARGIN) == goal["block"]
                        and rng.random() < 0.5)
     mode = "short" if rng.random() < config.short_prob else "full"
-    # as in long_horizon_sample: a short-mode re-plan has no previous step to carry
-    previous = None if fresh or mode == "short" else episode.low_level_instructions[t - 1]
-    user = long_horizon_user_message(episode.instruction, previous)
+    user = replan_user_message(episode.instruction, None if fresh else episode.low_level_instructions[t - 1], mode)
     if mode == "short":
         answer = short_answer(rng)
     elif fresh and config.reasoning_hops == 2 and {"attribute", "target_block"} <= set(goal):
