@@ -155,14 +155,11 @@ def main(argv=None) -> int:
     (RESULTS / f"{args.name}.json").write_text(text)
     if args.json:
         Path(args.json).write_text(text)
-    rows = "\n".join(
-        f"| {n} | {r['act_rate_short']:.3f} | {r['act_rate_full']:.3f} | {r['general_act_rate']:.3f} | "
-        f"{r['retention_cosine_mean']:.3f} | {r['action_like_answers']:.3f} | {r['z_top1']} |" for n, r in runs.items())
+    from lcb_ros.evaluation.chat_report import chat_markdown
+
     cmd = "python benchmarks/act_reliability.py " + " ".join(sys.argv[1:] if argv is None else argv)
     (RESULTS / f"{args.name}.md").write_text(
-        f"# {args.name}\n\ncommit `{payload['commit']}` · `{cmd}`\n\n| planner | <ACT> held-out requests "
-        f"(short) | (full) | <ACT> general prompts | retention cosine | action-like chat answers | z_ACT top-1 "
-        f"(group {args.group}) |\n|---|---|---|---|---|---|---|\n{rows}\n")
+        f"# {args.name}\n\ncommit `{payload['commit']}` · `{cmd}`\n\n" + chat_markdown([RESULTS / f"{args.name}.json"]))
     return 0
 
 
