@@ -65,8 +65,6 @@ def chat_metrics(planner, base_answers: dict, encoder, prompts, image) -> dict:
 
 
 def evaluate(directory, steps, prompts, encoder, args) -> dict:
-    import torch
-
     from lcb_ros.chat_data import heldout_templates, question
     from lcb_ros.planner.inference import Planner
     from lcb_ros.planner.llm_loading import load_causal_lm

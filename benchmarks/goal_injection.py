@@ -28,7 +28,6 @@ SOURCES = ("policy", "expert")
 
 def run_shard(job: tuple[str, list[tuple[str, int]]]) -> list[dict]:
     """Episodes (family, seed) with both goal sources, in one process."""
-    import numpy as np
     import torch
 
     from lcb_ros.policy import PolicyRunner

@@ -16,7 +16,7 @@ import numpy as np
 
 from sim_bridge.panda import constants as C
 from sim_bridge.panda.state import BlockState, SceneState, wrap_angle
-from sim_bridge.panda.tasks import FixtureTask, LiftBlock, PlaceInDrawer, PushBlock, RotateBlock, StackBlock, make_task
+from sim_bridge.panda.tasks import FixtureTask, LiftBlock, PlaceInDrawer, PushBlock, RotateBlock, make_task
 
 Z_SAFE = 0.16  # travel height above everything on the desk
 OPEN, CLOSE = C.GRIPPER_OPEN, C.GRIPPER_CLOSE
