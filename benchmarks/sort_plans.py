@@ -1,0 +1,168 @@
+"""Which sub-goal does the LCB planner ask for on a sort board?
+
+    python benchmarks/sort_plans.py [--checkpoint DIR] [--episodes 10] [--seed 3] [--mode short] [--name sort_plans]
+
+`lcb eval --families sort` says only that an episode failed. This separates the planner's part:
+the scripted expert drives the first `--episodes` sort episodes of `lcb eval --seed S` (so the
+boards are the states a policy that did the right thing would visit), and every `--replan-every`
+steps the planner is asked as `lcb eval --methods lcb` asks it (`LCBConditioner`). Its z_ACT is
+read two ways:
+- decoded: the nearest of the board's sub-goal texts ("push the {block} to the {corner}", each
+  block on the board x 4 corners), by mean squared distance in the policy's standardised latent
+  units, the space the policy reads z in;
+- the policy's choice: the block its block-slot selection moves under z_ACT (what it would push).
+Each is compared with the simulator's current sub-goal: the block, the corner, both, and
+"useful" = a block of an assigned colour not yet in its corner, sent to its colour's corner
+(progress, in any order). The first plan of an episode is counted apart, since only it sees the
+board before any block has moved. Saves JSON + a markdown table under benchmarks/results/.
+"""
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from sim_common import save  # noqa: E402
+
+MEASURES = ("block", "corner", "exact", "useful", "policy_block")
+
+
+def parse_subgoal(text: str) -> tuple[str, str]:
+    m = re.fullmatch(r"push the (.+?) to the (.+ corner)", text)
+    if not m:
+        raise ValueError(f"not a sort sub-goal: {text!r}")
+    return m.group(1), m.group(2)
+
+
+def progresses(task, state, block: str, corner: str) -> bool:
+    """Pushing `block` to `corner` is a step of the task's own colour-to-corner assignment."""
+    assigned = task.assignment.get(block.split()[0])
+    return assigned == corner and not task.block_in_corner(state, block, corner)
+
+
+def episode_plans(env, expert_factory, conditioner, policy, encoder, seed: int, replan_every: int) -> list[dict]:
+    import numpy as np
+    import torch
+
+    from sim_bridge.constants import CORNERS
+
+    obs = env.reset(seed=seed, family="sort")
+    expert = expert_factory()
+    expert.reset(env)
+    request = env.task_info.instruction
+    conditioner.reset(env.task_info, request, env.describe_scene())
+    task = env.task
+    blocks = sorted(env.block_positions())
+    candidates = [f"push the {b} to the {c}" for b in blocks for c in CORNERS]
+    cand_z = policy.standardize_latent(torch.from_numpy(encoder.encode(candidates)))   # (C, D)
+    rows, done, t = [], False, 0
+    while not done:
+        if t % replan_every == 0 and obs.low_level_instruction:
+            plan = conditioner.plan(obs, request)
+            row = {"step": t, "truth": obs.low_level_instruction, "reply": plan.text, "acted": plan.latent is not None}
+            if plan.latent is not None:
+                z = policy.standardize_latent(torch.from_numpy(np.asarray(plan.latent, np.float32))[None])  # (1, D)
+                dist = ((cand_z - z) ** 2).mean(1)                                       # (C,)
+                decoded = candidates[int(dist.argmin())]
+                with torch.no_grad():
+                    moved = int(policy.slots.selection(z)[0][0, 0].argmax())             # slot index, BLOCKS_8 order
+                from sim_bridge.constants import BLOCKS_8
+
+                true_block, true_corner = parse_subgoal(obs.low_level_instruction)
+                block, corner = parse_subgoal(decoded)
+                row.update(decoded=decoded, block=block == true_block, corner=corner == true_corner,
+                           exact=decoded == obs.low_level_instruction,
+                           useful=progresses(task, env.state(), block, corner),
+                           policy_block=BLOCKS_8[moved] == true_block)
+            rows.append(row)
+        obs, _, done, info = env.step(expert.act(env))
+        t += 1
+        done = done or bool(info.get("success"))
+    return rows
+
+
+def summarise(rows: list[dict]) -> dict:
+    acted = [r for r in rows if r["acted"]]
+    out = {"plans": len(rows), "acted": len(acted)}
+    for m in MEASURES:
+        out[m] = sum(r[m] for r in acted) / len(acted) if acted else float("nan")
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--checkpoint", default=str(ROOT / "lcb_ros" / "checkpoints" / "default"),
+                    help="directory with planner/ and policy/")
+    ap.add_argument("--episodes", type=int, default=10)
+    ap.add_argument("--seed", type=int, default=3, help="lcb eval --seed whose sort episodes are replayed")
+    ap.add_argument("--replan-every", type=int, default=40)
+    ap.add_argument("--mode", choices=("short", "full"), default="short")
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--name", default="sort_plans")
+    args = ap.parse_args()
+    if args.episodes < 1 or args.replan_every < 1:
+        raise SystemExit(f"--episodes and --replan-every must be >= 1, got {args.episodes}, {args.replan_every}")
+
+    import torch
+
+    from lcb_ros.evaluation.conditioners import LCBConditioner
+    from lcb_ros.evaluation.loop import EvalConfig
+    from lcb_ros.planner import Planner
+    from lcb_ros.policy import PolicyModel
+    from lcb_ros.text_encoder import TextEncoder
+    from sim_bridge.experts import make_expert
+    from sim_bridge.pushing_env import PushingEnv, PushingEnvConfig
+
+    torch.set_num_threads(args.threads)
+    t0 = time.perf_counter()
+    ck = Path(args.checkpoint)
+    conditioner = LCBConditioner(Planner.from_pretrained(ck / "planner"), args.mode)
+    policy = PolicyModel.from_pretrained(ck / "policy").eval()
+    if policy.slots is None:
+        raise SystemExit(f"policy {ck / 'policy'} has no block slots: its block choice cannot be read")
+    encoder = TextEncoder.load()
+    cfg = EvalConfig(families=("sort",), episodes=args.episodes, seed=args.seed)
+    env = PushingEnv(PushingEnvConfig(num_blocks=cfg.num_blocks))
+    episodes = []
+    try:
+        for i in range(args.episodes):
+            seed = cfg.seed_for("sort", i)
+            rows = episode_plans(env, lambda: make_expert("sort"), conditioner, policy, encoder, seed, args.replan_every)
+            episodes.append({"seed": seed, "instruction": env.task_info.instruction, "plans": rows})
+            print(f"episode {i} seed {seed}: {summarise(rows)}", flush=True)
+    finally:
+        env.close()
+    all_rows = [r for e in episodes for r in e["plans"]]
+    first = [e["plans"][0] for e in episodes if e["plans"]]
+    later = [r for e in episodes for r in e["plans"][1:]]
+    parts = {"first plan": summarise(first), "later plans": summarise(later), "all plans": summarise(all_rows)}
+    seconds = round(time.perf_counter() - t0, 1)
+    command = (f"python benchmarks/sort_plans.py --checkpoint {args.checkpoint} --episodes {args.episodes} "
+               f"--seed {args.seed} --replan-every {args.replan_every} --mode {args.mode} --name {args.name}")
+    lines = [f"`{command}`; {seconds} s.", "",
+             "| plans | n | block right | corner right | both right | useful (progress in any order) | the policy's block choice right |",
+             "|---|---|---|---|---|---|---|"]
+    for name, s in parts.items():
+        lines.append(f"| {name} | {s['acted']} of {s['plans']} | {s['block']:.2f} | {s['corner']:.2f} | {s['exact']:.2f} | "
+                     f"{s['useful']:.2f} | {s['policy_block']:.2f} |")
+    counts: dict[str, int] = {}
+    for r in all_rows:
+        if r["acted"]:
+            counts[r["decoded"]] = counts.get(r["decoded"], 0) + 1
+    top = sorted(counts.items(), key=lambda kv: -kv[1])[:5]
+    lines += ["", "Decoded: z_ACT's nearest sub-goal text among the board's (block x corner) in the policy's "
+              "standardised latent space. Most decoded: " + "; ".join(f"\"{k}\" {v}" for k, v in top) + "."]
+    jpath, mpath = save(args.name, {"command": command, "seconds": seconds, "summary": parts, "episodes": episodes},
+                        "\n".join(lines))
+    print("\n".join(lines))
+    print(f"saved {jpath} and {mpath}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
