@@ -211,6 +211,45 @@ def test_language_baseline_rows_keep_the_previous_step_its_inference_sends(workd
         assert sample.conversation[0]["content"] == request_message("sort", sort.instruction, previous_step=previous)
 
 
+def test_a_trained_head_keeps_its_fit_through_the_first_steps(workdir, tmp_path):
+    """A planner continued with --init keeps its z_ACT head (Adam moves each weight by about lr per
+    step, and a ridge-fit head's weights are ~4e-4): only the head's own small lr reaches it."""
+    from safetensors.torch import load_file
+
+    from lcb_ros.planner import PlannerConfig
+    from lcb_ros.planner.modeling_planner import LCBPlanner
+    from lcb_ros.training.train_lcb import TRAINED_HEAD_LR, train_lcb
+
+    torch.manual_seed(0)
+    LCBPlanner.build(PlannerConfig(**{**TINY_PLANNER, "llm": workdir["llm"]})).save_pretrained(tmp_path / "init")
+    before = load_file(str(tmp_path / "init" / "planner.safetensors"))
+    moved = {}
+    for name, kw in (("default", {}), ("vision_lr", {"lr_act_head": 0.05})):
+        out = tmp_path / name
+        train_lcb(_config(workdir, out, init=str(tmp_path / "init"), head_init="none", head_refit=False,
+                          lr_vision=0.05, steps=2, **kw))
+        after = load_file(str(out / "planner" / "planner.safetensors"))
+        moved[name] = {part: max(float((after[k] - before[k]).abs().max()) for k in before if k.startswith(part))
+                       for part in ("act_head.", "projector.")}
+        record = json.loads((out / "planner" / "training.json").read_text())
+        assert record["lr_act_head"] == (TRAINED_HEAD_LR if name == "default" else 0.05)
+    assert moved["default"]["act_head."] <= 2.5 * TRAINED_HEAD_LR      # two Adam steps of at most ~lr each
+    assert moved["default"]["projector."] > 1e-2                         # while the rest trained at lr_vision
+    assert moved["vision_lr"]["act_head."] > 1e-2
+
+
+def test_act_head_lr_default_follows_where_the_head_starts(workdir):
+    from lcb_ros.training.train_lcb import TRAINED_HEAD_LR, TrainLCBConfig
+
+    base = dict(data=(workdir["data"],), lr_vision=2e-3)
+    assert TrainLCBConfig(**base).act_head_lr() == TRAINED_HEAD_LR                       # ridge warm start
+    assert TrainLCBConfig(**base, head_init="none", init="some/planner").act_head_lr() == TRAINED_HEAD_LR
+    assert TrainLCBConfig(**base, head_init="none").act_head_lr() == 2e-3                # a fresh head learns
+    assert TrainLCBConfig(**base, lr_act_head=3e-4).act_head_lr() == 3e-4
+    with pytest.raises(ValueError, match="-1"):
+        TrainLCBConfig(**base, lr_act_head=-1.0)
+
+
 def test_bad_config_names_the_value(workdir):
     from lcb_ros.training.train_lcb import TrainLCBConfig
 

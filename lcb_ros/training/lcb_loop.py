@@ -81,6 +81,10 @@ def load_optimizer(opt, directory: Path) -> dict:
     for key, v in meta["scalars"].items():
         pid, name = key.split(".", 1)
         state.setdefault(int(pid), {})[name] = v
+    if len(meta["param_groups"]) != len(opt.param_groups):   # e.g. saved before the head had its own group
+        raise ValueError(f"{directory} holds an optimizer of {len(meta['param_groups'])} parameter groups, this "
+                         f"run has {len(opt.param_groups)}: it cannot be resumed by this code; start from its "
+                         f"planner with --init instead")
     opt.load_state_dict({"state": state, "param_groups": meta["param_groups"]})
     return meta
 
@@ -212,13 +216,16 @@ def run(cfg: TrainLCBConfig) -> dict:
     model = planner
     if world > 1:
         model = torch.nn.parallel.DistributedDataParallel(planner, find_unused_parameters=True)
-    side = [p for n, p in planner.named_parameters() if p.requires_grad and n.split(".")[0] in ("vision", "projector", "act_head", "object_tokens")]
+    side = [p for n, p in planner.named_parameters() if p.requires_grad and n.split(".")[0] in ("vision", "projector", "object_tokens")]
+    head = [p for n, p in planner.named_parameters() if p.requires_grad and n.split(".")[0] == "act_head"]
+    head_lr = cfg.act_head_lr()
     llm_named = [(n, p) for n, p in planner.named_parameters() if p.requires_grad and n.startswith("llm.")]
     act_row = [p for n, p in llm_named if "trainable_tokens_delta" in n]
     lora = [p for n, p in llm_named if "trainable_tokens_delta" not in n]
     opt = torch.optim.AdamW([{"params": lora, "lr": cfg.lr, "base_lr": cfg.lr},
                              {"params": act_row, "lr": cfg.lr_act_row, "base_lr": cfg.lr_act_row},
-                             {"params": side, "lr": cfg.lr_vision, "base_lr": cfg.lr_vision}], weight_decay=0.0)
+                             {"params": side, "lr": cfg.lr_vision, "base_lr": cfg.lr_vision},
+                             {"params": head, "lr": head_lr, "base_lr": head_lr}], weight_decay=0.0)
     total = cfg.steps + cfg.joint_steps
     policy_model = policy
 
@@ -253,6 +260,7 @@ def run(cfg: TrainLCBConfig) -> dict:
         planner.save_pretrained(out / "planner")
         (out / "planner" / "training.json").write_text(json.dumps(
             {"config": asdict(cfg), "step": step, "policy": str(policy_dir), "bf16": bf16, "world_size": world,
+             "lr_act_head": head_lr,
              "metrics": metrics}, indent=1, default=str))
         if cfg.joint_steps and step > cfg.steps:
             policy.save_pretrained(out / "policy")

@@ -31,6 +31,9 @@ ROBOTS = ("pushing", "panda")
 # Side of the Panda planner's square image: the stored static frames (100 px = resize_rgb of the
 # 200 px render), so training sees exactly what Planner.plan's resize_rgb makes of a rendered frame.
 PANDA_PLANNER_IMAGE = 100
+# The z_ACT head's default learning rate when it starts trained (TrainLCBConfig.lr_act_head): the
+# scale head_fit.refine_for_policy steps a ridge solution at.
+TRAINED_HEAD_LR = 1e-5
 
 
 @dataclass
@@ -67,7 +70,12 @@ class TrainLCBConfig:
     """Peak learning rate of the <ACT> embedding row (one row: it needs a larger step than LoRA to
     make <ACT> win the greedy argmax within a few hundred steps)."""
     lr_vision: float = 1e-3
-    """Peak learning rate of the vision encoder, projector and z_ACT head."""
+    """Peak learning rate of the vision encoder and projector (and of the z_ACT head, see lr_act_head)."""
+    lr_act_head: float | None = None
+    """Peak learning rate of the z_ACT head. None: 1e-5 when the head starts from trained weights
+    (head_init 'ridge', or an --init planner), else lr_vision. Why: a ridge-fit head has weights of
+    ~4e-4 and Adam moves every weight by about lr per step, so lr_vision undoes the fit within a few
+    steps (runs from refit planners went from a policy loss of 0.2 to 10-33 by step 10)."""
     lr_policy: float = 1e-4
     """Learning rate of the policy in the joint phase."""
     warmup_steps: int = 20
@@ -160,9 +168,17 @@ class TrainLCBConfig:
                 raise ValueError(f"{name} must be a positive int, got {getattr(self, name)!r}")
         if self.joint_steps < 0 or self.warmup_steps < 0:
             raise ValueError(f"joint_steps and warmup_steps must be >= 0, got {self.joint_steps}, {self.warmup_steps}")
+        if self.lr_act_head is not None and not self.lr_act_head > 0:
+            raise ValueError(f"lr_act_head must be > 0 (or None for the default), got {self.lr_act_head!r}")
         for name in ("lambda_policy", "lambda_lm", "lambda_clip", "lambda_align", "max_minutes", "head_slot_weight"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
+
+    def act_head_lr(self) -> float:
+        """lr_act_head, or its default for this run (see the field)."""
+        if self.lr_act_head is not None:
+            return self.lr_act_head
+        return TRAINED_HEAD_LR if (self.head_init == "ridge" or self.init) else self.lr_vision
         if self.lambda_policy + self.lambda_lm + self.lambda_clip + self.lambda_align == 0:
             raise ValueError("all loss weights are 0: nothing to train")
         if self.interface == "language" and (self.lambda_policy or self.lambda_clip or self.lambda_align):
@@ -213,8 +229,8 @@ def _cmd_train(args, interface: str) -> int:
         init=args.init, head_init=args.head_init, head_refit=not args.no_head_refit,
         head_init_rows=args.head_init_rows, head_slot_weight=args.head_slot_weight, steps=args.steps,
         joint_steps=args.joint_steps, batch_size=args.batch_size,
-        lr=args.lr, lr_act_row=args.lr_act_row, lr_vision=args.lr_vision, lr_policy=args.lr_policy,
-        warmup_steps=args.warmup_steps,
+        lr=args.lr, lr_act_row=args.lr_act_row, lr_vision=args.lr_vision, lr_act_head=args.lr_act_head,
+        lr_policy=args.lr_policy, warmup_steps=args.warmup_steps,
         lambda_policy=args.lambda_policy if interface == "act" else 0.0, lambda_lm=args.lambda_lm,
         lambda_clip=args.lambda_clip if interface == "act" else 0.0,
         lambda_align=args.lambda_align if interface == "act" else 0.0, clip_temperature=args.clip_temperature,
@@ -257,6 +273,9 @@ def register_commands(train_subparsers) -> None:
                     "partner_question_prob", "max_minutes",
                     "head_slot_weight"):
             p.add_argument("--" + arg.replace("_", "-"), type=float, default=d[arg].default)
+        p.add_argument("--lr-act-head", type=float, default=None,
+                       help="z_ACT head learning rate (default: 1e-5 when the head starts trained, else --lr-vision; "
+                            "see TrainLCBConfig.lr_act_head)")
         p.add_argument("--replay-file", default=None, help="replay answers JSON {mode: {prompt: answer}}")
         p.add_argument("--bf16", choices=("auto", "on", "off"), default="auto")
         p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
