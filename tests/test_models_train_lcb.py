@@ -213,7 +213,7 @@ def test_language_baseline_rows_keep_the_previous_step_its_inference_sends(workd
 
 def test_a_trained_head_keeps_its_fit_through_the_first_steps(workdir, tmp_path):
     """A planner continued with --init keeps its z_ACT head (Adam moves each weight by about lr per
-    step, and a ridge-fit head's weights are ~4e-4): only the head's own small lr reaches it."""
+    step, and a ridge-fit head's weights are ~1e-3 or less): only the head's own small lr reaches it."""
     from safetensors.torch import load_file
 
     from lcb_ros.planner import PlannerConfig

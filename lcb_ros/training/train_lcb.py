@@ -74,8 +74,9 @@ class TrainLCBConfig:
     lr_act_head: float | None = None
     """Peak learning rate of the z_ACT head. None: 1e-5 when the head starts from trained weights
     (head_init 'ridge', or an --init planner), else lr_vision. Why: a ridge-fit head has weights of
-    ~4e-4 and Adam moves every weight by about lr per step, so lr_vision undoes the fit within a few
-    steps (runs from refit planners went from a policy loss of 0.2 to 10-33 by step 10)."""
+    ~1e-3 or less, and Adam moves every weight by about lr per step, so lr_vision undid the fit
+    within a few steps (runs from refit planners logged policy losses of 10-33 by step 10;
+    docs/architecture.md)."""
     lr_policy: float = 1e-4
     """Learning rate of the policy in the joint phase."""
     warmup_steps: int = 20
@@ -173,12 +174,6 @@ class TrainLCBConfig:
         for name in ("lambda_policy", "lambda_lm", "lambda_clip", "lambda_align", "max_minutes", "head_slot_weight"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
-
-    def act_head_lr(self) -> float:
-        """lr_act_head, or its default for this run (see the field)."""
-        if self.lr_act_head is not None:
-            return self.lr_act_head
-        return TRAINED_HEAD_LR if (self.head_init == "ridge" or self.init) else self.lr_vision
         if self.lambda_policy + self.lambda_lm + self.lambda_clip + self.lambda_align == 0:
             raise ValueError("all loss weights are 0: nothing to train")
         if self.interface == "language" and (self.lambda_policy or self.lambda_clip or self.lambda_align):
@@ -203,6 +198,12 @@ class TrainLCBConfig:
         for p in self.data:
             if not Path(p).is_dir():
                 raise ValueError(f"dataset directory {p!r} does not exist")
+
+    def act_head_lr(self) -> float:
+        """lr_act_head, or its default for this run (see the field)."""
+        if self.lr_act_head is not None:
+            return self.lr_act_head
+        return TRAINED_HEAD_LR if (self.head_init == "ridge" or self.init) else self.lr_vision
 
 
 def _lr_factor(step: int, total: int, warmup: int, time_used: float = 0.0) -> float:
