@@ -67,7 +67,7 @@ def test_report_against_another_run_shows_each_difference_and_episode_agreement(
     run = {"lcb": {"separate": fam(6, 10), "block_to_block": fam(3, 10), "mean_lt5": 0.45},
            "config": {"instructions": "paraphrase", "workers": 2}, "episodes": {"lcb": eps([1, 1, 0, 0])}}
     base = {"lcb": {"separate": fam(8, 10), "mean_lt5": 0.60}, "oracle-language": {"separate": fam(9, 10)},
-            "config": {"instructions": "templated", "workers": 1}, "episodes": {"lcb": eps([1, 0, 0, 1])},
+            "config": {"instructions": "templated", "workers": 1}, "episodes": {"lcb": eps([1, 0, 0, 1, 1])},
             "commit": "b4se"}
     (tmp_path / "para.json").write_text(json.dumps(run))
     (tmp_path / "templ.json").write_text(json.dumps(base))
@@ -79,6 +79,7 @@ def test_report_against_another_run_shows_each_difference_and_episode_agreement(
     assert "oracle" not in table                     # only methods both runs have
     assert "`instructions`: 'paraphrase' vs 'templated'" in table and "workers" not in table
     assert "2 of 4 shared episodes" in table and "b4se" in table
+    assert "solved on them: 2 in para, 2 in templ" in table
     (tmp_path / "other.json").write_text(json.dumps({"oracle-language": {"separate": fam(1, 2)}}))
     with pytest.raises(ValueError, match="no method in both"):
         write_report(tmp_path / "para.json", against=tmp_path / "other.json")

@@ -137,7 +137,8 @@ def comparison(results: dict, baseline: dict, names: tuple[str, str] = ("this ru
         if shared:
             same = sum(here[k] == there[k] for k in shared)
             lines.append(f"- {METHOD_LABELS.get(m, m)}: {same} of {len(shared)} shared episodes "
-                         f"(same family and seed) ended the same way")
+                         f"(same family and seed) ended the same way; solved on them: "
+                         f"{sum(here[k] for k in shared)} in {names[0]}, {sum(there[k] for k in shared)} in {names[1]}")
     lines += provenance(baseline, f"{names[1]} ", ("commit", "command"))
     return "\n".join(lines) + "\n"
 
