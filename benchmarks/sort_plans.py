@@ -19,7 +19,6 @@ board before any block has moved. Saves JSON + a markdown table under benchmarks
 from __future__ import annotations
 
 import argparse
-import re
 import sys
 import time
 from pathlib import Path
@@ -32,13 +31,6 @@ from sim_common import save  # noqa: E402
 MEASURES = ("block", "corner", "exact", "useful", "policy_block")
 
 
-def parse_subgoal(text: str) -> tuple[str, str]:
-    m = re.fullmatch(r"push the (.+?) to the (.+ corner)", text)
-    if not m:
-        raise ValueError(f"not a sort sub-goal: {text!r}")
-    return m.group(1), m.group(2)
-
-
 def progresses(task, state, block: str, corner: str) -> bool:
     """Pushing `block` to `corner` is a step of the task's own colour-to-corner assignment."""
     assigned = task.assignment.get(block.split()[0])
@@ -49,7 +41,8 @@ def episode_plans(env, expert_factory, conditioner, policy, encoder, seed: int, 
     import numpy as np
     import torch
 
-    from sim_bridge.constants import CORNERS
+    from lcb_ros.training.head_fit import slot_choice
+    from sim_bridge.constants import BLOCKS_8, CORNERS
 
     obs = env.reset(seed=seed, family="sort")
     expert = expert_factory()
@@ -57,27 +50,26 @@ def episode_plans(env, expert_factory, conditioner, policy, encoder, seed: int, 
     request = env.task_info.instruction
     conditioner.reset(env.task_info, request, env.describe_scene())
     task = env.task
-    blocks = sorted(env.block_positions())
-    candidates = [f"push the {b} to the {c}" for b in blocks for c in CORNERS]
-    cand_z = policy.standardize_latent(torch.from_numpy(encoder.encode(candidates)))   # (C, D)
+    candidates = [(b, c) for b in sorted(env.block_positions()) for c in CORNERS]   # the sort task's sub-goals
+    texts = [f"push the {b} to the {c}" for b, c in candidates]
+    cand_z = policy.standardize_latent(torch.from_numpy(encoder.encode(texts)))      # (C, D)
     rows, done, t = [], False, 0
     while not done:
         if t % replan_every == 0 and obs.low_level_instruction:
+            state = env.state()
+            true_block = task.current_block(state)
+            true_corner = task.assignment[true_block.split()[0]]
             plan = conditioner.plan(obs, request)
             row = {"step": t, "truth": obs.low_level_instruction, "reply": plan.text, "acted": plan.latent is not None}
             if plan.latent is not None:
-                z = policy.standardize_latent(torch.from_numpy(np.asarray(plan.latent, np.float32))[None])  # (1, D)
-                dist = ((cand_z - z) ** 2).mean(1)                                       # (C,)
-                decoded = candidates[int(dist.argmin())]
-                with torch.no_grad():
-                    moved = int(policy.slots.selection(z)[0][0, 0].argmax())             # slot index, BLOCKS_8 order
-                from sim_bridge.constants import BLOCKS_8
-
-                true_block, true_corner = parse_subgoal(obs.low_level_instruction)
-                block, corner = parse_subgoal(decoded)
-                row.update(decoded=decoded, block=block == true_block, corner=corner == true_corner,
-                           exact=decoded == obs.low_level_instruction,
-                           useful=progresses(task, env.state(), block, corner),
+                z = torch.from_numpy(np.asarray(plan.latent, np.float32))[None]          # (1, D)
+                dist = ((cand_z - policy.standardize_latent(z)) ** 2).mean(1)            # (C,)
+                best = int(dist.argmin())
+                block, corner = candidates[best]
+                moved = int(slot_choice(policy, z)[0, 0].argmax())                       # slot index, BLOCKS_8 order
+                row.update(decoded=texts[best], block=block == true_block, corner=corner == true_corner,
+                           exact=(block, corner) == (true_block, true_corner),
+                           useful=progresses(task, state, block, corner),
                            policy_block=BLOCKS_8[moved] == true_block)
             rows.append(row)
         obs, _, done, info = env.step(expert.act(env))
