@@ -1,7 +1,7 @@
 """The 7-DoF Panda policy π_θ(o_t, z): two cameras + proprioception + conditioning latent -> action.
 
 The pushing policy's design (modeling_policy.py) with a second camera and a 7-D head; its building
-blocks (FiLMEncoder, random_shift) are imported, not copied:
+blocks (film_encoder.py: FiLMEncoder, random_shift) are imported, not copied:
 - one FiLM-conditioned conv encoder per camera (static and wrist), each with spatial-softmax
   keypoints + pooled features, so the latent decides *what* to look at inside both encoders;
 - the 15 proprioception values standardised with dataset stats (the last gripper command is one of
@@ -34,7 +34,7 @@ import torch.nn.functional as F
 
 from lcb_ros.policy.checkpoint_io import SafetensorsCheckpoint
 from lcb_ros.policy.configuration_panda_policy import PandaPolicyConfig
-from lcb_ros.policy.modeling_policy import FiLMEncoder, random_shift
+from lcb_ros.policy.film_encoder import FiLMEncoder, random_shift
 
 NORM_BUFFERS = ("action_mean", "action_std", "proprio_mean", "proprio_std", "latent_mean", "latent_std")
 TARGET_BUFFERS = ("target_offset_mean", "target_offset_std")
