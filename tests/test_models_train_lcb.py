@@ -130,6 +130,10 @@ def test_train_lcb_end_to_end_resume_and_load(workdir, tmp_path):
     assert [m["step"] for m in log] == [0, 1, 2, 2]   # warm start, two steps, the closing refit
     assert log[0]["head_init"] == "ridge" and log[0]["rows"] == 8 and log[0]["instructions"] >= 2
     assert log[-1]["head_refit"] and metrics["head_refit_error"] == log[-1]["error_after"]
+    # the per-group norms say where the clipped total came from: they partition it
+    groups = log[1]["grad_norm_groups"]
+    assert set(groups) == {"lora", "act_row", "side", "act_head"} and groups["lora"] > 0
+    assert np.sqrt(sum(v ** 2 for v in groups.values())) == pytest.approx(log[1]["grad_norm"], rel=1e-4)
     spent = json.loads((out / "train_state" / "state.json").read_text())["seconds"]
     assert spent > 0
     # a resumed run (it keeps its head) counts the first session's time against max_minutes: with half

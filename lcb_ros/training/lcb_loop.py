@@ -52,6 +52,20 @@ def _elapsed(t_start: float, before: float, world: int, device: torch.device) ->
     return seconds
 
 
+# The optimiser's parameter groups, in the order they are built (+ the policy in the joint phase).
+PARAM_GROUPS = ("lora", "act_row", "side", "act_head", "policy")
+
+
+def _group_grad_norms(opt) -> dict[str, float]:
+    """Each parameter group's gradient norm before clipping: the one global clip scales every
+    group by the total norm, so the total alone cannot say which part a large gradient came from."""
+    norms = {}
+    for name, group in zip(PARAM_GROUPS, opt.param_groups):
+        grads = [p.grad.detach().float().norm() for p in group["params"] if p.grad is not None]
+        norms[name] = float(torch.stack(grads).norm()) if grads else 0.0
+    return norms
+
+
 def save_optimizer(opt, directory: Path, step: int, extra: dict) -> None:
     """Optimizer state as safetensors (tensors) + JSON (scalars): no pickle."""
     from safetensors.torch import save_file
@@ -295,15 +309,18 @@ def run(cfg: TrainLCBConfig) -> dict:
             loss = cfg.lambda_policy * pol + cfg.lambda_lm * lm + cfg.lambda_clip * clip + cfg.lambda_align * align
         opt.zero_grad(set_to_none=True)
         loss.backward()
+        logging = (step + 1) % cfg.log_every == 0 or step + 1 == total
+        group_norms = _group_grad_norms(opt) if logging else {}
         grad_norm = torch.nn.utils.clip_grad_norm_([p for g in opt.param_groups for p in g["params"]], cfg.grad_clip)
         opt.step()
-        if (step + 1) % cfg.log_every == 0 or step + 1 == total:
+        if logging:
             top1 = retrieval_top1(z.detach(), pb["latent"], batch["target_ids"].to(device)[acts]) if len(z) else float("nan")
             metrics = {"step": step + 1, "loss": float(loss.detach()), "lm": float(lm.detach()), "clip": float(clip.detach()),
                        "align": float(align.detach()),
                        "policy": float(pol.detach()), "z_top1": top1, "act_rows": int(acts.sum()),
                        "too_long_rows": len(sampler.too_long),
-                       "grad_norm": float(grad_norm), "lr": opt.param_groups[0]["lr"], "s_per_step": time.time() - t0,
+                       "grad_norm": float(grad_norm), "grad_norm_groups": group_norms,
+                       "lr": opt.param_groups[0]["lr"], "s_per_step": time.time() - t0,
                        **reply_exact_by_form(result["logits"].detach(), labels, batch["forms"], ("scene_question", "partner_question", "reasoning"))}
             if rank == 0:
                 with log_path.open("a") as f:
