@@ -201,3 +201,29 @@ def test_language_baseline_gets_the_user_turn_lcb_gets():
     assert later == first + " The previous step was: push the red moon to the red pentagon."
     assert basic == request_message("block_to_block", "push the red moon to the blue cube") == \
         "Can you push the red moon to the blue cube?"
+
+
+def test_frozen_llm_writer_reuses_its_few_shot_prefix_and_writes_what_generate_writes(tmp_path):
+    """The few-shot turns are prefilled once; each instruction is the greedy reply `generate`
+    gives for the whole prompt, and the cache is cut back to the prefix after every call."""
+    from conftest_planner import make_tiny_llm_dir
+    from lcb_ros.evaluation.text_writers import FewShotInstructionWriter
+
+    writer = FewShotInstructionWriter(llm=make_tiny_llm_dir(tmp_path / "llm"), max_new_tokens=8)
+    requests = [("the red moon is at the top right", "Push the red moon to the top left corner."),
+                ("the blue cube is at the center", "Separate the blue cube from the green star."),
+                ("the red moon is at the top right", "Push the red moon to the top left corner.")]
+    written = []
+    for scene, request in requests:
+        writer.reset(None, scene)
+        written.append(writer.write(None, request))
+        prefix_ids, cache = writer._prefix
+        assert cache.get_seq_length() == len(prefix_ids)
+        ids = writer.prompt_ids(scene, request)
+        with torch.no_grad():
+            out = writer.model.generate(torch.tensor([ids]), attention_mask=torch.ones(1, len(ids), dtype=torch.long),
+                                        max_new_tokens=8, do_sample=False, pad_token_id=2)
+        reply = writer.tokenizer.decode(out[0, len(ids):], skip_special_tokens=True)
+        assert written[-1] == (reply.strip().splitlines()[0].strip(" .") if reply.strip() else "")
+    assert written[0] == written[2]
+    assert len(prefix_ids) > len(writer.prompt_ids(*requests[0])) // 2   # most of the prompt is reused

@@ -18,7 +18,12 @@ FEW_SHOT = (
 
 
 class FewShotInstructionWriter:
-    """The base LLM, unchanged, prompted with the scene to write one robot instruction."""
+    """The base LLM, unchanged, prompted with the scene to write one robot instruction.
+
+    The system turn and the few-shot turns are the same on every call (about 270 of a prompt's
+    ~310 tokens), so they are prefilled once and their KV cache is reused, cut back after each
+    call; decoding is greedy, as `model.generate(do_sample=False)` is, and stops at the model's
+    end-of-turn ids."""
 
     def __init__(self, llm: str = "smollm2-135m-instruct", max_new_tokens: int = 24):
         import torch
@@ -29,31 +34,76 @@ class FewShotInstructionWriter:
         self.model.eval()
         self.max_new_tokens = max_new_tokens
         self.scene = ""
+        eos = self.model.generation_config.eos_token_id
+        self.stop_ids = set(eos if isinstance(eos, list) else [eos]) - {None}
+        self._prefix = None     # (ids, cache) of the fixed turns, made on the first write
 
     def reset(self, task_info, scene: str = "") -> None:
         self.scene = scene
 
-    def prompt(self, scene: str, request: str) -> list[dict]:
+    @staticmethod
+    def fixed_turns() -> list[dict]:
         messages = [{"role": "system", "content": (
             "You translate requests into one short robot instruction of the form "
             "'push the <block> to <target>'. Answer with the instruction only.")}]
         for s, r, answer in FEW_SHOT:
             messages += [{"role": "user", "content": f"Scene: {s}.\nRequest: {r}"},
                          {"role": "assistant", "content": answer}]
-        messages.append({"role": "user", "content": f"Scene: {scene}\nRequest: {request}"})
         return messages
+
+    def prompt(self, scene: str, request: str) -> list[dict]:
+        return self.fixed_turns() + [{"role": "user", "content": f"Scene: {scene}\nRequest: {request}"}]
+
+    def prompt_ids(self, scene: str, request: str) -> list[int]:
+        text = self.tokenizer.apply_chat_template(self.prompt(scene, request), tokenize=False,
+                                                  add_generation_prompt=True)
+        return self.tokenizer(text)["input_ids"]
+
+    def _forward(self, ids: list[int], cache):
+        import torch
+
+        past = cache.get_seq_length()
+        mask = torch.ones(1, past + len(ids), dtype=torch.long)   # explicit: pad id = end of turn
+        positions = torch.arange(past, past + len(ids)).unsqueeze(0)
+        out = self.model(input_ids=torch.tensor([ids]), attention_mask=mask, position_ids=positions,
+                         cache=cache, use_cache=True)
+        return out.logits[0, -1]                                   # (V,) for the next token
+
+    def _prefix_cache(self):
+        if self._prefix is None:
+            from transformers import DynamicCache
+
+            text = self.tokenizer.apply_chat_template(self.fixed_turns(), tokenize=False)
+            ids = self.tokenizer(text)["input_ids"]
+            cache = DynamicCache()
+            self._forward(ids, cache)
+            self._prefix = (ids, cache)
+        return self._prefix
 
     def write(self, obs, request: str) -> str:
         import torch
 
-        text = self.tokenizer.apply_chat_template(self.prompt(self.scene, request), tokenize=False,
-                                                  add_generation_prompt=True)
-        enc = self.tokenizer(text, return_tensors="pt")
-        with torch.no_grad():
-            out = self.model.generate(**enc, max_new_tokens=self.max_new_tokens, do_sample=False,
-                                      pad_token_id=self.tokenizer.pad_token_id)
-        reply = self.tokenizer.decode(out[0, enc["input_ids"].shape[1]:], skip_special_tokens=True)
-        return reply.strip().splitlines()[0].strip(" .") if reply.strip() else ""
+        ids = self.prompt_ids(self.scene, request)
+        prefix_ids, cache = self._prefix_cache()
+        if ids[:len(prefix_ids)] != prefix_ids:
+            # the chat template joined the last fixed turn to the new one differently: no reuse
+            raise RuntimeError("the few-shot prefix does not tokenise as the start of the prompt")
+        reply: list[int] = []
+        try:
+            with torch.inference_mode():
+                logits = self._forward(ids[len(prefix_ids):], cache)
+                while len(reply) < self.max_new_tokens:
+                    next_id = int(logits.argmax())
+                    if next_id in self.stop_ids:
+                        break
+                    reply.append(next_id)
+                    logits = self._forward([next_id], cache)
+        finally:
+            extra = cache.get_seq_length() - len(prefix_ids)
+            if extra > 0:
+                cache.crop(-extra)
+        text = self.tokenizer.decode(reply, skip_special_tokens=True)
+        return text.strip().splitlines()[0].strip(" .") if text.strip() else ""
 
 
 class LanguagePlannerWriter:
