@@ -227,3 +227,8 @@ def test_frozen_llm_writer_reuses_its_few_shot_prefix_and_writes_what_generate_w
         assert written[-1] == (reply.strip().splitlines()[0].strip(" .") if reply.strip() else "")
     assert written[0] == written[2]
     assert len(prefix_ids) > len(writer.prompt_ids(*requests[0])) // 2   # most of the prompt is reused
+    # a chat template that renders the fixed turns otherwise before a new turn: no reuse, same reply
+    writer._prefix = (prefix_ids[:-1] + [prefix_ids[-1] + 1], cache)
+    writer.reset(None, requests[0][0])
+    assert writer.write(None, requests[0][1]) == written[0]
+    assert cache.get_seq_length() == len(prefix_ids)

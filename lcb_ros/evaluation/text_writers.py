@@ -20,8 +20,8 @@ FEW_SHOT = (
 class FewShotInstructionWriter:
     """The base LLM, unchanged, prompted with the scene to write one robot instruction.
 
-    The system turn and the few-shot turns are the same on every call (about 270 of a prompt's
-    ~310 tokens), so they are prefilled once and their KV cache is reused, cut back after each
+    The system turn and the few-shot turns are the same on every call (209 tokens with SmolLM2's
+    chat template, most of each prompt), so they are prefilled once and their KV cache is reused, cut back after each
     call; decoding is greedy, as `model.generate(do_sample=False)` is, and stops at the model's
     end-of-turn ids."""
 
@@ -86,8 +86,11 @@ class FewShotInstructionWriter:
         ids = self.prompt_ids(self.scene, request)
         prefix_ids, cache = self._prefix_cache()
         if ids[:len(prefix_ids)] != prefix_ids:
-            # the chat template joined the last fixed turn to the new one differently: no reuse
-            raise RuntimeError("the few-shot prefix does not tokenise as the start of the prompt")
+            # this LLM's chat template renders the fixed turns otherwise when a turn follows them:
+            # the whole prompt is prefilled on a cache of its own, as generate would
+            from transformers import DynamicCache
+
+            prefix_ids, cache = [], DynamicCache()
         reply: list[int] = []
         try:
             with torch.inference_mode():
