@@ -31,11 +31,11 @@ REQUESTS = ["Can you push the red moon to the blue cube?", "Please move the gree
             "Could you put the blue cube next to the red pentagon?"]
 
 
-def git_commit() -> str:
+def git_commit(paths=("lcb_ros/planner", "benchmarks/planner_latency.py")) -> str:
+    """HEAD, with "+dirty" when the files the measurement depends on (`paths`) have changes."""
     try:
         sha = subprocess.check_output(["git", "rev-parse", "HEAD"], cwd=ROOT, text=True).strip()
-        dirty = subprocess.run(["git", "diff", "--quiet", "HEAD", "--", "lcb_ros/planner", "benchmarks/planner_latency.py"],
-                               cwd=ROOT).returncode
+        dirty = subprocess.run(["git", "diff", "--quiet", "HEAD", "--", *paths], cwd=ROOT).returncode
         return sha + ("+dirty" if dirty else "")
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
