@@ -63,6 +63,7 @@ def test_same_episodes_across_runs_and_workers(tiny_checkpoint):
     assert [e["family"] for e in one["episodes"]["oracle-language"]] == ["block_to_block"] * 2 + ["separate"] * 2
     assert one["oracle-language"]["block_to_block"]["episodes"] == 2
     assert json.loads(json.dumps(one))  # the results are plain JSON
+    assert "cores" in one["machine"] and "torch" in one["machine"]   # which host's float kernels ran
 
 
 @pytest.mark.parametrize("method,part", [("lcb", "planner"), ("finetuned-llm", "language_planner")])

@@ -41,7 +41,7 @@ def test_report_renders_table_and_plot(tmp_path):
         "oracle-language": {"block_to_block": fam(44, 50), "separate": fam(47, 50), "mean_lt5": 0.91},
         "lcb": {"block_to_block": fam(45, 50), "reasoning": fam(30, 50), "mean_lt5": None},
         "config": {"episodes": 50, "replan_every": 40},
-        "commit": "abc123",
+        "commit": "abc123", "machine": "AMD EPYC, 2 cores, avx2, torch 2.13.0+cpu",
     }
     path = tmp_path / "results.json"
     path.write_text(json.dumps(results))
@@ -51,6 +51,7 @@ def test_report_renders_table_and_plot(tmp_path):
     assert "| LCB (z_ACT) | 0.90 [" in md
     assert "block to block relative location" in md and "reasoning" in md
     assert "0.91" in md and "abc123" in md
+    assert "machine: `AMD EPYC, 2 cores, avx2" in md   # the host decides episodes on a rounding edge
     assert png_path.stat().st_size > 5000 and png_path.read_bytes()[:4] == b"\x89PNG"
 
 

@@ -195,7 +195,7 @@ def _run_workers(cfg: ChainEvalConfig, method: str, checkpoint: Path, seeds) -> 
 
 def evaluate_chains(cfg: ChainEvalConfig, methods, checkpoint: Path, progress=print) -> dict:
     """Every method on the same chains; returns the results dict (written by `lcb eval --robot panda`)."""
-    from lcb_ros.evaluation.evaluate import check_checkpoint, git_commit
+    from lcb_ros.evaluation.evaluate import check_checkpoint, git_commit, host
     from sim_bridge.panda.constants import CONTROL_HZ
 
     for m in methods:
@@ -221,6 +221,7 @@ def evaluate_chains(cfg: ChainEvalConfig, methods, checkpoint: Path, progress=pr
                  + f" | average length {entry['average_length']:.2f} ({len(chains)} chains, {wall:.0f} s)")
     results["config"] = asdict(cfg)
     results["commit"] = git_commit()
+    results["machine"] = host()
     results["checkpoint"] = str(checkpoint)
     results["chains_detail"] = detail
     return results

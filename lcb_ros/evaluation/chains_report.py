@@ -91,7 +91,7 @@ def chains_comparison(results: dict, baseline: dict, names: tuple[str, str] = ("
         ratio = f"{a / b:.2f}" if b > 0 else "–"
         lines.append(f"| {m} | {a:.2f} | {b:.2f} | {a - b:+.2f} | {ratio} | {paired} |")
     lines += ["", config_differences(results, baseline, names)]
-    lines += provenance(baseline, f"{names[1]} ", ("checkpoint", "commit", "command"))
+    lines += provenance(baseline, f"{names[1]} ", ("checkpoint", "commit", "machine", "command"))
     return "\n".join(lines) + "\n"
 
 

@@ -112,6 +112,28 @@ def git_commit() -> str:
         return "unknown"
 
 
+def host() -> str:
+    """The CPU the episodes ran on. Its float kernels decide the episodes a closed loop ends on a
+    rounding edge (a few in 250 between hosts with and without AVX-512), so a result names it."""
+    import os
+    import platform
+
+    import torch
+
+    cpu, flags = platform.processor() or platform.machine(), set()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+            elif line.startswith("flags"):
+                flags = set(line.split(":", 1)[1].split())
+                break
+    except OSError:
+        pass
+    isa = [f for f in ("avx2", "avx512f", "avx512_bf16", "amx_bf16") if f in flags]
+    return f"{cpu}, {os.cpu_count()} cores, {' '.join(isa) or 'no AVX2'}, torch {torch.__version__}"
+
+
 def evaluate(cfg: EvalConfig, methods, checkpoint: Path = DEFAULT_CHECKPOINT, progress=print) -> dict:
     """Run every method on the same episodes; returns the results dict (see `lcb eval --help`)."""
     from sim_bridge import constants as C
@@ -142,6 +164,7 @@ def evaluate(cfg: EvalConfig, methods, checkpoint: Path = DEFAULT_CHECKPOINT, pr
                  + (f" | mean_lt5 {entry['mean_lt5']:.3f}" if entry["mean_lt5"] is not None else ""))
     results["config"] = asdict(cfg)
     results["commit"] = commit
+    results["machine"] = host()
     results["checkpoint"] = str(checkpoint)
     results["episodes"] = all_episodes
     return results

@@ -139,7 +139,7 @@ def comparison(results: dict, baseline: dict, names: tuple[str, str] = ("this ru
             lines.append(f"- {METHOD_LABELS.get(m, m)}: {same} of {len(shared)} shared episodes "
                          f"(same family and seed) ended the same way; solved on them: "
                          f"{sum(here[k] for k in shared)} in {names[0]}, {sum(there[k] for k in shared)} in {names[1]}")
-    lines += provenance(baseline, f"{names[1]} ", ("commit", "command"))
+    lines += provenance(baseline, f"{names[1]} ", ("commit", "machine", "command"))
     return "\n".join(lines) + "\n"
 
 
@@ -152,7 +152,7 @@ def config_differences(results: dict, baseline: dict, names: tuple[str, str]) ->
             + (", ".join(f"`{k}`: {a!r} vs {b!r}" for k, (a, b) in differ.items()) or "none"))
 
 
-def provenance(results: dict, label: str, keys=("commit", "checkpoint", "command")) -> list[str]:
+def provenance(results: dict, label: str, keys=("commit", "machine", "checkpoint", "command")) -> list[str]:
     """Markdown lines naming where a results file came from (its commit, checkpoint, command)."""
     return [f"{label}{key}: `{results[key]}`" for key in keys if results.get(key)]
 
