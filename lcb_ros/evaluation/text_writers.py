@@ -21,9 +21,9 @@ class FewShotInstructionWriter:
     """The base LLM, unchanged, prompted with the scene to write one robot instruction.
 
     The system turn and the few-shot turns are the same on every call (209 tokens with SmolLM2's
-    chat template, most of each prompt), so they are prefilled once and their KV cache is reused, cut back after each
-    call; decoding is greedy, as `model.generate(do_sample=False)` is, and stops at the model's
-    end-of-turn ids."""
+    chat template, most of each prompt), so they are prefilled once and their KV cache is reused,
+    cut back after each call; decoding is greedy, as `model.generate(do_sample=False)` is, and
+    stops at the model's end-of-turn ids."""
 
     def __init__(self, llm: str = "smollm2-135m-instruct", max_new_tokens: int = 24):
         import torch
@@ -69,6 +69,29 @@ class FewShotInstructionWriter:
                          cache=cache, use_cache=True)
         return out.logits[0, -1]                                   # (V,) for the next token
 
+    def _greedy_reply(self, ids: list[int]) -> list[int]:
+        prefix_ids, cache = self._prefix_cache()
+        if ids[:len(prefix_ids)] != prefix_ids:
+            # this LLM's chat template renders the fixed turns otherwise when a turn follows them:
+            # the whole prompt is prefilled on a cache of its own, as generate would
+            from transformers import DynamicCache
+
+            prefix_ids, cache = [], DynamicCache()
+        reply: list[int] = []
+        try:
+            logits = self._forward(ids[len(prefix_ids):], cache)
+            while len(reply) < self.max_new_tokens:
+                next_id = int(logits.argmax())
+                if next_id in self.stop_ids:
+                    break
+                reply.append(next_id)
+                logits = self._forward([next_id], cache)
+        finally:
+            extra = cache.get_seq_length() - len(prefix_ids)
+            if extra > 0:
+                cache.crop(-extra)
+        return reply
+
     def _prefix_cache(self):
         if self._prefix is None:
             from transformers import DynamicCache
@@ -83,28 +106,8 @@ class FewShotInstructionWriter:
     def write(self, obs, request: str) -> str:
         import torch
 
-        ids = self.prompt_ids(self.scene, request)
-        prefix_ids, cache = self._prefix_cache()
-        if ids[:len(prefix_ids)] != prefix_ids:
-            # this LLM's chat template renders the fixed turns otherwise when a turn follows them:
-            # the whole prompt is prefilled on a cache of its own, as generate would
-            from transformers import DynamicCache
-
-            prefix_ids, cache = [], DynamicCache()
-        reply: list[int] = []
-        try:
-            with torch.inference_mode():
-                logits = self._forward(ids[len(prefix_ids):], cache)
-                while len(reply) < self.max_new_tokens:
-                    next_id = int(logits.argmax())
-                    if next_id in self.stop_ids:
-                        break
-                    reply.append(next_id)
-                    logits = self._forward([next_id], cache)
-        finally:
-            extra = cache.get_seq_length() - len(prefix_ids)
-            if extra > 0:
-                cache.crop(-extra)
+        with torch.inference_mode():
+            reply = self._greedy_reply(self.prompt_ids(self.scene, request))
         text = self.tokenizer.decode(reply, skip_special_tokens=True)
         return text.strip().splitlines()[0].strip(" .") if text.strip() else ""
 
