@@ -23,7 +23,7 @@ def evaluate_ros(cfg: EvalConfig, methods, checkpoint: Path, progress=print,
                  real_time_factor: float = 2.0, out_dir: str = "runs/eval_ros",
                  extra_params: dict[str, list[str]] | None = None, domain_id: int | None = None) -> dict:
     """extra_params: executable -> ['NAME:=VALUE', ...] on top of the shipped YAML files."""
-    from lcb_ros.evaluation.evaluate import check_checkpoint, git_commit
+    from lcb_ros.evaluation.evaluate import check_checkpoint, git_commit, host
     from lcb_ros.runtime.demo import DemoConfig, run_demo
     from sim_bridge import constants as C
 
@@ -64,6 +64,6 @@ def evaluate_ros(cfg: EvalConfig, methods, checkpoint: Path, progress=print,
     entry["ros"] = {"rates_hz": summary.get("rates_hz"), "latent_age_s": summary.get("latent_age_s")}
     progress("lcb (ros): " + ", ".join(f"{f} {r.success_rate:.2f}" for f, r in per_family.items()))
     return {"lcb": entry, "config": {**asdict(cfg), "ros": True, "real_time_factor": real_time_factor},
-            "commit": git_commit(), "checkpoint": str(checkpoint),
+            "commit": git_commit(), "machine": host(), "checkpoint": str(checkpoint),
             "episodes": {"lcb": [{k: r[k] for k in ("family", "seed", "success", "steps", "bag") if k in r}
                                  for r in rows]}}
