@@ -56,10 +56,19 @@ def test_family_lists_expand_groups_and_name_a_bad_family():
 
 
 def test_same_episodes_across_runs_and_workers(tiny_checkpoint):
-    one = evaluate(_short(), ["oracle-language"], tiny_checkpoint, progress=lambda _: None)
+    said_one, said_two = [], []
+    one = evaluate(_short(), ["oracle-language"], tiny_checkpoint, progress=said_one.append)
     again = evaluate(_short(), ["oracle-language"], tiny_checkpoint, progress=lambda _: None)
-    two = evaluate(_short(workers=2), ["oracle-language"], tiny_checkpoint, progress=lambda _: None)
+    two = evaluate(_short(workers=2), ["oracle-language"], tiny_checkpoint, progress=said_two.append)
     assert one["episodes"] == again["episodes"] == two["episodes"]
+    # progress while the episodes run, in process and from the workers' streamed outcomes
+    solved = sum(e["success"] for e in one["episodes"]["oracle-language"])
+    assert [m.split(" episodes")[0] for m in said_one if " episodes, " in m] == [
+        f"oracle-language: {k}/4" for k in (1, 2, 3, 4)]
+    for said in (said_one, said_two):   # the workers' count is read every 2 s: how many it says varies
+        counts = [int(m.split(": ")[1].split("/")[0]) for m in said if " episodes, " in m]
+        assert counts == sorted(set(counts)) and counts[-1] == 4
+        assert [m for m in said if " episodes, " in m][-1].startswith(f"oracle-language: 4/4 episodes, {solved} solved")
     assert [e["family"] for e in one["episodes"]["oracle-language"]] == ["block_to_block"] * 2 + ["separate"] * 2
     assert one["oracle-language"]["block_to_block"]["episodes"] == 2
     assert json.loads(json.dumps(one))  # the results are plain JSON
@@ -233,3 +242,11 @@ def test_frozen_llm_writer_reuses_its_few_shot_prefix_and_writes_what_generate_w
     writer.reset(None, requests[0][0])
     assert writer.write(None, requests[0][1]) == written[0]
     assert cache.get_seq_length() == len(prefix_ids)
+
+
+def test_a_failing_worker_stops_the_method_with_an_error_naming_it(tmp_path):
+    from lcb_ros.evaluation.evaluate import _run_workers
+
+    cfg = _short(workers=2)
+    with pytest.raises(RuntimeError, match="worker . for 'oracle-language' exited with 1"):
+        _run_workers(cfg, "oracle-language", tmp_path / "no_checkpoint", episode_specs(cfg), progress=lambda _: None)

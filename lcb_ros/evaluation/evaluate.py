@@ -58,8 +58,10 @@ def build_conditioner(method: str, checkpoint: Path, encoder, planner_mode: str 
     return M.TextPlannerConditioner(method, FewShotInstructionWriter(), encoder)
 
 
-def run_specs(cfg: EvalConfig, method: str, checkpoint: Path, specs, num_threads: int = 0):
-    """Run (family, seed) episodes in this process; returns EpisodeOutcome list in spec order."""
+def run_specs(cfg: EvalConfig, method: str, checkpoint: Path, specs, num_threads: int = 0,
+              on_outcome=None):
+    """Run (family, seed) episodes in this process; returns EpisodeOutcome list in spec order.
+    `on_outcome(outcome)` is called as each episode ends."""
     from lcb_ros.evaluation.paraphrase import paraphrase_request
     from lcb_ros.policy.runner import PolicyRunner
     from lcb_ros.text_encoder import TextEncoder
@@ -80,25 +82,69 @@ def run_specs(cfg: EvalConfig, method: str, checkpoint: Path, specs, num_threads
                 env.reset(seed=seed, family=family)  # the same board the episode will reset to
                 override = paraphrase_request(env.task_info, seed)
             outcomes.append(run_episode(env, conditioner, runner, family, seed, cfg, override))
+            if on_outcome is not None:
+                on_outcome(outcomes[-1])
     finally:
         env.close()
     return outcomes
 
 
-def _run_workers(cfg: EvalConfig, method: str, checkpoint: Path, specs) -> list[EpisodeOutcome]:
+class ProgressReport:
+    """Says how far a method's episodes have got, about every tenth of them: a full run spends
+    most of an hour on one method, and a silent hour looks like a hang."""
+
+    def __init__(self, method: str, total: int, progress):
+        self.method, self.total, self.progress = method, total, progress
+        self.every = max(1, total // 10)
+        self.t0, self.said = time.perf_counter(), 0
+
+    def update(self, done: int, solved: int) -> None:
+        if done - self.said >= self.every or (done == self.total and self.said < done):
+            self.said = done
+            self.progress(f"{self.method}: {done}/{self.total} episodes, {solved} solved, "
+                          f"{(time.perf_counter() - self.t0) / 60:.1f} min")
+
+
+def _read_lines(path: Path) -> list[dict]:
+    """The outcomes a worker has written so far, one JSON line each (a line being written is skipped)."""
+    if not path.exists():
+        return []
+    rows = []
+    for line in path.read_text().splitlines():
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError:
+            break
+    return rows
+
+
+def _run_workers(cfg: EvalConfig, method: str, checkpoint: Path, specs, progress=print) -> list[EpisodeOutcome]:
     shards = [specs[i::cfg.workers] for i in range(cfg.workers)]
+    report = ProgressReport(method, len(specs), progress)
     with tempfile.TemporaryDirectory(prefix="lcb_eval_") as tmp:
-        procs = []
+        procs, outs = [], [Path(tmp) / f"out_{i}.jsonl" for i in range(len(shards))]
         for i, shard in enumerate(shards):
             job = Path(tmp) / f"job_{i}.json"
             job.write_text(json.dumps({"config": asdict(cfg), "method": method,
                                        "checkpoint": str(checkpoint), "specs": shard}))
-            procs.append((subprocess.Popen([sys.executable, "-m", "lcb_ros.evaluation.worker", str(job),
-                                            str(Path(tmp) / f"out_{i}.json")], env=os.environ.copy()), i))
-        for proc, i in procs:
-            if proc.wait() != 0:
-                raise RuntimeError(f"evaluation worker {i} for {method!r} exited with {proc.returncode}")
-        rows = [r for i in range(len(shards)) for r in json.loads((Path(tmp) / f"out_{i}.json").read_text())]
+            procs.append(subprocess.Popen([sys.executable, "-m", "lcb_ros.evaluation.worker", str(job),
+                                           str(outs[i])], env=os.environ.copy()))
+        while True:
+            running = [p for p in procs if p.poll() is None]
+            rows = [r for out in outs for r in _read_lines(out)]
+            report.update(len(rows), sum(bool(r["success"]) for r in rows))
+            failed = [i for i, p in enumerate(procs) if p.returncode not in (None, 0)]
+            if failed:
+                for p in running:
+                    p.kill()
+                    p.wait()
+                raise RuntimeError(f"evaluation worker {failed[0]} for {method!r} exited with "
+                                   f"{procs[failed[0]].returncode}")
+            if not running:
+                break
+            time.sleep(2.0)
+    if len(rows) != len(specs):
+        raise RuntimeError(f"the workers for {method!r} returned {len(rows)} of {len(specs)} episodes")
     order = {tuple(s): k for k, s in enumerate(specs)}
     rows.sort(key=lambda r: order[(r["family"], r["seed"])])
     return [EpisodeOutcome(**r) for r in rows]
@@ -147,9 +193,11 @@ def evaluate(cfg: EvalConfig, methods, checkpoint: Path = DEFAULT_CHECKPOINT, pr
     for m in methods:
         t0 = time.perf_counter()
         if cfg.workers == 1:
-            outcomes = run_specs(cfg, m, checkpoint, specs)
+            report, done = ProgressReport(m, len(specs), progress), []
+            outcomes = run_specs(cfg, m, checkpoint, specs, on_outcome=lambda o: (
+                done.append(o.success), report.update(len(done), sum(done))))
         else:
-            outcomes = _run_workers(cfg, m, checkpoint, specs)
+            outcomes = _run_workers(cfg, m, checkpoint, specs, progress)
         wall = time.perf_counter() - t0
         per_family = summarise([(o.family, o.success, o.steps) for o in outcomes])
         entry = {f: r.to_json() for f, r in per_family.items()}

@@ -1,4 +1,7 @@
-"""One evaluation worker process: `python -m lcb_ros.evaluation.worker JOB.json OUT.json`."""
+"""One evaluation worker process: `python -m lcb_ros.evaluation.worker JOB.json OUT.jsonl`.
+
+Each episode's outcome is appended to OUT.jsonl as a JSON line when it ends, so the parent can
+report progress while the worker runs."""
 import json
 import sys
 from pathlib import Path
@@ -13,8 +16,12 @@ def main(argv=None) -> int:
     cfg = EvalConfig(**job["config"])
     specs = [tuple(s) for s in job["specs"]]
     # Each worker gets one core: two workers on two cores beat one worker on two threads.
-    outcomes = run_specs(cfg, job["method"], Path(job["checkpoint"]), specs, num_threads=1)
-    Path(out_path).write_text(json.dumps([o.to_json() for o in outcomes]))
+    with Path(out_path).open("w") as out:
+        def write(outcome) -> None:
+            out.write(json.dumps(outcome.to_json()) + "\n")
+            out.flush()
+
+        run_specs(cfg, job["method"], Path(job["checkpoint"]), specs, num_threads=1, on_outcome=write)
     return 0
 
 
