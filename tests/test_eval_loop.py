@@ -248,5 +248,5 @@ def test_a_failing_worker_stops_the_method_with_an_error_naming_it(tmp_path):
     from lcb_ros.evaluation.evaluate import _run_workers
 
     cfg = _short(workers=2)
-    with pytest.raises(RuntimeError, match="worker . for 'oracle-language' exited with 1"):
+    with pytest.raises(RuntimeError, match="evaluation for 'oracle-language': worker . exited with 1"):
         _run_workers(cfg, "oracle-language", tmp_path / "no_checkpoint", episode_specs(cfg), progress=lambda _: None)

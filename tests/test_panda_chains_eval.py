@@ -180,9 +180,11 @@ def test_json_workers_give_the_same_chains_as_one_process(tmp_path):
     PandaPolicyModel(PandaPolicyConfig.tiny(latent_dim=384)).save_pretrained(tmp_path / "policy")
     one = evaluate_chains(ChainEvalConfig(chains=2, max_steps=3, workers=1), ["oracle-language"], tmp_path,
                           progress=lambda s: None)
+    said = []
     two = evaluate_chains(ChainEvalConfig(chains=2, max_steps=3, workers=2), ["oracle-language"], tmp_path,
-                          progress=lambda s: None)
+                          progress=said.append)
     assert json.dumps(one["chains_detail"]) == json.dumps(two["chains_detail"])
+    assert [m for m in said if "/2 chains, " in m][-1].startswith("oracle-language: 2/2 chains, ")
     assert one["oracle-language"]["chains"] == 2 and one["config"]["max_steps"] == 3
 
 

@@ -10,16 +10,14 @@ The methods are the pushing evaluation's conditioners (conditioners.py): `oracle
 the current subtask's instruction with the text encoder, `lcb` asks the planner (static camera +
 the instruction) for z_ACT at each subtask start and every `replan_every` steps. Two rates as in
 loop.py: asynchronous by default (a new latent reaches the policy `planner_delay_steps` later), or
-`sync`. Workers are `python -m lcb_ros.evaluation.chains JOB.json OUT.json` processes speaking
-JSON; chain seeds depend on (seed, index) alone, so results do not depend on the worker count.
+`sync`. Workers are `python -m lcb_ros.evaluation.chains JOB.json OUT.jsonl` processes speaking
+JSON (`workers.py`: a line per finished chain, so progress is reported); chain seeds depend on
+(seed, index) alone, so results do not depend on the worker count.
 """
 from __future__ import annotations
 
 import json
-import os
-import subprocess
 import sys
-import tempfile
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -160,8 +158,10 @@ def build_panda_method(method: str, checkpoint: Path, encoder, num_threads: int 
     return build_conditioner(method, checkpoint, encoder), runner
 
 
-def run_seeds(cfg: ChainEvalConfig, method: str, checkpoint: Path, seeds, num_threads: int = 0) -> list[dict]:
-    """Run the chains of `seeds` in this process (what a worker does)."""
+def run_seeds(cfg: ChainEvalConfig, method: str, checkpoint: Path, seeds, num_threads: int = 0,
+              on_chain=None) -> list[dict]:
+    """Run the chains of `seeds` in this process (what a worker does); `on_chain(chain)` is called
+    as each chain ends."""
     from lcb_ros.text_encoder import TextEncoder
     from sim_bridge.panda.env import PandaEnv, PandaEnvConfig
 
@@ -170,27 +170,29 @@ def run_seeds(cfg: ChainEvalConfig, method: str, checkpoint: Path, seeds, num_th
         torch.set_num_threads(num_threads)
     conditioner, runner = build_panda_method(method, checkpoint, TextEncoder.load(), num_threads)
     env = PandaEnv(PandaEnvConfig(render=True, max_steps=cfg.max_steps, split=cfg.split))
+    chains = []
     try:
-        return [run_chain(env, conditioner, runner, s, cfg) for s in seeds]
+        for s in seeds:
+            chains.append(run_chain(env, conditioner, runner, s, cfg))
+            if on_chain is not None:
+                on_chain(chains[-1])
     finally:
         env.close()
+    return chains
 
 
-def _run_workers(cfg: ChainEvalConfig, method: str, checkpoint: Path, seeds) -> list[dict]:
-    shards = [seeds[i::cfg.workers] for i in range(cfg.workers)]
-    with tempfile.TemporaryDirectory(prefix="lcb_chains_") as tmp:
-        procs = []
-        for i, shard in enumerate(shards):
-            job = Path(tmp) / f"job_{i}.json"
-            job.write_text(json.dumps({"config": asdict(cfg), "method": method, "checkpoint": str(checkpoint),
-                                       "seeds": shard}))
-            procs.append(subprocess.Popen([sys.executable, "-m", "lcb_ros.evaluation.chains", str(job),
-                                           str(Path(tmp) / f"out_{i}.json")], env=os.environ.copy()))
-        for i, proc in enumerate(procs):
-            if proc.wait() != 0:
-                raise RuntimeError(f"chain worker {i} for {method!r} exited with {proc.returncode}")
-        rows = [r for i in range(len(shards)) for r in json.loads((Path(tmp) / f"out_{i}.json").read_text())]
+def _run_workers(cfg: ChainEvalConfig, method: str, checkpoint: Path, seeds, progress=print) -> list[dict]:
+    from lcb_ros.evaluation.workers import ProgressReport, run_workers
+
+    jobs = [{"config": asdict(cfg), "method": method, "checkpoint": str(checkpoint),
+             "seeds": seeds[i::cfg.workers]} for i in range(cfg.workers)]
+    rows = run_workers("lcb_ros.evaluation.chains", jobs, f"chain evaluation for {method!r}:",
+                       ProgressReport(method, len(seeds), progress, unit="chains"), _tasks_done)
     return sorted(rows, key=lambda r: seeds.index(r["seed"]))
+
+
+def _tasks_done(chains) -> str:
+    return f"{sum(c['completed'] for c in chains)} tasks done in a row"
 
 
 def evaluate_chains(cfg: ChainEvalConfig, methods, checkpoint: Path, progress=print) -> dict:
@@ -207,7 +209,8 @@ def evaluate_chains(cfg: ChainEvalConfig, methods, checkpoint: Path, progress=pr
     detail = {}
     for m in methods:
         t0 = time.perf_counter()
-        chains = run_seeds(cfg, m, checkpoint, seeds) if cfg.workers == 1 else _run_workers(cfg, m, checkpoint, seeds)
+        chains = (run_seeds(cfg, m, checkpoint, seeds) if cfg.workers == 1
+                  else _run_workers(cfg, m, checkpoint, seeds, progress))
         wall = time.perf_counter() - t0
         entry = summarise_chains(chains)
         steps = sum(s["steps"] for c in chains for s in c["subtasks"])
@@ -250,8 +253,11 @@ def main(argv=None) -> int:
     job = json.loads(Path(job_path).read_text())
     cfg = ChainEvalConfig(**job["config"])
     # one core per worker: two workers on two cores beat one worker on two threads
-    rows = run_seeds(cfg, job["method"], Path(job["checkpoint"]), job["seeds"], num_threads=1)
-    Path(out_path).write_text(json.dumps(rows))
+    from lcb_ros.evaluation.workers import line_writer
+
+    with Path(out_path).open("w") as out:
+        run_seeds(cfg, job["method"], Path(job["checkpoint"]), job["seeds"], num_threads=1,
+                  on_chain=line_writer(out))
     return 0
 
 

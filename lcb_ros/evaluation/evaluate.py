@@ -2,16 +2,13 @@
 aggregate per family with Wilson intervals, write the results JSON.
 
 Workers are separate `python -m lcb_ros.evaluation.worker` processes that exchange JSON files
-only (no pickle across processes). Episode seeds depend on (seed, family, index) alone and the
+only (no pickle across processes; `workers.py`). Episode seeds depend on (seed, family, index) alone and the
 merged outcomes are sorted, so the results do not depend on the number of workers.
 """
 from __future__ import annotations
 
-import json
 import os
 import subprocess
-import sys
-import tempfile
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -19,6 +16,7 @@ from pathlib import Path
 from lcb_ros.evaluation.conditioners import METHODS
 from lcb_ros.evaluation.loop import EpisodeOutcome, EvalConfig, episode_specs, run_episode
 from lcb_ros.evaluation.stats import mean_rate, summarise
+from lcb_ros.evaluation.workers import ProgressReport, run_workers
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "checkpoints" / "default"
 # Which sub-directory of a checkpoint each method loads; a missing one is an error, never a fallback.
@@ -89,60 +87,15 @@ def run_specs(cfg: EvalConfig, method: str, checkpoint: Path, specs, num_threads
     return outcomes
 
 
-class ProgressReport:
-    """Says how far a method's episodes have got, about every tenth of them: a full run spends
-    most of an hour on one method, and a silent hour looks like a hang."""
-
-    def __init__(self, method: str, total: int, progress):
-        self.method, self.total, self.progress = method, total, progress
-        self.every = max(1, total // 10)
-        self.t0, self.said = time.perf_counter(), 0
-
-    def update(self, done: int, solved: int) -> None:
-        if done - self.said >= self.every or (done == self.total and self.said < done):
-            self.said = done
-            self.progress(f"{self.method}: {done}/{self.total} episodes, {solved} solved, "
-                          f"{(time.perf_counter() - self.t0) / 60:.1f} min")
-
-
-def _read_lines(path: Path) -> list[dict]:
-    """The outcomes a worker has written so far, one JSON line each (a line being written is skipped)."""
-    if not path.exists():
-        return []
-    rows = []
-    for line in path.read_text().splitlines():
-        try:
-            rows.append(json.loads(line))
-        except json.JSONDecodeError:
-            break
-    return rows
+def _solved(rows) -> str:
+    return f"{sum(bool(r['success']) for r in rows)} solved"
 
 
 def _run_workers(cfg: EvalConfig, method: str, checkpoint: Path, specs, progress=print) -> list[EpisodeOutcome]:
-    shards = [specs[i::cfg.workers] for i in range(cfg.workers)]
-    report = ProgressReport(method, len(specs), progress)
-    with tempfile.TemporaryDirectory(prefix="lcb_eval_") as tmp:
-        procs, outs = [], [Path(tmp) / f"out_{i}.jsonl" for i in range(len(shards))]
-        for i, shard in enumerate(shards):
-            job = Path(tmp) / f"job_{i}.json"
-            job.write_text(json.dumps({"config": asdict(cfg), "method": method,
-                                       "checkpoint": str(checkpoint), "specs": shard}))
-            procs.append(subprocess.Popen([sys.executable, "-m", "lcb_ros.evaluation.worker", str(job),
-                                           str(outs[i])], env=os.environ.copy()))
-        while True:
-            running = [p for p in procs if p.poll() is None]
-            rows = [r for out in outs for r in _read_lines(out)]
-            report.update(len(rows), sum(bool(r["success"]) for r in rows))
-            failed = [i for i, p in enumerate(procs) if p.returncode not in (None, 0)]
-            if failed:
-                for p in running:
-                    p.kill()
-                    p.wait()
-                raise RuntimeError(f"evaluation worker {failed[0]} for {method!r} exited with "
-                                   f"{procs[failed[0]].returncode}")
-            if not running:
-                break
-            time.sleep(2.0)
+    jobs = [{"config": asdict(cfg), "method": method, "checkpoint": str(checkpoint),
+             "specs": specs[i::cfg.workers]} for i in range(cfg.workers)]
+    rows = run_workers("lcb_ros.evaluation.worker", jobs, f"evaluation for {method!r}:",
+                       ProgressReport(method, len(specs), progress), _solved)
     if len(rows) != len(specs):
         raise RuntimeError(f"the workers for {method!r} returned {len(rows)} of {len(specs)} episodes")
     order = {tuple(s): k for k, s in enumerate(specs)}
@@ -161,7 +114,6 @@ def git_commit() -> str:
 def host() -> str:
     """The CPU the episodes ran on. Its float kernels decide the episodes a closed loop ends on a
     rounding edge (a few in 250 between hosts with and without AVX-512), so a result names it."""
-    import os
     import platform
 
     import torch
@@ -195,7 +147,7 @@ def evaluate(cfg: EvalConfig, methods, checkpoint: Path = DEFAULT_CHECKPOINT, pr
         if cfg.workers == 1:
             report, done = ProgressReport(m, len(specs), progress), []
             outcomes = run_specs(cfg, m, checkpoint, specs, on_outcome=lambda o: (
-                done.append(o.success), report.update(len(done), sum(done))))
+                done.append({"success": o.success}), report.update(len(done), _solved(done))))
         else:
             outcomes = _run_workers(cfg, m, checkpoint, specs, progress)
         wall = time.perf_counter() - t0

@@ -1,13 +1,12 @@
-"""One evaluation worker process: `python -m lcb_ros.evaluation.worker JOB.json OUT.jsonl`.
-
-Each episode's outcome is appended to OUT.jsonl as a JSON line when it ends, so the parent can
-report progress while the worker runs."""
+"""One evaluation worker process: `python -m lcb_ros.evaluation.worker JOB.json OUT.jsonl`; each
+episode's outcome is appended to OUT.jsonl when it ends (`workers.py`)."""
 import json
 import sys
 from pathlib import Path
 
 from lcb_ros.evaluation.evaluate import run_specs
 from lcb_ros.evaluation.loop import EvalConfig
+from lcb_ros.evaluation.workers import line_writer
 
 
 def main(argv=None) -> int:
@@ -17,11 +16,9 @@ def main(argv=None) -> int:
     specs = [tuple(s) for s in job["specs"]]
     # Each worker gets one core: two workers on two cores beat one worker on two threads.
     with Path(out_path).open("w") as out:
-        def write(outcome) -> None:
-            out.write(json.dumps(outcome.to_json()) + "\n")
-            out.flush()
-
-        run_specs(cfg, job["method"], Path(job["checkpoint"]), specs, num_threads=1, on_outcome=write)
+        write = line_writer(out)
+        run_specs(cfg, job["method"], Path(job["checkpoint"]), specs, num_threads=1,
+                  on_outcome=lambda outcome: write(outcome.to_json()))
     return 0
 
 
