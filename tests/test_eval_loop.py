@@ -246,7 +246,9 @@ def test_frozen_llm_writer_reuses_its_few_shot_prefix_and_writes_what_generate_w
 
 def test_a_failing_worker_stops_the_method_with_an_error_naming_it(tmp_path):
     from lcb_ros.evaluation.evaluate import _run_workers
+    from lcb_ros.evaluation.workers import ProgressReport
 
     cfg = _short(workers=2)
     with pytest.raises(RuntimeError, match="evaluation for 'oracle-language': worker . exited with 1"):
-        _run_workers(cfg, "oracle-language", tmp_path / "no_checkpoint", episode_specs(cfg), progress=lambda _: None)
+        _run_workers(cfg, "oracle-language", tmp_path / "no_checkpoint", episode_specs(cfg),
+                     ProgressReport("oracle-language", 4, lambda _: None))

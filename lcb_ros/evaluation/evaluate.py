@@ -2,8 +2,8 @@
 aggregate per family with Wilson intervals, write the results JSON.
 
 Workers are separate `python -m lcb_ros.evaluation.worker` processes that exchange JSON files
-only (no pickle across processes; `workers.py`). Episode seeds depend on (seed, family, index) alone and the
-merged outcomes are sorted, so the results do not depend on the number of workers.
+only (no pickle across processes; `workers.py`). Episode seeds depend on (seed, family, index)
+alone and the merged outcomes are sorted, so the results do not depend on the number of workers.
 """
 from __future__ import annotations
 
@@ -91,11 +91,11 @@ def _solved(rows) -> str:
     return f"{sum(bool(r['success']) for r in rows)} solved"
 
 
-def _run_workers(cfg: EvalConfig, method: str, checkpoint: Path, specs, progress=print) -> list[EpisodeOutcome]:
+def _run_workers(cfg: EvalConfig, method: str, checkpoint: Path, specs,
+                 report: ProgressReport) -> list[EpisodeOutcome]:
     jobs = [{"config": asdict(cfg), "method": method, "checkpoint": str(checkpoint),
              "specs": specs[i::cfg.workers]} for i in range(cfg.workers)]
-    rows = run_workers("lcb_ros.evaluation.worker", jobs, f"evaluation for {method!r}:",
-                       ProgressReport(method, len(specs), progress), _solved)
+    rows = run_workers("lcb_ros.evaluation.worker", jobs, f"evaluation for {method!r}:", report, _solved)
     if len(rows) != len(specs):
         raise RuntimeError(f"the workers for {method!r} returned {len(rows)} of {len(specs)} episodes")
     order = {tuple(s): k for k, s in enumerate(specs)}
@@ -144,12 +144,17 @@ def evaluate(cfg: EvalConfig, methods, checkpoint: Path = DEFAULT_CHECKPOINT, pr
     all_episodes = {}
     for m in methods:
         t0 = time.perf_counter()
+        report = ProgressReport(m, len(specs), progress)
         if cfg.workers == 1:
-            report, done = ProgressReport(m, len(specs), progress), []
-            outcomes = run_specs(cfg, m, checkpoint, specs, on_outcome=lambda o: (
-                done.append({"success": o.success}), report.update(len(done), _solved(done))))
+            done: list[dict] = []
+
+            def on_outcome(outcome, done=done, report=report) -> None:
+                done.append({"success": outcome.success})
+                report.update(len(done), _solved(done))
+
+            outcomes = run_specs(cfg, m, checkpoint, specs, on_outcome=on_outcome)
         else:
-            outcomes = _run_workers(cfg, m, checkpoint, specs, progress)
+            outcomes = _run_workers(cfg, m, checkpoint, specs, report)
         wall = time.perf_counter() - t0
         per_family = summarise([(o.family, o.success, o.steps) for o in outcomes])
         entry = {f: r.to_json() for f, r in per_family.items()}
