@@ -47,13 +47,15 @@ def boards(n: int) -> list[tuple[str, str]]:
 def generate_write(writer, scene: str, request: str) -> str:
     import torch
 
+    from lcb_ros.evaluation.text_writers import instruction_line
+
     ids = writer.prompt_ids(scene, request)
     with torch.inference_mode():
         out = writer.model.generate(torch.tensor([ids]), attention_mask=torch.ones(1, len(ids), dtype=torch.long),
                                     max_new_tokens=writer.max_new_tokens, do_sample=False,
                                     pad_token_id=writer.tokenizer.pad_token_id)
     reply = writer.tokenizer.decode(out[0, len(ids):], skip_special_tokens=True)
-    return reply.strip().splitlines()[0].strip(" .") if reply.strip() else ""
+    return instruction_line(reply)
 
 
 def main(argv=None) -> dict:

@@ -17,6 +17,11 @@ FEW_SHOT = (
 )
 
 
+def instruction_line(reply: str) -> str:
+    """The instruction a text-writing LLM gave: its reply's first line, without a closing period."""
+    return reply.strip().splitlines()[0].strip(" .") if reply.strip() else ""
+
+
 class FewShotInstructionWriter:
     """The base LLM, unchanged, prompted with the scene to write one robot instruction.
 
@@ -109,7 +114,7 @@ class FewShotInstructionWriter:
         with torch.inference_mode():
             reply = self._greedy_reply(self.prompt_ids(self.scene, request))
         text = self.tokenizer.decode(reply, skip_special_tokens=True)
-        return text.strip().splitlines()[0].strip(" .") if text.strip() else ""
+        return instruction_line(text)
 
 
 class LanguagePlannerWriter:
@@ -135,6 +140,6 @@ class LanguagePlannerWriter:
 
         content = request_message(self.family, request, previous_step=self.previous)
         reply = self.planner.plan(obs.rgb, [{"role": "user", "content": content}], mode="full").text
-        text = reply.strip().splitlines()[0].strip(" .") if reply.strip() else ""
+        text = instruction_line(reply)
         self.previous = text or None
         return text
