@@ -44,12 +44,9 @@ def git_commit(paths=("lcb_ros/planner", "benchmarks/planner_latency.py")) -> st
 def machine_info(threads: int) -> dict:
     import torch
 
-    cpu = platform.processor()
-    for line in Path("/proc/cpuinfo").read_text().splitlines() if Path("/proc/cpuinfo").exists() else []:
-        if line.startswith("model name"):
-            cpu = line.split(":", 1)[1].strip()
-            break
-    return {"cpu": cpu, "cores": os.cpu_count(), "torch_threads": threads, "torch": torch.__version__,
+    from lcb_ros.host_info import cpu_model
+
+    return {"cpu": cpu_model(), "cores": os.cpu_count(), "torch_threads": threads, "torch": torch.__version__,
             "load_avg_1m": os.getloadavg()[0], "python": platform.python_version()}
 
 

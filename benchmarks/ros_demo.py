@@ -10,7 +10,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import subprocess
 import sys
 import tempfile
@@ -35,8 +34,9 @@ def main() -> int:
         print(f"demo failed with exit code {code}; logs under {out}")
         return code
     summary = json.loads((out / "s.json").read_text())
-    cpu = next((ln.split(":", 1)[1].strip() for ln in Path("/proc/cpuinfo").read_text().splitlines()
-                if ln.startswith("model name")), platform.processor())
+    from lcb_ros.host_info import cpu_model
+
+    cpu = cpu_model()
     sha = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
     payload = {"benchmark": "ros_demo", "commit": sha, "label": args.label,
                "machine": {"cpu": cpu, "cores": os.cpu_count(), "load_avg_1min": os.getloadavg()[0]},

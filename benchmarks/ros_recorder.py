@@ -29,10 +29,10 @@ RESULTS = ROOT / "benchmarks" / "results"
 
 
 def machine() -> dict:
-    cpu = next((ln.split(":", 1)[1].strip() for ln in Path("/proc/cpuinfo").read_text().splitlines()
-                if ln.startswith("model name")), platform.processor())
+    from lcb_ros.host_info import cpu_model
+
     load = os.getloadavg()[0]
-    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(), "load_avg_1min": load}
+    return {"cpu": cpu_model(), "cores": os.cpu_count(), "python": platform.python_version(), "load_avg_1min": load}
 
 
 def commit() -> str:

@@ -11,17 +11,11 @@ RESULTS = Path(__file__).resolve().parent / "results"
 
 
 def machine_info() -> dict:
-    cpu = platform.processor()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
     import pybullet
 
-    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(),
+    from lcb_ros.host_info import cpu_model
+
+    return {"cpu": cpu_model(), "cores": os.cpu_count(), "python": platform.python_version(),
             "platform": platform.platform(), "pybullet_api": pybullet.getAPIVersion()}
 
 

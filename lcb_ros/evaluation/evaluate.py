@@ -114,22 +114,13 @@ def git_commit() -> str:
 def host() -> str:
     """The CPU the episodes ran on. Its float kernels decide the episodes a closed loop ends on a
     rounding edge (a few in 250 between hosts with and without AVX-512), so a result names it."""
-    import platform
-
     import torch
 
-    cpu, flags = platform.processor() or platform.machine(), set()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-            elif line.startswith("flags"):
-                flags = set(line.split(":", 1)[1].split())
-                break
-    except OSError:
-        pass
+    from lcb_ros.host_info import cpu_flags, cpu_model
+
+    flags = cpu_flags()
     isa = [f for f in ("avx2", "avx512f", "avx512_bf16", "amx_bf16") if f in flags]
-    return f"{cpu}, {os.cpu_count()} cores, {' '.join(isa) or 'no AVX2'}, torch {torch.__version__}"
+    return f"{cpu_model()}, {os.cpu_count()} cores, {' '.join(isa) or 'no AVX2'}, torch {torch.__version__}"
 
 
 def evaluate(cfg: EvalConfig, methods, checkpoint: Path = DEFAULT_CHECKPOINT, progress=print) -> dict:
