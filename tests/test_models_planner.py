@@ -149,6 +149,42 @@ def test_save_load_is_bit_exact(trained, tmp_path):
     assert adapter < 200_000  # no embedding matrix in the adapter
 
 
+def test_a_float16_adapter_halves_the_file_and_loads_to_its_rounded_weights(trained, tmp_path):
+    """adapter_dtype="float16": the adapter file stores each LoRA weight once rounded to float16,
+    at half the bytes; loading gives those values in float32, and a load saved again is the same file."""
+    from safetensors.torch import load_file
+
+    from lcb_ros.planner.modeling_planner import LCBPlanner
+
+    planner, _, images = trained
+    planner.save_pretrained(tmp_path / "full")
+    _copy(planner, adapter_dtype="float16").save_pretrained(tmp_path / "half")
+    full = load_file(tmp_path / "full" / "adapter" / "adapter_model.safetensors")
+    half = load_file(tmp_path / "half" / "adapter" / "adapter_model.safetensors")
+    assert set(full) == set(half) and {v.dtype for v in half.values()} == {torch.float16}
+    sizes = [(tmp_path / d / "adapter" / "adapter_model.safetensors").stat().st_size for d in ("full", "half")]
+    assert sizes[1] < 0.6 * sizes[0]
+    loaded = LCBPlanner.from_pretrained(tmp_path / "half")
+    assert loaded.config.adapter_dtype == "float16"
+    from peft import get_peft_model_state_dict
+
+    state = get_peft_model_state_dict(loaded.llm, save_embedding_layers=False)
+    assert set(state) == set(half) and any("lora_A" in k for k in state)
+    for key, value in half.items():
+        assert state[key].dtype == torch.float32 and torch.equal(state[key], value.float())
+    loaded.save_pretrained(tmp_path / "again")
+    assert (tmp_path / "again" / "adapter" / "adapter_model.safetensors").read_bytes() == \
+        (tmp_path / "half" / "adapter" / "adapter_model.safetensors").read_bytes()
+    batch = _batch(planner, [ACTIONABLE + [{"role": "assistant", "content": REPLY}]])
+    with torch.no_grad():
+        a = loaded(batch["input_ids"], batch["attention_mask"], images)["z_act"]
+        b = planner(batch["input_ids"], batch["attention_mask"], images)["z_act"]
+    assert torch.allclose(a, b, atol=1e-2)       # the rounding moves z_ACT a little, not far
+    from lcb_ros.planner import PlannerConfig
+    with pytest.raises(ValueError, match="adapter_dtype.*'bfloat8'"):
+        PlannerConfig(adapter_dtype="bfloat8")
+
+
 def test_weights_rewritten_without_the_token_metadata_are_refused_by_name(trained, tmp_path):
     from safetensors.torch import load_file, save_file
 

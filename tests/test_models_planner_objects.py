@@ -221,6 +221,56 @@ def test_scene_blocks_lists_the_block_set_before_the_relations(workdir):  # noqa
     assert "is closest to the" in text.split("\nScene: ")[1]
 
 
+def test_scene_corners_lists_the_blocks_the_sort_task_counts_in_each_corner(workdir):  # noqa: F811
+    """scene_corners: after the relations, the prompt says which detected blocks lie in each
+    corner, by the sort task's own rule (Sort.block_in_corner), so a sort re-plan can read which
+    blocks are placed; "nothing" for an empty corner."""
+    from lcb_ros.planner import PlannerConfig
+    from lcb_ros.planner.modeling_planner import LCBPlanner
+    from lcb_ros.planner.object_tokens import corner_contents_text
+    from lcb_ros.policy import PolicyModel
+    from sim_bridge.constants import BLOCKS_8, CORNERS
+    from sim_bridge.tasks.higher import Sort, corner_center
+
+    class Board:       # what Sort.block_in_corner reads of a state
+        def __init__(self, blocks):
+            self.blocks = blocks
+
+        def xy(self, name):
+            return np.asarray(self.blocks[name])
+
+    rng = np.random.default_rng(0)
+    corners = list(CORNERS)
+    for _ in range(20):
+        # each block near a random corner centre, some inside its region and some just outside
+        blocks = {n: corner_center(corners[rng.integers(4)]) + rng.normal(0, 0.06, 2) for n in BLOCKS_8}
+        text = corner_contents_text(blocks)
+        clauses = dict(c.split(": ") for c in text.split("; "))
+        assert list(clauses) == corners
+        for corner in corners:
+            inside = [n for n in BLOCKS_8 if Sort.block_in_corner(Board(blocks), n, corner)]
+            assert clauses[corner] == (", ".join(inside) if inside else "nothing")
+    assert corner_contents_text({"red moon": corner_center("top right corner")}) == \
+        "top left corner: nothing; top right corner: red moon; bottom left corner: nothing; bottom right corner: nothing"
+
+    policy = PolicyModel.from_pretrained(workdir["policy"])
+    common = dict(llm=workdir["llm"], latent_dim=384, image_width=32, image_height=24, vision_channels=(8, 8),
+                  image_grid=(1, 2), lora_r=4, lora_alpha=8, object_tokens=True, detector=policy.config.to_dict())
+    with pytest.raises(ValueError, match="scene_corners needs scene_text.*False"):
+        PlannerConfig(scene_corners=True, **common)
+    model = LCBPlanner.build(PlannerConfig(scene_text=True, scene_corners=True, **common))
+    model.load_detector(policy, torch.randn(384))
+    placed = torch.zeros(1, 8, 2)                      # every block at the board centre (normalised 0) ...
+    placed[0, 3] = (torch.tensor(corner_center("bottom left corner"), dtype=torch.float32)
+                    - policy.aux_mean[:2]) / policy.aux_std[:2]   # ... but the blue cube in a corner
+    model.object_tokens.detect = lambda imgs: placed[: len(imgs)]
+    (text,) = model.image_texts(torch.rand(1, 3, 24, 32))
+    relations, contents = text.split("\nScene: ")[1].split(".\nIn corners: ")
+    assert "is closest to the" in relations
+    assert contents == ("top left corner: nothing; top right corner: nothing; bottom left corner: blue cube; "
+                        "bottom right corner: nothing.")
+
+
 def test_block_pairs_state_each_blocks_one_partner_per_attribute_in_both_system_prompts():
     """block_pairs: the system prompt of both modes names, per attribute, the partner that the
     partner questions and two-hop answers are trained to say, and nothing changes without it."""

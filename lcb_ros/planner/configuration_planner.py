@@ -15,6 +15,7 @@ FULL_SYSTEM_PROMPT = ("You are a helpful assistant that also controls a robot pu
                       "table. Say what the robot will do before acting.")
 MODES = ("short", "full")
 OBJECT_TOKEN_FORMS = ("identity_xy", "named_geometry")
+ADAPTER_DTYPES = ("float32", "float16")
 SCENE_TEXT_FORMS = ("block_first", "corner_first")   # chat_data.FIRST_HOP_FORMS' keys
 PARTNER_FORMS = ("label", "value", "keyed")          # chat_data.PARTNER_FORMS
 
@@ -71,6 +72,11 @@ class PlannerConfig:
     """L2-normalise z_ACT: the policy was trained on unit-norm text embeddings."""
     inference_dtype: str = "float32"
     """dtype of the merged LLM at inference: float32 or bfloat16."""
+    adapter_dtype: str = "float32"
+    """dtype the LoRA weights are stored in (adapter/adapter_model.safetensors): float32, or float16
+    for half the bytes (a wide adapter's 19.6 MB becomes 9.8 MB). They are read back into the
+    model's dtype, so float16 rounds each weight once when saved: a float16 checkpoint loads to the
+    same outputs every time, not to the float32 model it was saved from."""
     object_tokens: bool = False
     """Also splice one embedding per block from a frozen copy of a pushing policy's block detector
     (planner/object_tokens.py) after the grid's; the detector's PolicyConfig is `detector`."""
@@ -108,6 +114,11 @@ class PlannerConfig:
     set is fixed (sim_bridge.constants.BLOCKS_8, listed in colour pairs), so this is knowledge, not
     perception: it lets the LLM copy a same-colour or same-shape partner's name from the prompt
     instead of recalling it. Needs scene_text."""
+    scene_corners: bool = False
+    """Also say which detected blocks lie in each corner's sort region (within the sort task's
+    success distance of its corner centre): "In corners: top left corner: red moon, red cube; top
+    right corner: nothing; ...". What a sort re-plan turns on (which blocks are placed, which are
+    left), in words, as scene_text gives the reasoning task its first hop. Needs scene_text."""
     block_pairs: bool = False
     """Also state in both system prompts each block's partner of the same colour and of the same
     shape in the 8-block set (block_pairs_sentence). Knowledge, like scene_blocks, but with the
@@ -139,6 +150,8 @@ class PlannerConfig:
             raise ValueError(f"short_draft must contain <ACT>, got {self.short_draft!r}")
         if self.interface not in ("act", "language"):
             raise ValueError(f"interface must be 'act' or 'language', got {self.interface!r}")
+        if self.adapter_dtype not in ADAPTER_DTYPES:
+            raise ValueError(f"adapter_dtype must be one of {ADAPTER_DTYPES}, got {self.adapter_dtype!r}")
         if self.inference_dtype not in ("float32", "bfloat16"):
             raise ValueError(f"inference_dtype must be float32 or bfloat16, got {self.inference_dtype!r}")
         self.detector = dict(self.detector or {})
@@ -155,6 +168,8 @@ class PlannerConfig:
             raise ValueError(f"scene_partners needs scene_text (it extends the scene text), got scene_text={self.scene_text!r}")
         if self.scene_blocks and not self.scene_text:
             raise ValueError(f"scene_blocks needs scene_text (it extends the scene text), got scene_text={self.scene_text!r}")
+        if self.scene_corners and not self.scene_text:
+            raise ValueError(f"scene_corners needs scene_text (it extends the scene text), got scene_text={self.scene_text!r}")
         if self.object_tokens:
             if not self.detector.get("num_block_slots"):
                 raise ValueError(f"object_tokens needs a detector config with block slots, got detector "

@@ -34,6 +34,18 @@ def _base_model(llm):
     return llm.get_base_model() if hasattr(llm, "get_base_model") else llm
 
 
+def _store_adapter_as(adapter_dir: Path, dtype: torch.dtype) -> None:
+    """Rewrite peft's saved adapter weights in `dtype` (PlannerConfig.adapter_dtype), metadata kept."""
+    from safetensors import safe_open
+    from safetensors.torch import load_file, save_file
+
+    path = adapter_dir / "adapter_model.safetensors"
+    with safe_open(str(path), "pt") as f:
+        meta = f.metadata()
+    tensors = load_file(str(path))
+    save_file({k: v.to(dtype) if v.is_floating_point() else v for k, v in tensors.items()}, str(path), metadata=meta)
+
+
 class LCBPlanner(nn.Module):
     def __init__(self, config: PlannerConfig, llm, tokenizer, act_id: int, image_id: int, base_vocab: int):
         super().__init__()
@@ -97,7 +109,7 @@ class LCBPlanner(nn.Module):
     def image_texts(self, images: torch.Tensor, partner_rng=None) -> list[str]:
         """The prompt text standing for each image (B, 3, H, W): config.image_placeholder, followed
         with config.scene_text by the detector's corner relations on that image (after the block set,
-        with config.scene_blocks). partner_rng: a random.Random that orders each clause's partners
+        with config.scene_blocks), then with config.scene_corners by which blocks lie in each corner. partner_rng: a random.Random that orders each clause's partners
         (training's ChatDataConfig.shuffle_partners); None = the fixed order."""
         if not self.config.scene_text:
             return [self.config.image_placeholder] * len(images)
@@ -106,10 +118,14 @@ class LCBPlanner(nn.Module):
             from sim_bridge.constants import BLOCKS_8
 
             blocks = f"\nBlocks: {', '.join(BLOCKS_8)}."
-        return [f"{self.config.image_placeholder}{blocks}\nScene: {relations}." for relations in
-                self.object_tokens.corner_relations(images, self.config.scene_text_form,
-                                                    self.config.scene_partners, partner_rng,
-                                                    self.config.partner_form)]
+        texts = [f"{self.config.image_placeholder}{blocks}\nScene: {relations}." for relations in
+                 self.object_tokens.corner_relations(images, self.config.scene_text_form,
+                                                     self.config.scene_partners, partner_rng,
+                                                     self.config.partner_form)]
+        if self.config.scene_corners:
+            texts = [f"{text}\nIn corners: {contents}." for text, contents in
+                     zip(texts, self.object_tokens.corner_contents(images))]
+        return texts
 
     def load_detector(self, policy, reference_latent) -> None:
         """Give the object tokens a trained policy's block detector (a planner trained before them)."""
@@ -199,6 +215,8 @@ class LCBPlanner(nn.Module):
                   metadata={"act_id": str(self.act_id), "image_id": str(self.image_id),
                             "base_vocab": str(self.base_vocab)})
         self.llm.save_pretrained(str(directory / ADAPTER_DIR), save_embedding_layers=False)
+        if self.config.adapter_dtype != "float32":
+            _store_adapter_as(directory / ADAPTER_DIR, getattr(torch, self.config.adapter_dtype))
 
     @classmethod
     def from_pretrained(cls, directory, dtype=torch.float32, config_overrides: dict | None = None) -> "LCBPlanner":

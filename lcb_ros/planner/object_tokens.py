@@ -102,6 +102,16 @@ class ObjectTokens(nn.Module):
         return ["; ".join(clause(BLOCKS_8[int(i)], names[k]) for k, i in enumerate(row))
                 for row in closest]
 
+    @torch.no_grad()
+    def corner_contents(self, images: torch.Tensor) -> list[str]:
+        """Per image, corner_contents_text of where the detector puts each block
+        (PlannerConfig.scene_corners)."""
+        from sim_bridge.constants import BLOCKS_8
+
+        d = self.detector
+        xy = self.detect(images) * d.aux_std[:2] + d.aux_mean[:2]               # (B, S, 2) metres
+        return [corner_contents_text(dict(zip(BLOCKS_8, row.tolist()))) for row in xy.cpu()]
+
     def features(self, slots: torch.Tensor) -> torch.Tensor:
         """Detected slots (B, S, 2), normalised -> what the embedding MLP reads (B, S, F)."""
         if self.form == "identity_xy":
@@ -118,6 +128,24 @@ class ObjectTokens(nn.Module):
 PARTNER_ORDER = ("color", "shape")   # the scene text's partner order at inference
 GEOMETRY_SCALE = 0.3    # metres: the board is 0.45 x 0.61 m
 NEARNESS_SCALE = 0.02   # metres: the reasoning task's closest block leads the next by >= 3 cm
+
+
+def corner_contents_text(blocks: dict) -> str:
+    """Which blocks ({name: table xy in metres}) lie in each corner's sort region, one clause per
+    corner in the order of sim_bridge.constants.CORNERS, blocks in the given order: "top left
+    corner: red moon, red cube; top right corner: nothing; ...". A block is in a corner's region
+    when the sort task would count it there (within SORT_SUCCESS of the corner centre)."""
+    import numpy as np
+
+    from sim_bridge.constants import CORNERS, SORT_SUCCESS
+    from sim_bridge.tasks.higher import corner_center
+
+    clauses = []
+    for corner in CORNERS:
+        centre = corner_center(corner)
+        inside = [n for n, xy in blocks.items() if np.linalg.norm(np.asarray(xy, float) - centre) < SORT_SUCCESS]
+        clauses.append(f"{corner}: {', '.join(inside) if inside else 'nothing'}")
+    return "; ".join(clauses)
 
 
 def _corners_xy() -> torch.Tensor:
