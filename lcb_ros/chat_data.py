@@ -99,6 +99,13 @@ class ChatDataConfig:
     shape is the blue moon"; with "value", "Of the same shape, the other moon is the blue moon";
     with "keyed", "The block of the same shape as the red moon is the blue moon".
     Training takes it from the planner's partner_form, so answers and scene text say it the same way."""
+    replan_every: int = 40
+    """Long-horizon samples are asked as a re-plan every this many steps asks them (`lcb eval
+    --replan-every`, the runtime's LLM update period): the previous step is the demonstration's
+    sub-goal this many steps before the frame, none in the first period (answered in the start
+    form), and the stage follows: "transition" when that sub-goal differs from the frame's. With 1,
+    the frame before's: the sub-goal then changes on one frame of each, and a planner trained so
+    never answered the first re-plan with a step (benchmarks/results/sort_plans_r15pre.md)."""
     first_hop_form: str = "block_first"
     """How answers state the first hop (FIRST_HOP_FORMS): "The red moon is closest to the top left
     corner" or "The block closest to the top left corner is the red moon". Training takes it from
@@ -109,6 +116,8 @@ class ChatDataConfig:
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:
                 raise ValueError(f"{name} must be in [0, 1], got {value!r}")
+        if not isinstance(self.replan_every, int) or self.replan_every < 1:
+            raise ValueError(f"replan_every must be an int >= 1, got {self.replan_every!r}")
         if self.reasoning_hops not in (1, 2):
             raise ValueError(f"reasoning_hops must be 1 or 2, got {self.reasoning_hops!r}")
         if self.first_hop_form not in FIRST_HOP_FORMS:
@@ -236,11 +245,13 @@ def episode_step_sample(episode, t: int, rng: random.Random, config: ChatDataCon
     """The conversation for step t of a demonstration (an `EpisodeDataset` episode)."""
     low = episode.low_level_instructions[t]
     if episode.family in LONG_HORIZON_FAMILIES:
+        k = config.replan_every
+        previous = episode.low_level_instructions[t - k] if t >= k else None
+        stage = "start" if previous is None else ("regular" if previous == low else "transition")
         stages = getattr(episode, "stages", None)
-        stage = stages[t] if stages is not None else "regular"
-        if t == len(episode.low_level_instructions) - 1 and getattr(episode, "success", False):
-            stage = "stop"   # the demonstration's last frame: the task is (about to be) complete
-        previous = episode.low_level_instructions[t - 1] if t > 0 else None
+        if (stages is not None and stages[t] == "stop") or \
+                (t == len(episode.low_level_instructions) - 1 and getattr(episode, "success", False)):
+            stage = "stop"   # the task is (about to be) complete
         return long_horizon_sample(episode.instruction, low, stage, previous, rng, config)
     if episode.family in REASONING_FAMILIES:
         return reasoning_sample(episode, t, rng, config)

@@ -59,7 +59,7 @@ def test_explain_first_phrases_cover_both_placements():
 
 
 def test_long_horizon_stages_and_previous_subgoal():
-    rng, cfg = random.Random(0), cd.ChatDataConfig(short_prob=0.0)
+    rng, cfg = random.Random(0), cd.ChatDataConfig(short_prob=0.0, replan_every=1)
     by_stage = {SORT.stages[t]: cd.episode_step_sample(SORT, t, rng, cfg) for t in range(4)}
     assert by_stage["start"].conversation[0]["content"] == "Sort the blocks by color into corners."
     assert "The previous step was: push the red moon to the top left corner." in by_stage["transition"].conversation[0]["content"]
@@ -70,12 +70,41 @@ def test_long_horizon_stages_and_previous_subgoal():
     assert not stop.actionable and stop.target is None and stop.form == "long_horizon:stop"
 
 
+def test_long_horizon_samples_are_asked_as_a_replan_every_k_steps_asks_them():
+    """At run time the planner is asked every k steps, with the step its own reply named k steps
+    before (none at the first plan). Training asks each frame the same way: so the first period is
+    answered in the start form, and a sub-goal that changed since the last re-plan is a transition
+    on every frame where it did, not only on the one frame of the change."""
+    a, b = "push the red moon to the top left corner", "push the blue cube to the top right corner"
+    sort = _episode("sort", "sort the blocks by color into corners", [a] * 50 + [b] * 50,
+                    ["start"] + ["regular"] * 49 + ["transition"] + ["regular"] * 49)
+    rng, cfg = random.Random(0), cd.ChatDataConfig(short_prob=0.0, replan_every=40)
+    samples = {t: cd.episode_step_sample(sort, t, rng, cfg) for t in (0, 39, 40, 49, 50, 60, 89, 90, 99)}
+    for t in (0, 39):
+        assert samples[t].form == "long_horizon:start"
+        assert samples[t].conversation == [{"role": "user", "content": "Sort the blocks by color into corners."},
+                                           {"role": "assistant", "content": f"First, I will {a} <ACT>."}]
+    for t, form, previous, answer in ((40, "regular", a, a), (49, "regular", a, a), (50, "transition", a, b),
+                                      (60, "transition", a, b), (89, "transition", a, b), (90, "regular", b, b),
+                                      (99, "regular", b, b)):
+        sample = samples[t]
+        assert sample.form == f"long_horizon:{form}", t
+        assert sample.conversation[0]["content"].endswith(f"The previous step was: {previous}."), t
+        assert sample.conversation[-1]["content"] == cd.LONG_HORIZON_ANSWERS[form].format(i=answer), t
+        assert sample.target == answer
+    # the same user turn the evaluation sends after a reply that named the previous step
+    reply = cd.LONG_HORIZON_ANSWERS["start"].format(i=a)
+    assert samples[60].conversation[0]["content"] == cd.request_message("sort", sort.instruction, reply)
+    with pytest.raises(ValueError, match="replan_every must be an int >= 1, got 0"):
+        cd.ChatDataConfig(replan_every=0)
+
+
 def test_a_short_mode_replan_is_trained_as_inference_asks_it():
     """A short reply states no step, so request_message asks every short-mode re-plan without
     one; training must not give the previous step only there, or the planner reads its step from
     text that inference never sends."""
     rng = random.Random(0)
-    short, full = cd.ChatDataConfig(short_prob=1.0), cd.ChatDataConfig(short_prob=0.0)
+    short, full = cd.ChatDataConfig(short_prob=1.0, replan_every=1), cd.ChatDataConfig(short_prob=0.0, replan_every=1)
     for t in range(3):   # start, regular, transition
         sample = cd.episode_step_sample(SORT, t, rng, short)
         previous_reply = cd.short_answer(rng)

@@ -207,7 +207,8 @@ def test_language_baseline_rows_keep_the_previous_step_its_inference_sends(workd
                            low_level_instructions=[first, first, second], stages=["start", "regular", "transition"])
     for interface, previous in (("language", first), ("act", None)):
         config = PlannerConfig(**{**TINY_PLANNER, "llm": workdir["llm"], "interface": interface})
-        sampler = PlannerBatchSampler([steps], None, config, ChatDataConfig(short_prob=1.0), {}, 0.0, seed=0)
+        sampler = PlannerBatchSampler([steps], None, config, ChatDataConfig(short_prob=1.0, replan_every=1), {}, 0.0,
+                                      seed=0)
         sample, _ = sampler.step_sample(sort, 2, random.Random(0), sampler.chat_config)
         if interface == "language":
             sample = as_language_sample(sample)

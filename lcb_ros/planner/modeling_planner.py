@@ -109,8 +109,9 @@ class LCBPlanner(nn.Module):
     def image_texts(self, images: torch.Tensor, partner_rng=None) -> list[str]:
         """The prompt text standing for each image (B, 3, H, W): config.image_placeholder, followed
         with config.scene_text by the detector's corner relations on that image (after the block set,
-        with config.scene_blocks), then with config.scene_corners by which blocks lie in each corner. partner_rng: a random.Random that orders each clause's partners
-        (training's ChatDataConfig.shuffle_partners); None = the fixed order."""
+        with config.scene_blocks), then with config.scene_corners by which blocks lie in each
+        corner. partner_rng: a random.Random that orders each clause's partners (training's
+        ChatDataConfig.shuffle_partners); None = the fixed order."""
         if not self.config.scene_text:
             return [self.config.image_placeholder] * len(images)
         blocks = ""

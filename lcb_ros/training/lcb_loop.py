@@ -200,7 +200,7 @@ def run(cfg: TrainLCBConfig) -> dict:
     chat_cfg = ChatDataConfig(explain_first_prob=cfg.explain_first_prob, short_prob=cfg.short_prob,
                               scene_question_prob=cfg.scene_question_prob,
                               partner_question_prob=cfg.partner_question_prob, reasoning_hops=cfg.reasoning_hops,
-                              shuffle_partners=cfg.shuffle_partners,
+                              shuffle_partners=cfg.shuffle_partners, replan_every=cfg.replan_every,
                               first_hop_form=planner.config.scene_text_form,
                               partner_form=planner.config.partner_form)
     sampler = PlannerBatchSampler(steps_ds, planner.tokenizer, planner.config, chat_cfg, replay,

@@ -34,6 +34,7 @@ class RefitActHeadConfig:
     batch_size: int = 8  # samples per forward pass while collecting states
     explain_first_prob: float = 0.2  # conversation forms, as in lcb train lcb
     short_prob: float = 0.5
+    replan_every: int = 40  # the re-plan period long-horizon samples are asked as (ChatDataConfig)
     seed: int = 0  # sampling and ridge hold-out seed
     threads: int = 2  # torch intra-op threads
 
@@ -43,7 +44,7 @@ class RefitActHeadConfig:
         checks.checkpoint_dir("policy", self.policy, required=False)
         checks.dataset_dirs(self.data)
         checks.output_dir(self.out, self.planner, "planner")
-        checks.positive(self, "rows", "batch_size", "threads")
+        checks.positive(self, "rows", "batch_size", "threads", "replan_every")
         if not self.slot_weight >= 0:
             raise ValueError(f"slot_weight must be >= 0, got {self.slot_weight!r}")
 
@@ -71,6 +72,7 @@ def refit_act_head(cfg: RefitActHeadConfig) -> dict:
     layout.check(steps_ds, planner.config)
     sampler = PlannerBatchSampler(steps_ds, planner.tokenizer, planner.config,
                                   ChatDataConfig(explain_first_prob=cfg.explain_first_prob, short_prob=cfg.short_prob,
+                                                 replan_every=cfg.replan_every,
                                                  first_hop_form=planner.config.scene_text_form,
                                                  partner_form=planner.config.partner_form),
                                   {}, 0.0, cfg.seed + 7919, step_sample=layout.step_sample,
@@ -103,7 +105,7 @@ def register_commands(train_subparsers) -> None:
     p.add_argument("--data", nargs="+", required=True, help="dataset directories (lcb data generate --out)")
     p.add_argument("--out", required=True, help="output planner directory")
     p.add_argument("--policy", default="", help="policy checkpoint ('' = the shipped default)")
-    for arg in ("rows", "batch_size", "seed", "threads"):
+    for arg in ("rows", "batch_size", "seed", "threads", "replan_every"):
         p.add_argument("--" + arg.replace("_", "-"), type=int, default=d[arg].default)
     for arg in ("slot_weight", "explain_first_prob", "short_prob"):
         p.add_argument("--" + arg.replace("_", "-"), type=float, default=d[arg].default)
@@ -114,5 +116,5 @@ def _cmd(args) -> int:
     refit_act_head(RefitActHeadConfig(
         planner=args.planner, data=tuple(args.data), out=args.out, policy=args.policy, rows=args.rows,
         slot_weight=args.slot_weight, batch_size=args.batch_size, explain_first_prob=args.explain_first_prob,
-        short_prob=args.short_prob, seed=args.seed, threads=args.threads))
+        short_prob=args.short_prob, replan_every=args.replan_every, seed=args.seed, threads=args.threads))
     return 0

@@ -123,6 +123,9 @@ class TrainLCBConfig:
     another (chat_data.partner_question_sample; pushing data)."""
     reasoning_hops: int = 1
     """1 or 2: the hops a detailed reasoning answer states before the step (ChatDataConfig)."""
+    replan_every: int = 40
+    """Steps between the re-plans long-horizon samples are asked as (ChatDataConfig.replan_every):
+    the LLM update period the planner will run at."""
     shuffle_partners: bool = False
     """Random partner order in the scene text's clauses (ChatDataConfig.shuffle_partners; needs
     the planner's scene_partners)."""
@@ -192,7 +195,8 @@ class TrainLCBConfig:
 
         ChatDataConfig(explain_first_prob=self.explain_first_prob, short_prob=self.short_prob,   # its checks
                        scene_question_prob=self.scene_question_prob, partner_question_prob=self.partner_question_prob,
-                       reasoning_hops=self.reasoning_hops, shuffle_partners=self.shuffle_partners)
+                       reasoning_hops=self.reasoning_hops, shuffle_partners=self.shuffle_partners,
+                       replan_every=self.replan_every)
         if self.replay_file is not None and not Path(self.replay_file).is_file():
             raise ValueError(f"replay_file {self.replay_file!r} does not exist")
         for p in self.data:
@@ -237,7 +241,7 @@ def _cmd_train(args, interface: str) -> int:
         lambda_align=args.lambda_align if interface == "act" else 0.0, clip_temperature=args.clip_temperature,
         replay_prob=args.replay_prob, replay_file=args.replay_file, explain_first_prob=args.explain_first_prob, short_prob=args.short_prob,
         scene_question_prob=args.scene_question_prob, partner_question_prob=args.partner_question_prob,
-        reasoning_hops=args.reasoning_hops, shuffle_partners=args.shuffle_partners,
+        reasoning_hops=args.reasoning_hops, shuffle_partners=args.shuffle_partners, replan_every=args.replan_every,
         seed=args.seed, threads=args.threads, bf16=args.bf16, device=args.device, log_every=args.log_every,
         save_every=args.save_every, max_minutes=args.max_minutes, resume=args.resume,
         progress=not args.no_progress)
@@ -267,7 +271,7 @@ def register_commands(train_subparsers) -> None:
         p.add_argument("--head-init", choices=("ridge", "none"), default=d["head_init"].default,
                        help="warm start of the z_ACT head (lcb only; see TrainLCBConfig.head_init)")
         for arg in ("steps", "joint_steps", "batch_size", "warmup_steps", "seed", "threads", "log_every",
-                    "save_every", "head_init_rows", "reasoning_hops"):
+                    "save_every", "head_init_rows", "reasoning_hops", "replan_every"):
             p.add_argument("--" + arg.replace("_", "-"), type=int, default=d[arg].default)
         for arg in ("lr", "lr_act_row", "lr_vision", "lr_policy", "lambda_policy", "lambda_lm", "lambda_clip",
                     "lambda_align", "clip_temperature", "replay_prob", "explain_first_prob", "short_prob", "scene_question_prob",
