@@ -13,8 +13,9 @@ read two ways:
 - the policy's choice: the block its block-slot selection moves under z_ACT (what it would push).
 Each is compared with the simulator's current sub-goal: the block, the corner, both, and
 "useful" = a block of an assigned colour not yet in its corner, sent to its colour's corner
-(progress, in any order). The first plan of an episode is counted apart, since only it sees the
-board before any block has moved. Saves JSON + a markdown table under benchmarks/results/.
+(progress, in any order). In full mode the reply's text is read too: whether the step it names
+is the current one, and whether it names no push at all (the sort request restated). The first
+plan of an episode is counted apart, since only it sees the board before any block has moved. Saves JSON + a markdown table under benchmarks/results/.
 """
 from __future__ import annotations
 
@@ -41,6 +42,7 @@ def episode_plans(env, expert_factory, conditioner, policy, encoder, seed: int, 
     import numpy as np
     import torch
 
+    from lcb_ros.chat_data import step_from_reply
     from lcb_ros.training.head_fit import slot_choice
     from sim_bridge.constants import BLOCKS_8, CORNERS
 
@@ -61,6 +63,9 @@ def episode_plans(env, expert_factory, conditioner, policy, encoder, seed: int, 
             true_corner = task.assignment[true_block.split()[0]]
             plan = conditioner.plan(obs, request)
             row = {"step": t, "truth": obs.low_level_instruction, "reply": plan.text, "acted": plan.latent is not None}
+            stated = step_from_reply(plan.text)
+            row["stated"] = stated
+            row["stated_right"] = stated is not None and stated == obs.low_level_instruction.strip().rstrip(".")
             if plan.latent is not None:
                 z = torch.from_numpy(np.asarray(plan.latent, np.float32))[None]          # (1, D)
                 dist = ((cand_z - policy.standardize_latent(z)) ** 2).mean(1)            # (C,)
@@ -83,6 +88,10 @@ def summarise(rows: list[dict]) -> dict:
     out = {"plans": len(rows), "acted": len(acted)}
     for m in MEASURES:
         out[m] = sum(r[m] for r in acted) / len(acted) if acted else float("nan")
+    # full mode: does the reply's text name the current step (short replies name none)?
+    out["stated_right"] = sum(r["stated_right"] for r in rows) / len(rows) if rows else float("nan")
+    out["stated_request"] = sum(r["stated"] is not None and not r["stated"].startswith("push ") for r in rows) / \
+        len(rows) if rows else float("nan")
     return out
 
 
@@ -137,18 +146,22 @@ def main() -> int:
     command = (f"python benchmarks/sort_plans.py --checkpoint {args.checkpoint} --episodes {args.episodes} "
                f"--seed {args.seed} --replan-every {args.replan_every} --mode {args.mode} --name {args.name}")
     lines = [f"`{command}`; {seconds} s.", "",
-             "| plans | n | block right | corner right | both right | useful (progress in any order) | the policy's block choice right |",
-             "|---|---|---|---|---|---|---|"]
+             "| plans | n | block right | corner right | both right | useful (progress in any order) | the policy's block choice right "
+             "| reply names the current step | reply names no push |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for name, s in parts.items():
         lines.append(f"| {name} | {s['acted']} of {s['plans']} | {s['block']:.2f} | {s['corner']:.2f} | {s['exact']:.2f} | "
-                     f"{s['useful']:.2f} | {s['policy_block']:.2f} |")
+                     f"{s['useful']:.2f} | {s['policy_block']:.2f} | {s['stated_right']:.2f} | {s['stated_request']:.2f} |")
     counts: dict[str, int] = {}
     for r in all_rows:
         if r["acted"]:
             counts[r["decoded"]] = counts.get(r["decoded"], 0) + 1
     top = sorted(counts.items(), key=lambda kv: -kv[1])[:5]
     lines += ["", "Decoded: z_ACT's nearest sub-goal text among the board's (block x corner) in the policy's "
-              "standardised latent space. Most decoded: " + "; ".join(f"\"{k}\" {v}" for k, v in top) + "."]
+              "standardised latent space. Most decoded: " + "; ".join(f"\"{k}\" {v}" for k, v in top) + ".",
+              "The last two columns are over all plans and read the reply's text (full mode; a short reply "
+              "names no step): the step it says it will do is the simulator's current one; it says it will "
+              "do something other than a push (e.g. the sort request restated)."]
     jpath, mpath = save(args.name, {"command": command, "seconds": seconds, "summary": parts, "episodes": episodes},
                         "\n".join(lines))
     print("\n".join(lines))
