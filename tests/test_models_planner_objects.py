@@ -10,6 +10,16 @@ import torch
 from test_models_train_lcb import _config, workdir  # noqa: F401  (module fixture)
 
 
+def _object_planner_settings(workdir):  # noqa: F811
+    """The tiny test policy, and tiny PlannerConfig settings with object tokens from its detector."""
+    from lcb_ros.policy import PolicyModel
+
+    policy = PolicyModel.from_pretrained(workdir["policy"])
+    return policy, dict(llm=workdir["llm"], latent_dim=384, image_width=32, image_height=24, vision_channels=(8, 8),
+                        image_grid=(1, 2), lora_r=4, lora_alpha=8, object_tokens=True,
+                        detector=policy.config.to_dict())
+
+
 def test_training_turns_on_object_tokens_over_a_planner_without_them(workdir, tmp_path):  # noqa: F811
     from lcb_ros.planner import Planner, PlannerConfig
     from lcb_ros.planner.modeling_planner import LCBPlanner
@@ -203,12 +213,9 @@ def test_scene_blocks_lists_the_block_set_before_the_relations(workdir):  # noqa
     the image and the corner relations, so a partner's name is in the prompt to copy."""
     from lcb_ros.planner import PlannerConfig
     from lcb_ros.planner.modeling_planner import LCBPlanner
-    from lcb_ros.policy import PolicyModel
     from sim_bridge.constants import BLOCKS_8
 
-    policy = PolicyModel.from_pretrained(workdir["policy"])
-    common = dict(llm=workdir["llm"], latent_dim=384, image_width=32, image_height=24, vision_channels=(8, 8),
-                  image_grid=(1, 2), lora_r=4, lora_alpha=8, object_tokens=True, detector=policy.config.to_dict())
+    policy, common = _object_planner_settings(workdir)
     with pytest.raises(ValueError, match="scene_text=False"):
         PlannerConfig(scene_blocks=True, **common)
     model = LCBPlanner.build(PlannerConfig(scene_text=True, scene_blocks=True, **common))
@@ -228,7 +235,6 @@ def test_scene_corners_lists_the_blocks_the_sort_task_counts_in_each_corner(work
     from lcb_ros.planner import PlannerConfig
     from lcb_ros.planner.modeling_planner import LCBPlanner
     from lcb_ros.planner.object_tokens import corner_contents_text
-    from lcb_ros.policy import PolicyModel
     from sim_bridge.constants import BLOCKS_8, CORNERS
     from sim_bridge.tasks.higher import Sort, corner_center
 
@@ -253,9 +259,7 @@ def test_scene_corners_lists_the_blocks_the_sort_task_counts_in_each_corner(work
     assert corner_contents_text({"red moon": corner_center("top right corner")}) == \
         "top left corner: nothing; top right corner: red moon; bottom left corner: nothing; bottom right corner: nothing"
 
-    policy = PolicyModel.from_pretrained(workdir["policy"])
-    common = dict(llm=workdir["llm"], latent_dim=384, image_width=32, image_height=24, vision_channels=(8, 8),
-                  image_grid=(1, 2), lora_r=4, lora_alpha=8, object_tokens=True, detector=policy.config.to_dict())
+    policy, common = _object_planner_settings(workdir)
     with pytest.raises(ValueError, match="scene_corners needs scene_text.*False"):
         PlannerConfig(scene_corners=True, **common)
     model = LCBPlanner.build(PlannerConfig(scene_text=True, scene_corners=True, **common))
