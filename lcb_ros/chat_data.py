@@ -105,7 +105,7 @@ class ChatDataConfig:
     sub-goal this many steps before the frame, none in the first period (answered in the start
     form), and the stage follows: "transition" when that sub-goal differs from the frame's. With 1,
     the frame before's: the sub-goal then changes on one frame of each, and a planner trained so
-    never answered the first re-plan with a step (benchmarks/results/sort_plans_r15pre.md)."""
+    never answered the first re-plan with a step (docs/results.md, "Sort")."""
     first_hop_form: str = "block_first"
     """How answers state the first hop (FIRST_HOP_FORMS): "The red moon is closest to the top left
     corner" or "The block closest to the top left corner is the red moon". Training takes it from
