@@ -119,13 +119,14 @@ class LCBPlanner(nn.Module):
             from sim_bridge.constants import BLOCKS_8
 
             blocks = f"\nBlocks: {', '.join(BLOCKS_8)}."
+        xy = self.object_tokens.table_xy(images)                            # (B, S, 2), detected once
         texts = [f"{self.config.image_placeholder}{blocks}\nScene: {relations}." for relations in
-                 self.object_tokens.corner_relations(images, self.config.scene_text_form,
+                 self.object_tokens.corner_relations(xy, self.config.scene_text_form,
                                                      self.config.scene_partners, partner_rng,
                                                      self.config.partner_form)]
         if self.config.scene_corners:
             texts = [f"{text}\nIn corners: {contents}." for text, contents in
-                     zip(texts, self.object_tokens.corner_contents(images))]
+                     zip(texts, self.object_tokens.corner_contents(xy))]
         return texts
 
     def load_detector(self, policy, reference_latent) -> None:

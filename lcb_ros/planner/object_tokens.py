@@ -76,10 +76,19 @@ class ObjectTokens(nn.Module):
         return self.detector.block_slot_xy(rgb, latent)                        # (B, S, 2)
 
     @torch.no_grad()
-    def corner_relations(self, images: torch.Tensor, form: str = "block_first", partners: bool = False,
+    def table_xy(self, images: torch.Tensor) -> torch.Tensor:
+        """images (B, 3, H, W) in [0, 1] -> (B, S, 2) table xy in metres where the detector puts each block."""
+        return self._metres(self.detect(images))
+
+    def _metres(self, slots: torch.Tensor) -> torch.Tensor:
+        d = self.detector
+        return slots * d.aux_std[:2] + d.aux_mean[:2]                          # (B, S, 2) metres
+
+    @torch.no_grad()
+    def corner_relations(self, xy: torch.Tensor, form: str = "block_first", partners: bool = False,
                          partner_rng=None, partner_form: str = "label") -> list[str]:
-        """Per image, which detected block is closest to each board corner, as one clause per corner
-        in chat_data.FIRST_HOP_FORMS[form]: "the red moon is closest to the top left corner; ..."
+        """Per board (xy: table_xy's (B, S, 2) metres), which detected block is closest to each board
+        corner, as one clause per corner in chat_data.FIRST_HOP_FORMS[form]: "the red moon is closest to the top left corner; ..."
         (PlannerConfig.scene_text, scene_text_form). With `partners` each clause ends with the
         block's partners in the set: "... (same color: red pentagon, same shape: blue moon)", in that
         order, or in an order drawn per clause from `partner_rng` (a random.Random; training's
@@ -95,29 +104,24 @@ class ObjectTokens(nn.Module):
                                          for a in order) + ")"
             return text
 
-        d = self.detector
-        xy = self.detect(images) * d.aux_std[:2] + d.aux_mean[:2]               # (B, S, 2) metres
         closest = torch.cdist(xy, self.corners.expand(len(xy), -1, -1)).argmin(1)   # (B, 4) slot per corner
         names = sorted(CORNERS)
         return ["; ".join(clause(BLOCKS_8[int(i)], names[k]) for k, i in enumerate(row))
                 for row in closest]
 
-    @torch.no_grad()
-    def corner_contents(self, images: torch.Tensor) -> list[str]:
-        """Per image, corner_contents_text of where the detector puts each block
+    @staticmethod
+    def corner_contents(xy: torch.Tensor) -> list[str]:
+        """Per board (xy: table_xy's (B, S, 2) metres), corner_contents_text of the detected blocks
         (PlannerConfig.scene_corners)."""
         from sim_bridge.constants import BLOCKS_8
 
-        d = self.detector
-        xy = self.detect(images) * d.aux_std[:2] + d.aux_mean[:2]               # (B, S, 2) metres
         return [corner_contents_text(dict(zip(BLOCKS_8, row.tolist()))) for row in xy.cpu()]
 
     def features(self, slots: torch.Tensor) -> torch.Tensor:
         """Detected slots (B, S, 2), normalised -> what the embedding MLP reads (B, S, F)."""
         if self.form == "identity_xy":
             return torch.cat([self.identity.expand(len(slots), -1, -1), slots], -1)   # (B, S, S + 2)
-        d = self.detector
-        xy = slots * d.aux_std[:2] + d.aux_mean[:2]                             # (B, S, 2) metres
+        xy = self._metres(slots)                                                # (B, S, 2) metres
         to_corners = torch.cdist(xy, self.corners.expand(len(xy), -1, -1))      # (B, S, 4) metres
         # each block's share of nearness to each corner among the blocks: the relation "closest to
         # the corner" as a feature near 1, where raw distances differ by a few hundredths
