@@ -178,6 +178,7 @@ class PlannerBatchSampler:
         batch["target_ids"] = torch.tensor([names.setdefault(s.target, len(names)) for s in samples])  # (B,)
         batch["policy"] = policy_batch          # its "latent" is g_txt (text embedding of the step)
         batch["forms"] = [s.form for s in samples]
+        batch["modes"] = [s.mode for s in samples]
         return batch
 
 

@@ -168,6 +168,16 @@ def reply_exact_by_form(logits: torch.Tensor, labels: torch.Tensor, forms, wante
     return out
 
 
+# Forms whose reply depends on the frame. A short long-horizon reply ("Sure, <ACT>.") states no
+# step, so only full-mode long-horizon rows count (as "long_horizon:<stage>:full").
+EXACT_FORMS = ("scene_question", "partner_question", "reasoning", "long_horizon:start:full",
+               "long_horizon:regular:full", "long_horizon:transition:full")
+
+
+def _exact_forms(batch) -> list[str]:
+    return [f"{f}:{m}" if f.startswith("long_horizon:") else f for f, m in zip(batch["forms"], batch["modes"])]
+
+
 def run(cfg: TrainLCBConfig) -> dict:
     from tqdm import tqdm
 
@@ -321,7 +331,7 @@ def run(cfg: TrainLCBConfig) -> dict:
                        "too_long_rows": len(sampler.too_long),
                        "grad_norm": float(grad_norm), "grad_norm_groups": group_norms,
                        "lr": opt.param_groups[0]["lr"], "s_per_step": time.time() - t0,
-                       **reply_exact_by_form(result["logits"].detach(), labels, batch["forms"], ("scene_question", "partner_question", "reasoning"))}
+                       **reply_exact_by_form(result["logits"].detach(), labels, _exact_forms(batch), EXACT_FORMS)}
             if rank == 0:
                 with log_path.open("a") as f:
                     f.write(json.dumps(metrics) + "\n")
