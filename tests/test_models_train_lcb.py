@@ -363,6 +363,17 @@ def test_reply_exact_counts_a_form_right_only_when_its_whole_reply_is():
     assert out == {"exact_scene_question": 0.5, "exact_reasoning": 1.0}
 
 
+def test_long_horizon_exactness_counts_only_replies_that_state_the_step():
+    """A short long-horizon reply ("Sure, <ACT>.") is right whatever the frame, so it must not
+    count toward exact_long_horizon:<stage>:full, the log's measure of whether the steps are learnt."""
+    from lcb_ros.training.lcb_loop import EXACT_FORMS, _exact_forms
+
+    batch = {"forms": ["long_horizon:transition", "long_horizon:transition", "reasoning"],
+             "modes": ["full", "short", "full"]}
+    assert _exact_forms(batch) == ["long_horizon:transition:full", "long_horizon:transition:short", "reasoning"]
+    assert "long_horizon:transition:full" in EXACT_FORMS and "long_horizon:transition:short" not in EXACT_FORMS
+
+
 def test_sampler_drops_and_counts_rows_longer_than_max_prompt_tokens(workdir):
     """One over-long row (a prompt option made it longer than the limit) is dropped from its batch
     and counted, not raised: the other rows, their policy rows and their order are kept."""
