@@ -106,6 +106,10 @@ class ChatDataConfig:
     form), and the stage follows: "transition" when that sub-goal differs from the frame's. With 1,
     the frame before's: the sub-goal then changes on one frame of each, and a planner trained so
     never answered the first re-plan with a step (docs/results.md, "Sort")."""
+    sort_checks: bool = False
+    """Full-mode sort answers check each colour group against the board before the step
+    (lcb_ros.sort_checks; needs the demonstrations' block positions). Training takes it from the
+    planner's sort_checks, whose scene text has the "In corners:" clause the checks read."""
     first_hop_form: str = "block_first"
     """How answers state the first hop (FIRST_HOP_FORMS): "The red moon is closest to the top left
     corner" or "The block closest to the top left corner is the red moon". Training takes it from
@@ -228,7 +232,8 @@ def actionable_sample(request: str, low_level: str, rng: random.Random, config: 
 
 
 def long_horizon_sample(instruction: str, low_level: str, stage: str, previous: str | None,
-                        rng: random.Random, config: ChatDataConfig) -> ChatSample:
+                        rng: random.Random, config: ChatDataConfig, full_answer: str | None = None) -> ChatSample:
+    """full_answer: the detailed answer in place of the stage's template (a checked sort reply)."""
     if stage not in STAGES:
         raise ValueError(f"stage must be one of {STAGES}, got {stage!r}")
     mode = "short" if rng.random() < config.short_prob else "full"
@@ -236,9 +241,28 @@ def long_horizon_sample(instruction: str, low_level: str, stage: str, previous: 
     if stage == "stop":
         return ChatSample([{"role": "user", "content": user},
                            {"role": "assistant", "content": LONG_HORIZON_ANSWERS["stop"]}], mode, "long_horizon:stop")
-    answer = short_answer(rng) if mode == "short" else LONG_HORIZON_ANSWERS[stage].format(i=_check_text("low_level", low_level))
+    if mode == "short":
+        answer = short_answer(rng)
+    else:
+        answer = full_answer or LONG_HORIZON_ANSWERS[stage].format(i=_check_text("low_level", low_level))
     return ChatSample([{"role": "user", "content": user}, {"role": "assistant", "content": answer}],
                       mode, f"long_horizon:{stage}", low_level.strip().rstrip("."))
+
+
+def _checked_sort_answer(episode, t: int, low: str) -> str | None:
+    import numpy as np
+
+    from lcb_ros.sort_checks import checked_sort_reply
+    from sim_bridge.constants import BLOCKS_8
+
+    if episode.family != "sort":
+        return None
+    if getattr(episode, "blocks_xy", None) is None:
+        raise ValueError(f"sort_checks needs block positions; episode {episode.family} seed {episode.seed} "
+                         "has none (a version-1 dataset: generate it again)")
+    blocks = {name: episode.blocks_xy[t, j] for j, name in enumerate(BLOCKS_8)
+              if not np.isnan(episode.blocks_xy[t, j]).any()}          # NaN: not on this board
+    return checked_sort_reply(episode.meta["goal"], blocks, low)
 
 
 def episode_step_sample(episode, t: int, rng: random.Random, config: ChatDataConfig) -> ChatSample:
@@ -252,7 +276,10 @@ def episode_step_sample(episode, t: int, rng: random.Random, config: ChatDataCon
         if (stages is not None and stages[t] == "stop") or \
                 (t == len(episode.low_level_instructions) - 1 and getattr(episode, "success", False)):
             stage = "stop"   # the task is (about to be) complete
-        return long_horizon_sample(episode.instruction, low, stage, previous, rng, config)
+        checked = None
+        if config.sort_checks and stage != "stop":
+            checked = _checked_sort_answer(episode, t, low)
+        return long_horizon_sample(episode.instruction, low, stage, previous, rng, config, checked)
     if episode.family in REASONING_FAMILIES:
         return reasoning_sample(episode, t, rng, config)
     return actionable_sample(low, low, rng, config)

@@ -18,6 +18,9 @@ OBJECT_TOKEN_FORMS = ("identity_xy", "named_geometry")
 ADAPTER_DTYPES = ("float32", "float16")
 SCENE_TEXT_FORMS = ("block_first", "corner_first")   # chat_data.FIRST_HOP_FORMS' keys
 PARTNER_FORMS = ("label", "value", "keyed")          # chat_data.PARTNER_FORMS
+# The longest checked sort reply (four colour groups; lcb_ros.sort_checks) is 84 tokens with the
+# default LLM's tokenizer (tests/test_sort_checks.py), and decoding stops at <ACT>.
+SORT_CHECKS_NEW_TOKENS = 96
 
 
 def block_pairs_sentence() -> str:
@@ -119,6 +122,12 @@ class PlannerConfig:
     success distance of its corner centre): "In corners: top left corner: red moon, red cube; top
     right corner: nothing; ...". What a sort re-plan turns on (which blocks are placed, which are
     left), in words, as scene_text gives the reasoning task its first hop. Needs scene_text."""
+    sort_checks: bool = False
+    """Train full-mode sort replies to check the board before the step: each colour group in the
+    request's order, block by block, as the "In corners:" clause says ("Blue blocks to the top
+    left corner: blue moon in, blue cube not in. So I will push the blue cube to the top left
+    corner <ACT>."; lcb_ros.sort_checks). Needs scene_corners, and max_new_tokens of at least
+    SORT_CHECKS_NEW_TOKENS for the longest, four-group reply."""
     block_pairs: bool = False
     """Also state in both system prompts each block's partner of the same colour and of the same
     shape in the 8-block set (block_pairs_sentence). Knowledge, like scene_blocks, but with the
@@ -170,6 +179,11 @@ class PlannerConfig:
             raise ValueError(f"scene_blocks needs scene_text (it extends the scene text), got scene_text={self.scene_text!r}")
         if self.scene_corners and not self.scene_text:
             raise ValueError(f"scene_corners needs scene_text (it extends the scene text), got scene_text={self.scene_text!r}")
+        if self.sort_checks and not self.scene_corners:
+            raise ValueError(f"sort_checks needs scene_corners (its checks read them), got scene_corners={self.scene_corners!r}")
+        if self.sort_checks and self.max_new_tokens < SORT_CHECKS_NEW_TOKENS:
+            raise ValueError(f"sort_checks needs max_new_tokens >= {SORT_CHECKS_NEW_TOKENS} (a four-group checked reply), "
+                             f"got {self.max_new_tokens!r}")
         if self.object_tokens:
             if not self.detector.get("num_block_slots"):
                 raise ValueError(f"object_tokens needs a detector config with block slots, got detector "

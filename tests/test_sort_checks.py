@@ -1,0 +1,108 @@
+"""Checked sort replies (PlannerConfig.sort_checks): on the expert's own sort episode every reply
+names the step the expert was executing, its checks say what the scene text's "In corners:"
+clause says, the longest reply fits the decoding budget, and bad configs are refused."""
+from __future__ import annotations
+
+import random
+import re
+
+import numpy as np
+import pytest
+
+from lcb_ros import chat_data as cd
+from lcb_ros.sort_checks import checked_sort_reply
+
+GOAL = {"assignment": {"red": "top left corner", "blue": "bottom right corner"},
+        "order": ["red moon", "red pentagon", "blue moon", "blue cube"]}
+
+
+def _board(placed: dict) -> dict:
+    """The four blocks of GOAL, each at its corner centre when placed[name], else mid-table."""
+    from sim_bridge.tasks.higher import corner_center
+
+    corner = {"red": "top left corner", "blue": "bottom right corner"}
+    return {n: corner_center(corner[n.split()[0]]) if placed.get(n) else np.array([0.4, 0.0])
+            for n in ("red moon", "red pentagon", "blue moon", "blue cube")}
+
+
+def test_the_reply_walks_the_groups_in_order_and_stops_at_the_first_unfinished():
+    board = _board({"red moon": True, "red pentagon": True, "blue moon": True})
+    step = "push the blue cube to the bottom right corner"
+    assert checked_sort_reply(GOAL, board, step) == (
+        "Red blocks to the top left corner: red moon in, red pentagon in. Blue blocks to the bottom "
+        "right corner: blue moon in, blue cube not in. So I will push the blue cube to the bottom right corner <ACT>.")
+    assert cd.step_from_reply(checked_sort_reply(GOAL, board, step)) == step
+    # either unplaced block of the first unfinished group is a step; a later group's is not
+    board = _board({})
+    assert checked_sort_reply(GOAL, board, "push the red pentagon to the top left corner").startswith(
+        "Red blocks to the top left corner: red moon not in, red pentagon not in. So I will push the red pentagon")
+    assert checked_sort_reply(GOAL, board, "push the blue cube to the bottom right corner") is None
+    # a step already done, and a finished board, get the plain answer (None)
+    assert checked_sort_reply(GOAL, _board({"red moon": True}), "push the red moon to the top left corner") is None
+    assert checked_sort_reply(GOAL, _board(dict.fromkeys(GOAL["order"], True)),
+                              "push the blue cube to the bottom right corner") is None
+    with pytest.raises(ValueError, match="assigns no corner to \\['blue'\\]"):
+        checked_sort_reply({"assignment": {"red": "top left corner"}, "order": GOAL["order"]}, board, "push x")
+
+
+def test_on_the_experts_sort_episode_every_checked_reply_names_its_frames_step(tmp_path):
+    from lcb_ros.planner.object_tokens import corner_contents_text
+    from sim_bridge.constants import BLOCKS_8
+    from sim_bridge.dataset import EpisodeDataset, generate
+
+    generate(tmp_path, ["sort"], 1, seed=23000, workers=1, progress=False)
+    (episode,) = [EpisodeDataset(tmp_path)[0]]
+    assert episode.success
+    cfg, rng = cd.ChatDataConfig(short_prob=0.0, sort_checks=True), random.Random(0)
+    checked = 0
+    for t in range(0, len(episode), 7):
+        sample = cd.episode_step_sample(episode, t, rng, cfg)
+        if sample.form == "long_horizon:stop":
+            continue
+        reply = sample.conversation[-1]["content"]
+        assert cd.step_from_reply(reply) == episode.low_level_instructions[t] == sample.target, (t, reply)
+        # each "X in" / "X not in" is what the planner's scene text says of that corner
+        contents = dict(c.split(": ") for c in corner_contents_text(
+            {n: episode.blocks_xy[t, j] for j, n in enumerate(BLOCKS_8)}).split("; "))
+        for sentence in reply.split(". ")[:-1]:
+            head, checks = sentence.split(" to the ")[1].split(": ")
+            for check in checks.rstrip(".").split(", "):
+                name, verdict = re.fullmatch(r"(.+?) (not in|in)", check).groups()
+                assert (name in contents[head].split(", ")) == (verdict == "in"), (t, sentence)
+        checked += 1
+    assert checked > 20
+    # short mode and the plain config keep the short and stage answers
+    assert cd.episode_step_sample(episode, 0, rng, cd.ChatDataConfig(short_prob=1.0, sort_checks=True)) \
+        .conversation[-1]["content"] in dict(cd.SHORT_ANSWERS)
+    assert cd.episode_step_sample(episode, 0, rng, cd.ChatDataConfig(short_prob=0.0)).conversation[-1]["content"] == \
+        cd.LONG_HORIZON_ANSWERS["start"].format(i=episode.low_level_instructions[0])
+
+
+def test_the_longest_checked_reply_fits_the_decoding_budget_and_configs_are_checked(tmp_path):
+    from transformers import AutoTokenizer
+
+    from lcb_ros.planner import PlannerConfig
+    from lcb_ros.planner.configuration_planner import SORT_CHECKS_NEW_TOKENS
+    from lcb_ros.planner.llm_loading import default_tokenizer_dir
+    from lcb_ros.planner.tokens import add_planner_tokens
+    from sim_bridge.constants import BLOCKS_8, CORNERS
+    from sim_bridge.tasks.higher import corner_center
+
+    tokenizer = AutoTokenizer.from_pretrained(str(default_tokenizer_dir()))
+    add_planner_tokens(tokenizer)
+    colours = list(dict.fromkeys(n.split()[0] for n in BLOCKS_8))
+    corners = list(CORNERS)
+    goal = {"assignment": dict(zip(colours, corners)), "order": list(BLOCKS_8)}
+    corner_of = lambda n: goal["assignment"][n.split()[0]]  # noqa: E731
+    board = {n: corner_center(corner_of(n)) if n.split()[0] != colours[-1] else np.array([0.4, 0.0]) for n in BLOCKS_8}
+    last = [n for n in BLOCKS_8 if n.split()[0] == colours[-1]][0]
+    reply = checked_sort_reply(goal, board, f"push the {last} to the {corner_of(last)}")
+    assert reply.count("blocks to the") == 4
+    n_tokens = len(tokenizer(reply)["input_ids"])
+    assert n_tokens <= SORT_CHECKS_NEW_TOKENS, (n_tokens, reply)
+
+    with pytest.raises(ValueError, match="sort_checks needs scene_corners.*False"):
+        PlannerConfig(sort_checks=True)
+    with pytest.raises(ValueError, match=f"max_new_tokens >= {SORT_CHECKS_NEW_TOKENS}.*got 64"):
+        PlannerConfig(sort_checks=True, scene_corners=True, scene_text=True, object_tokens=True,
+                      detector={"num_block_slots": 8, "image_width": 160, "image_height": 90}, max_new_tokens=64)
