@@ -38,7 +38,6 @@ LOOKAHEAD = 0.10  # the push direction looks this far along the block's route
 PUSHABLE_BOX = ((C.X_MIN + 0.04, C.X_MAX - 0.04), (C.Y_MIN + 0.04, C.Y_MAX - 0.04))
 SLOT_OFFSET = 0.035  # sort: the two blocks of a colour sit this far either side of the corner centre
 SLOT_INWARD = 0.02  # sort: slots sit this far inside the corner centre, away from the board edges
-SORT_PLACED = 0.06  # sort: a block this close to its corner centre is left alone
 
 
 def _unit(v) -> np.ndarray:
@@ -210,13 +209,14 @@ class SortExpert(PushExpert):
 
     def goal(self, env, state):
         task = env.task
+        # "Placed" is the task's own rule, so the block pushed is the sub-goal the episode records
+        # as its low-level instruction. A tighter expert threshold (0.06 m, until this was changed)
+        # kept pushing blocks the task already counted as in, under the next block's instruction:
+        # 17 % of sort frames were labelled with a block the expert was not moving.
         for block in task.order:
             corner = task.assignment[block.split()[0]]
-            d = np.linalg.norm(state.xy(block) - corner_center(corner))
-            if d < SORT_PLACED:
+            if task.block_in_corner(state, block, corner):
                 continue
-            if not _reachable(state.xy(block)) and d < C.SORT_SUCCESS:
-                continue  # counts as placed; nudging it from where we can reach would push it out
             if not _reachable(state.xy(block)):
                 continue  # beyond the board edge: cannot be pushed back; sort the others
             return block, self.slot(task, block, corner)

@@ -58,6 +58,23 @@ def test_sort_episode_stages_and_subgoals(fast_env):
     assert rec.steps <= rec.task_goal["step_budget"]
 
 
+@pytest.mark.parametrize("routes", ["all", "named"])
+def test_sort_expert_pushes_the_block_its_instruction_names(fast_env, routes):
+    # A demonstration frame whose instruction names one block while the expert moves another
+    # teaches the policy (and z_ACT) the wrong meaning of that instruction. Failed episodes are
+    # not training data (a block pushed beyond reach stays named while the expert sorts the rest).
+    recs = [run_expert_episode(fast_env, "sort", seed, record=True, routes=routes) for seed in range(4)]
+    assert sum(r.success for r in recs) >= 3
+    for seed, rec in enumerate(recs):
+        if not rec.success:
+            continue
+        for t, (goal, blocks, text) in enumerate(zip(rec.goal_xy, rec.blocks_xy, rec.low_level_instructions)):
+            if not np.isfinite(goal).all():
+                continue
+            named = next(i for i, n in enumerate(C.BLOCKS_8) if f"the {n} to" in text)
+            assert np.array_equal(blocks[named], goal[:2]), f"seed {seed} frame {t}: {text!r}"
+
+
 def test_dataset_roundtrip_and_resume(tmp_path):
     from sim_bridge.dataset import EpisodeDataset, generate
 
