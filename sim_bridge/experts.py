@@ -212,7 +212,7 @@ class SortExpert(PushExpert):
         # "Placed" is the task's own rule, so the block pushed is the sub-goal the episode records
         # as its low-level instruction. A tighter expert threshold (0.06 m, until this was changed)
         # kept pushing blocks the task already counted as in, under the next block's instruction:
-        # 17 % of sort frames were labelled with a block the expert was not moving.
+        # a fifth of sort frames named a block the expert was not moving (policy_label_fit_sort.md).
         for block in task.order:
             corner = task.assignment[block.split()[0]]
             if task.block_in_corner(state, block, corner):

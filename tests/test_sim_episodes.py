@@ -58,12 +58,12 @@ def test_sort_episode_stages_and_subgoals(fast_env):
     assert rec.steps <= rec.task_goal["step_budget"]
 
 
-@pytest.mark.parametrize("routes", ["all", "named"])
-def test_sort_expert_pushes_the_block_its_instruction_names(fast_env, routes):
+def test_sort_expert_pushes_the_block_its_instruction_names(fast_env):
     # A demonstration frame whose instruction names one block while the expert moves another
     # teaches the policy (and z_ACT) the wrong meaning of that instruction. Failed episodes are
     # not training data (a block pushed beyond reach stays named while the expert sorts the rest).
-    recs = [run_expert_episode(fast_env, "sort", seed, record=True, routes=routes) for seed in range(4)]
+    # Sort names every block, so both route modes plan the same routes: one run covers them.
+    recs = [run_expert_episode(fast_env, "sort", seed, record=True) for seed in range(4)]
     assert sum(r.success for r in recs) >= 3
     for seed, rec in enumerate(recs):
         if not rec.success:
