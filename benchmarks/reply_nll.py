@@ -8,11 +8,11 @@ words are given, the rest of a long checked sort reply is nearly copied from the
 mean falls while greedy decoding still opens with the old form and never reaches the new one.
 This builds `--frames` training conversations (seeded; full mode, as `lcb train lcb` builds them
 for the planner's own config) from a demonstration directory, and for each planner reports, by
-reply form: the mean token NLL (what the LM term sees), the NLL of the first reply token, the
-largest token NLL of a reply (median over replies), the share of replies whose every token is the
-greedy choice (teacher-forced exactness), and the most common greedy first token against the
-wanted one. Every planner reads the same conversations and frames. Saves JSON + a markdown table
-under benchmarks/results/.
+reply form, each row run through the training forward: the mean token NLL (what the LM term
+sees), the NLL of the first reply token, the largest token NLL of a reply (median over replies),
+the share of replies whose every token is the greedy choice (teacher-forced exactness), and the
+most common greedy first token against the wanted one. Every planner reads the same
+conversations and frames. Saves JSON + a markdown table under benchmarks/results/.
 """
 from __future__ import annotations
 
@@ -55,31 +55,34 @@ def conversations(directory: str, planner_config, frames: int, seed: int, reason
     return rows
 
 
-def reply_scores(planner, rgb, conversation) -> dict:
-    """Teacher-forced NLL of each wanted reply token, and the greedy token at each position."""
+def reply_scores(model, rgb, conversation) -> dict | None:
+    """Teacher-forced NLL of each wanted reply token (with its end-of-turn token), tokenised and run
+    exactly as `lcb train lcb` runs a row (`training_example`, `LCBPlanner.forward`), and the greedy
+    token at each position. None if the conversation exceeds the planner's max_prompt_tokens
+    (training drops such rows too)."""
     import torch
 
     from lcb_ros.planner.inference import image_to_tensor
-    from lcb_ros.planner.prompting import encode, prompt_parts
+    from lcb_ros.planner.prompting import IGNORE, PromptTooLong, training_example
 
-    tok, cfg = planner.tokenizer, planner.config
-    pixels = image_to_tensor(rgb, cfg.image_width, cfg.image_height)
+    cfg = model.config
+    pixels = image_to_tensor(rgb, cfg.image_width, cfg.image_height)                  # (1, 3, H, W)
+    try:
+        ex = training_example(model.tokenizer, cfg.system_prompt("full"), conversation,
+                              model.image_texts(pixels)[0], cfg.max_prompt_tokens)
+    except PromptTooLong:
+        return None
+    ids, labels = torch.tensor([ex.input_ids]), torch.tensor(ex.labels)                 # (1, T), (T,)
     with torch.inference_mode():
-        prefix_ids, cache = planner._prefix_cache("full")
-        parts = prompt_parts(tok, cfg.system_prompt("full"), conversation[:-1], planner.model.image_texts(pixels)[0])
-        prompt = encode(tok, parts.rest_text)
-        wanted = encode(tok, conversation[-1]["content"])
-        try:
-            logits, _ = planner._forward(planner._embed_ids(prompt + wanted, pixels), cache)
-        finally:
-            extra = cache.get_seq_length() - len(prefix_ids)
-            if extra > 0:
-                cache.crop(-extra)
-    logp = torch.log_softmax(logits[len(prompt) - 1: len(prompt) - 1 + len(wanted)].float(), -1)  # (R, V)
-    nll = -logp[torch.arange(len(wanted)), torch.tensor(wanted)]                                  # (R,)
-    greedy = logp.argmax(-1)                                                                      # (R,)
-    return {"nll": nll.tolist(), "exact": bool((greedy == torch.tensor(wanted)).all()),
-            "first_wanted": tok.decode(wanted[:1]), "first_greedy": tok.decode(greedy[:1].tolist())}
+        logits = model(ids, torch.ones_like(ids), pixels)["logits"][0, :-1].float()     # (T-1, V)
+    reply = labels[1:] != IGNORE                                                        # (T-1,)
+    logp = torch.log_softmax(logits[reply], -1)                                         # (R, V)
+    wanted = labels[1:][reply]                                                          # (R,)
+    nll = -logp[torch.arange(len(wanted)), wanted]                                      # (R,)
+    greedy = logp.argmax(-1)                                                            # (R,)
+    tok = model.tokenizer
+    return {"nll": nll.tolist(), "exact": bool((greedy == wanted).all()),
+            "first_wanted": tok.decode(wanted[:1].tolist()), "first_greedy": tok.decode(greedy[:1].tolist())}
 
 
 def summarise(scores: list[dict]) -> dict:
@@ -106,16 +109,20 @@ def main(argv=None) -> int:
         raise SystemExit(f"--frames must be >= 1, got {args.frames}")
     import torch
 
-    from lcb_ros.planner import Planner
+    from lcb_ros.planner.modeling_planner import LCBPlanner
 
     torch.set_num_threads(args.threads)
-    planners = [Planner.from_pretrained(c) for c in args.checkpoint]
+    planners = [LCBPlanner.from_pretrained(c).eval() for c in args.checkpoint]
     rows = conversations(args.data, planners[0].config, args.frames, args.seed, args.reasoning_hops)
     if not rows:
         raise SystemExit(f"no acting full-mode replies could be built from {args.data!r}")
     results = []
     for ck, planner in zip(args.checkpoint, planners):
-        scores = [dict(reply_scores(planner, r["rgb"], r["conversation"]), form=r["form"]) for r in rows]
+        scores = [s | {"form": r["form"]} for r in rows
+                  if (s := reply_scores(planner, r["rgb"], r["conversation"])) is not None]
+        if len(scores) < len(rows):
+            print(f"{ck}: {len(rows) - len(scores)} of {len(rows)} conversations exceed its max_prompt_tokens; "
+                  "not scored", flush=True)
         for form in sorted({s["form"] for s in scores}):
             results.append({"checkpoint": ck, "form": form, **summarise([s for s in scores if s["form"] == form])})
     command = (f"python benchmarks/reply_nll.py --data {args.data} --checkpoint {' '.join(args.checkpoint)} "
