@@ -118,7 +118,7 @@ def cmd_generate(args) -> int:
     start = time.perf_counter()
     stats = generate(args.out, families, args.episodes, args.seed, workers=args.workers,
                      image_size=size, num_blocks=args.num_blocks, action_noise=args.action_noise,
-                     routes=args.expert_routes)
+                     routes=args.expert_routes, sort_unnamed=args.sort_unnamed)
     return report_generate(stats, time.perf_counter() - start, args.out)
 
 
@@ -161,4 +161,8 @@ def register(top, groups) -> None:
     p.add_argument("--action-noise", type=float, default=0.0,
                    help="std of Gaussian noise added to executed expert actions (pushing: metres; panda: "
                         "action input units, motion only); labels stay clean")
+    p.add_argument("--sort-unnamed", choices=("cheapest", "fixed"), default="cheapest",
+                   help="sort episodes whose request names no corners: the expert uses the cheapest "
+                        "assignment (the benchmark's) or a fixed colour-to-corner map "
+                        "(sim_bridge.constants.SORT_FIXED_ASSIGNMENT; planner training data)")
     p.set_defaults(func=cmd_generate)

@@ -154,4 +154,8 @@ REASONING_CLOSEST_MARGIN = 0.03
 # cannot be pushed past the board corner: the effector stays on the board).
 SORT_CORNER_INSET = 0.06
 SORT_SUCCESS = 0.10
+# Sort's corner for each colour when the request names none and the task is made with
+# unnamed="fixed" (planner training data; the benchmark's sort uses the cheapest assignment).
+SORT_FIXED_ASSIGNMENT = {"red": "top left corner", "blue": "top right corner",
+                         "green": "bottom left corner", "yellow": "bottom right corner"}
 SORT_STEPS_PER_BLOCK = 120  # step budget = this x number of blocks assigned to corners

@@ -120,9 +120,10 @@ class EpisodeDataset(EpisodeDirectory):
 
 def generate(root, families, episodes: int, seed: int, workers: int = 2,
              image_size: tuple[int, int] = (160, 90), num_blocks: int = 8, progress: bool = True,
-             action_noise: float = 0.0, routes: str = "all") -> dict:
+             action_noise: float = 0.0, routes: str = "all", sort_unnamed: str = "cheapest") -> dict:
     """Write expert episodes in parallel worker processes; see sim_bridge.dataset_gen.generate."""
     from sim_bridge.dataset_gen import generate as _generate
 
     return _generate(root, families, episodes, seed, workers=workers, image_size=image_size,
-                     num_blocks=num_blocks, progress=progress, action_noise=action_noise, routes=routes)
+                     num_blocks=num_blocks, progress=progress, action_noise=action_noise, routes=routes,
+                     sort_unnamed=sort_unnamed)

@@ -24,7 +24,7 @@ def _run_jobs(spec: dict, report) -> None:
     from sim_bridge.oracle import run_expert_episode
     from sim_bridge.pushing_env import PushingEnv, PushingEnvConfig
 
-    env = PushingEnv(PushingEnvConfig(num_blocks=spec["num_blocks"]))
+    env = PushingEnv(PushingEnvConfig(num_blocks=spec["num_blocks"], sort_unnamed=spec["sort_unnamed"]))
     for family, seed in spec["jobs"]:
         rec = run_expert_episode(env, family, int(seed), record=True, action_noise=spec["action_noise"],
                                  routes=spec["routes"])
@@ -43,9 +43,10 @@ def _pump(stream, out: queue.Queue) -> None:
 
 def generate(root, families, episodes: int, seed: int, workers: int = 2,
              image_size: tuple[int, int] = (160, 90), num_blocks: int = 8, progress: bool = True,
-             action_noise: float = 0.0, routes: str = "all") -> dict:
+             action_noise: float = 0.0, routes: str = "all", sort_unnamed: str = "cheapest") -> dict:
     """Write `episodes` expert episodes per family (seeds seed..seed+episodes-1), skipping
-    episodes already on disk. Returns counts: written, skipped, successes, steps."""
+    episodes already on disk. sort_unnamed: PushingEnvConfig's (the corners of an unnamed sort
+    request). Returns counts: written, skipped, successes, steps."""
     from tqdm import tqdm
 
     if episodes <= 0:
@@ -58,6 +59,10 @@ def generate(root, families, episodes: int, seed: int, workers: int = 2,
 
     if routes not in ROUTES:
         raise ValueError(f"routes must be one of {ROUTES}, got {routes!r}")
+    from sim_bridge.tasks.higher import SORT_UNNAMED
+
+    if sort_unnamed not in SORT_UNNAMED:
+        raise ValueError(f"sort_unnamed must be one of {SORT_UNNAMED}, got {sort_unnamed!r}")
     root = Path(root)
     for stale in root.glob("*/.tmp_ep_*"):  # left by a killed run; the episode is redone below
         shutil.rmtree(stale, ignore_errors=True)
@@ -72,7 +77,7 @@ def generate(root, families, episodes: int, seed: int, workers: int = 2,
     if not jobs:
         return stats
     base = {"root": str(root), "image_size": list(image_size), "num_blocks": num_blocks,
-            "action_noise": float(action_noise), "routes": routes}
+            "action_noise": float(action_noise), "routes": routes, "sort_unnamed": sort_unnamed}
     bar = tqdm(total=len(jobs), desc="episodes", unit="ep", disable=not progress)
 
     def count(r: dict) -> None:

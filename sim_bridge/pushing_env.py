@@ -32,6 +32,9 @@ class PushingEnvConfig:
     family: str = "block_to_block"  # task family used when reset() gets none
     max_steps: int = C.MAX_EPISODE_STEPS  # episode step limit (sort uses its own budget if larger)
     render: bool = True  # render rgb on every step (False leaves a black frame: fast experts)
+    # sort's corners for a request that names none: "cheapest" (the benchmark) or "fixed"
+    # (C.SORT_FIXED_ASSIGNMENT, for planner training data; sim_bridge.tasks.higher.Sort)
+    sort_unnamed: str = "cheapest"
 
     def __post_init__(self):
         if self.num_blocks not in C.BLOCK_SETS:
@@ -42,6 +45,10 @@ class PushingEnvConfig:
                 raise ValueError(f"{name} must be a positive int, got {value!r}")
         if self.family not in C.FAMILIES:
             raise ValueError(f"unknown family {self.family!r}; valid: {', '.join(C.FAMILIES)}")
+        from sim_bridge.tasks.higher import SORT_UNNAMED
+
+        if self.sort_unnamed not in SORT_UNNAMED:
+            raise ValueError(f"sort_unnamed must be one of {SORT_UNNAMED}, got {self.sort_unnamed!r}")
 
 
 def validate_action(action) -> np.ndarray:
@@ -82,7 +89,8 @@ class PushingEnv:
         if not isinstance(seed, (int, np.integer)) or seed < 0:
             raise ValueError(f"seed must be a non-negative int, got {seed!r}")
         self.rng = np.random.default_rng(int(seed))
-        self.task = make_task(family, self.rng, num_blocks=self.config.num_blocks)
+        self.task = make_task(family, self.rng, num_blocks=self.config.num_blocks,
+                              sort_unnamed=self.config.sort_unnamed)
         for _ in range(MAX_RESET_TRIES):
             self._place_scene()
             try:
@@ -112,7 +120,8 @@ class PushingEnv:
         if sorted(blocks) != sorted(self.block_names):
             raise ValueError(f"blocks must name exactly {self.block_names}, got {sorted(blocks)}")
         self.rng = np.random.default_rng(int(seed))
-        self.task = make_task(family, self.rng, num_blocks=self.config.num_blocks)
+        self.task = make_task(family, self.rng, num_blocks=self.config.num_blocks,
+                              sort_unnamed=self.config.sort_unnamed)
         yaws = yaws or {}
         self.scene.build(self.block_names, [np.asarray(blocks[n], float) for n in self.block_names],
                          [float(yaws.get(n, 0.0)) for n in self.block_names], np.asarray(effector_xy, float))

@@ -298,3 +298,35 @@ def test_block_pairs_state_each_blocks_one_partner_per_attribute_in_both_system_
             answer = partner_question_sample({a: (0.3, 0.0), b: (0.4, 0.0)}, random.Random(0)).conversation[1]
             assert answer["content"] in (f"The {b} has the same {attribute} as the {a}.",
                                          f"The {a} has the same {attribute} as the {b}.")
+
+
+def test_scene_corners_by_block_names_each_blocks_corner_after_its_name(workdir):  # noqa: F811
+    """scene_corners_form="by_block": one clause per block, in the block set's order, with the
+    corner region it lies in by the sort task's rule, or "no corner"; the planner's prompt carries
+    it in place of the corner-first clause; an unknown form is refused by name."""
+    from lcb_ros.planner import PlannerConfig
+    from lcb_ros.planner.modeling_planner import LCBPlanner
+    from lcb_ros.planner.object_tokens import block_corners_text
+    from sim_bridge.constants import BLOCKS_8, SORT_SUCCESS
+    from sim_bridge.tasks.higher import corner_center
+
+    centre = corner_center("top right corner")
+    just_out = centre + np.array([SORT_SUCCESS + 0.01, 0.0])
+    assert block_corners_text({"red moon": centre, "blue cube": just_out}) == \
+        "red moon: top right corner; blue cube: no corner"
+
+    policy, common = _object_planner_settings(workdir)
+    with pytest.raises(ValueError, match="scene_corners_form.*'by_row'"):
+        PlannerConfig(scene_text=True, scene_corners=True, scene_corners_form="by_row", **common)
+    model = LCBPlanner.build(PlannerConfig(scene_text=True, scene_corners=True,
+                                           scene_corners_form="by_block", **common))
+    model.load_detector(policy, torch.randn(384))
+    placed = torch.zeros(1, 8, 2)
+    placed[0, 3] = (torch.tensor(corner_center("bottom left corner"), dtype=torch.float32)
+                    - policy.aux_mean[:2]) / policy.aux_std[:2]   # the blue cube in a corner
+    model.object_tokens.detect = lambda imgs: placed[: len(imgs)]
+    (text,) = model.image_texts(torch.rand(1, 3, 24, 32))
+    clauses = text.split("\nCorner of each block: ")[1].rstrip(".").split("; ")
+    assert [c.split(": ")[0] for c in clauses] == list(BLOCKS_8)
+    assert [c.split(": ")[1] for c in clauses] == ["no corner"] * 3 + ["bottom left corner"] + ["no corner"] * 4
+    assert "In corners:" not in text

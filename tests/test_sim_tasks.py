@@ -178,6 +178,32 @@ def test_sort_by_color_accepts_any_distinct_corner_assignment():
     assert not task.reward(sorted_board(same_corner))[1]
 
 
+def test_sort_unnamed_fixed_uses_the_fixed_map_and_keeps_the_rest_of_the_episode():
+    """sort_unnamed="fixed" (planner training data): an unnamed request's sub-goals go to
+    C.SORT_FIXED_ASSIGNMENT's corners, whatever the board; a named request, the request text, the
+    board and the order's grouping are the same as the benchmark's; a bad value is named."""
+    unnamed_seen = named_seen = 0
+    for s in range(12):
+        state = spread_state()
+        cheap = make_task("sort", np.random.default_rng(s))
+        fixed = make_task("sort", np.random.default_rng(s), sort_unnamed="fixed")
+        a, b = cheap.reset(state), fixed.reset(state)
+        assert a.instruction == b.instruction
+        assert [n.split()[0] for n in cheap.order] == [n.split()[0] for n in fixed.order]
+        if fixed.any_assignment:
+            unnamed_seen += 1
+            assert fixed.assignment == C.SORT_FIXED_ASSIGNMENT
+            assert b.goal["unnamed"] == "fixed" and a.goal["unnamed"] == "cheapest"
+            assert all(step.endswith(C.SORT_FIXED_ASSIGNMENT[step.split()[2]])
+                       for step in b.low_level_instructions)
+        else:
+            named_seen += 1
+            assert a.goal["assignment"] == b.goal["assignment"] and a.low_level_instructions == b.low_level_instructions
+    assert unnamed_seen and named_seen
+    with pytest.raises(ValueError, match="unnamed must be one of.*'nearest'"):
+        make_task("sort", np.random.default_rng(0), sort_unnamed="nearest")
+
+
 def test_solved_boards_are_rejected_at_reset():
     spot = np.array(C.ABSOLUTE_LOCATIONS["center"])
     solved = SceneState(blocks={n: spot + [0.0, 0.001 * i] for i, n in enumerate(NAMES8)},

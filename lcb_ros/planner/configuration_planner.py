@@ -122,6 +122,12 @@ class PlannerConfig:
     success distance of its corner centre): "In corners: top left corner: red moon, red cube; top
     right corner: nothing; ...". What a sort re-plan turns on (which blocks are placed, which are
     left), in words, as scene_text gives the reasoning task its first hop. Needs scene_text."""
+    scene_corners_form: str = "by_corner"
+    """How scene_corners says it: "by_corner", a clause per corner listing its blocks ("In corners:
+    top left corner: red moon; top right corner: nothing; ..."), or "by_block", a clause per block
+    in the block set's order with its corner ("Corner of each block: red moon: top left corner; red
+    pentagon: no corner; ..."), so that a sort check copies the state from after the block's name
+    (object_tokens.block_corners_text)."""
     sort_checks: bool = False
     """Train full-mode sort replies to check the board before the step: each colour group in the
     request's order, block by block, as the "In corners:" clause says ("Blue blocks to the top
@@ -179,6 +185,8 @@ class PlannerConfig:
             raise ValueError(f"scene_blocks needs scene_text (it extends the scene text), got scene_text={self.scene_text!r}")
         if self.scene_corners and not self.scene_text:
             raise ValueError(f"scene_corners needs scene_text (it extends the scene text), got scene_text={self.scene_text!r}")
+        if self.scene_corners_form not in ("by_corner", "by_block"):
+            raise ValueError(f"scene_corners_form must be 'by_corner' or 'by_block', got {self.scene_corners_form!r}")
         if self.sort_checks and not self.scene_corners:
             raise ValueError(f"sort_checks needs scene_corners (its checks read them), got scene_corners={self.scene_corners!r}")
         if self.sort_checks and self.max_new_tokens < SORT_CHECKS_NEW_TOKENS:

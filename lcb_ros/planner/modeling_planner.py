@@ -125,8 +125,8 @@ class LCBPlanner(nn.Module):
                                                      self.config.scene_partners, partner_rng,
                                                      self.config.partner_form)]
         if self.config.scene_corners:
-            texts = [f"{text}\nIn corners: {contents}." for text, contents in
-                     zip(texts, self.object_tokens.corner_contents(xy))]
+            texts = [f"{text}\n{contents}." for text, contents in
+                     zip(texts, self.object_tokens.corner_contents(xy, self.config.scene_corners_form))]
         return texts
 
     def load_detector(self, policy, reference_latent) -> None:

@@ -110,12 +110,15 @@ class ObjectTokens(nn.Module):
                 for row in closest]
 
     @staticmethod
-    def corner_contents(xy: torch.Tensor) -> list[str]:
-        """Per board (xy: table_xy's (B, S, 2) metres), corner_contents_text of the detected blocks
-        (PlannerConfig.scene_corners)."""
+    def corner_contents(xy: torch.Tensor, form: str = "by_corner") -> list[str]:
+        """Per board (xy: table_xy's (B, S, 2) metres), the scene_corners clause of the detected
+        blocks in PlannerConfig.scene_corners_form: corner_contents_text ("In corners: ...") or
+        block_corners_text ("Corner of each block: ...")."""
         from sim_bridge.constants import BLOCKS_8
 
-        return [corner_contents_text(dict(zip(BLOCKS_8, row.tolist()))) for row in xy.cpu()]
+        text = {"by_corner": lambda b: f"In corners: {corner_contents_text(b)}",
+                "by_block": lambda b: f"Corner of each block: {block_corners_text(b)}"}[form]
+        return [text(dict(zip(BLOCKS_8, row.tolist()))) for row in xy.cpu()]
 
     def features(self, slots: torch.Tensor) -> torch.Tensor:
         """Detected slots (B, S, 2), normalised -> what the embedding MLP reads (B, S, F)."""
@@ -150,6 +153,23 @@ def corner_contents_text(blocks: dict) -> str:
         inside = [n for n, xy in blocks.items() if np.linalg.norm(np.asarray(xy, float) - centre) < SORT_SUCCESS]
         clauses.append(f"{corner}: {', '.join(inside) if inside else 'nothing'}")
     return "; ".join(clauses)
+
+
+def block_corners_text(blocks: dict) -> str:
+    """The sort region each block ({name: table xy in metres}) lies in, in the given order, by the
+    rule of corner_contents_text: "red moon: top left corner; red pentagon: no corner; ...". The
+    block-first form puts a block's state right after its name, so a sort check that names the
+    block can copy it, where the corner-first form makes "not in" the absence of a name."""
+    import numpy as np
+
+    from sim_bridge.constants import CORNERS, SORT_SUCCESS
+    from sim_bridge.tasks.higher import corner_center
+
+    def region(xy) -> str:
+        inside = [c for c in CORNERS if np.linalg.norm(np.asarray(xy, float) - corner_center(c)) < SORT_SUCCESS]
+        return inside[0] if inside else "no corner"
+
+    return "; ".join(f"{name}: {region(xy)}" for name, xy in blocks.items())
 
 
 def _corners_xy() -> torch.Tensor:

@@ -15,10 +15,14 @@ TASK_CLASSES = {cls.family: cls for cls in (
 assert tuple(TASK_CLASSES) == FAMILIES
 
 
-def make_task(family: str, rng: np.random.Generator, num_blocks: int = 8) -> Task:
-    """The task object of `family`, drawing all its randomness from `rng` (the env's RNG)."""
+def make_task(family: str, rng: np.random.Generator, num_blocks: int = 8,
+              sort_unnamed: str = "cheapest") -> Task:
+    """The task object of `family`, drawing all its randomness from `rng` (the env's RNG);
+    sort_unnamed: Sort's assignment for a request that names no corners (Sort's docstring)."""
     if family not in TASK_CLASSES:
         raise ValueError(f"unknown family {family!r}; valid: {', '.join(FAMILIES)}")
+    if family == "sort":
+        return Sort(rng, num_blocks=num_blocks, unnamed=sort_unnamed)
     return TASK_CLASSES[family](rng, num_blocks=num_blocks)
 
 

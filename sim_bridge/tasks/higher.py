@@ -23,6 +23,7 @@ from sim_bridge.tasks.base import BoardRejected, Task, dist
 
 ATTRIBUTES = ("color", "shape")
 SORT_CORNER_NAMES = tuple(C.CORNERS)  # "top left corner", ...
+SORT_UNNAMED = ("cheapest", "fixed")  # how Sort assigns corners when the request names none
 
 
 def corner_center(corner: str) -> np.ndarray:
@@ -61,14 +62,27 @@ class Reasoning(Task):
 
 
 class Sort(Task):
+    """Sort by colour into corners. A request that names no corners ("sort the blocks by color
+    into corners") succeeds with any one-colour-per-corner assignment; `unnamed` says which one
+    the task's sub-goals (and so the expert) use: "cheapest", the least total block-to-corner
+    distance (the benchmark's), or "fixed", C.SORT_FIXED_ASSIGNMENT whatever the board. The fixed
+    map is for planner training data: a planner can learn a convention, not compute a matching."""
+
     family = "sort"
+
+    def __init__(self, rng: np.random.Generator, num_blocks: int = 8, unnamed: str = "cheapest"):
+        if unnamed not in SORT_UNNAMED:
+            raise ValueError(f"unnamed must be one of {SORT_UNNAMED}, got {unnamed!r}")
+        super().__init__(rng, num_blocks)
+        self.unnamed = unnamed
 
     def _reset(self, state: SceneState) -> TaskInfo:
         colors = sorted({n.split()[0] for n in state.blocks})
         if self.rng.random() < 0.5:
             self.any_assignment = True
             chosen = colors
-            self.assignment = self._cheapest_assignment(state, chosen)
+            self.assignment = (self._cheapest_assignment(state, chosen) if self.unnamed == "cheapest"
+                               else {c: C.SORT_FIXED_ASSIGNMENT[c] for c in chosen})
             text = "sort the blocks by color into corners"
         else:
             self.any_assignment = False
@@ -88,7 +102,8 @@ class Sort(Task):
         subgoals = [f"push the {n} to the {self.assignment[n.split()[0]]}" for n in self.order]
         budget = C.SORT_STEPS_PER_BLOCK * len(self.order)
         goal = {"assignment": dict(self.assignment), "any_assignment": self.any_assignment,
-                "order": list(self.order), "step_budget": budget, "threshold": C.SORT_SUCCESS}
+                "order": list(self.order), "step_budget": budget, "threshold": C.SORT_SUCCESS,
+                "unnamed": self.unnamed}
         return self.make_info(text, goal, subgoals)
 
     def _cheapest_assignment(self, state, colors) -> dict[str, str]:
