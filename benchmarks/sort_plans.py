@@ -30,12 +30,36 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 from sim_common import save  # noqa: E402
 
 MEASURES = ("block", "corner", "exact", "useful", "policy_block")
+CHECK_COUNTS = ("groups", "groups_corner_right", "checks", "checks_right", "said_in", "truly_not_in", "not_in_said")
 
 
 def progresses(task, state, block: str, corner: str) -> bool:
     """Pushing `block` to `corner` is a step of the task's own colour-to-corner assignment."""
     assigned = task.assignment.get(block.split()[0])
     return assigned == corner and not task.block_in_corner(state, block, corner)
+
+
+def check_counts(task, state, reply: str) -> dict:
+    """How right a checked reply's checks are (PlannerConfig.sort_checks; zeros for other replies):
+    colour groups whose corner is the task's, block checks whose "in" / "not in" is what the board
+    says of the corner the reply named (reading the scene, apart from reading the request), and of
+    the blocks truly not in that corner, how many the reply said were not in."""
+    from lcb_ros.sort_checks import read_checks
+
+    n = dict.fromkeys(CHECK_COUNTS, 0)
+    for colour, corner, said in read_checks(reply):
+        n["groups"] += 1
+        n["groups_corner_right"] += task.assignment.get(colour) == corner
+        for block, said_in in said:
+            if block not in state.blocks:
+                continue
+            truly_in = task.block_in_corner(state, block, corner)
+            n["checks"] += 1
+            n["checks_right"] += said_in == truly_in
+            n["said_in"] += said_in
+            n["truly_not_in"] += not truly_in
+            n["not_in_said"] += not truly_in and not said_in
+    return n
 
 
 def episode_plans(env, expert_factory, conditioner, policy, encoder, seed: int, replan_every: int) -> list[dict]:
@@ -64,6 +88,7 @@ def episode_plans(env, expert_factory, conditioner, policy, encoder, seed: int, 
             plan = conditioner.plan(obs, request)
             row = {"step": t, "truth": obs.low_level_instruction, "reply": plan.text, "acted": plan.latent is not None}
             stated = step_from_reply(plan.text)
+            row.update(check_counts(task, state, plan.text))
             row["stated"] = stated
             row["stated_right"] = stated is not None and stated == obs.low_level_instruction.strip().rstrip(".")
             if plan.latent is not None:
@@ -92,6 +117,7 @@ def summarise(rows: list[dict]) -> dict:
     out["stated_right"] = sum(r["stated_right"] for r in rows) / len(rows) if rows else float("nan")
     out["stated_request"] = sum(r["stated"] is not None and not r["stated"].startswith("push ") for r in rows) / \
         len(rows) if rows else float("nan")
+    out.update({k: sum(r[k] for r in rows) for k in CHECK_COUNTS})
     return out
 
 
@@ -104,6 +130,9 @@ def main() -> int:
     ap.add_argument("--replan-every", type=int, default=40)
     ap.add_argument("--mode", choices=("short", "full"), default="short")
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--sort-unnamed", choices=("cheapest", "fixed"), default="cheapest",
+                    help="the expert's corners for an unnamed sort request (PushingEnvConfig.sort_unnamed): "
+                         "the benchmark's cheapest, or the fixed map a planner trained on such data uses")
     ap.add_argument("--name", default="sort_plans")
     args = ap.parse_args()
     if args.episodes < 1 or args.replan_every < 1:
@@ -128,7 +157,7 @@ def main() -> int:
         raise SystemExit(f"policy {ck / 'policy'} has no block slots: its block choice cannot be read")
     encoder = TextEncoder.load()
     cfg = EvalConfig(families=("sort",), episodes=args.episodes, seed=args.seed)
-    env = PushingEnv(PushingEnvConfig(num_blocks=cfg.num_blocks))
+    env = PushingEnv(PushingEnvConfig(num_blocks=cfg.num_blocks, sort_unnamed=args.sort_unnamed))
     episodes = []
     try:
         for i in range(args.episodes):
@@ -144,7 +173,8 @@ def main() -> int:
     parts = {"first plan": summarise(first), "later plans": summarise(later), "all plans": summarise(all_rows)}
     seconds = round(time.perf_counter() - t0, 1)
     command = (f"python benchmarks/sort_plans.py --checkpoint {args.checkpoint} --episodes {args.episodes} "
-               f"--seed {args.seed} --replan-every {args.replan_every} --mode {args.mode} --name {args.name}")
+               f"--seed {args.seed} --replan-every {args.replan_every} --mode {args.mode} "
+               f"--sort-unnamed {args.sort_unnamed} --name {args.name}")
     lines = [f"`{command}`; {seconds} s.", "",
              "| plans | n | block right | corner right | both right | useful (progress in any order) | the policy's block choice right "
              "| reply names the current step | reply names no push |",
@@ -152,6 +182,14 @@ def main() -> int:
     for name, s in parts.items():
         lines.append(f"| {name} | {s['acted']} of {s['plans']} | {s['block']:.2f} | {s['corner']:.2f} | {s['exact']:.2f} | "
                      f"{s['useful']:.2f} | {s['policy_block']:.2f} | {s['stated_right']:.2f} | {s['stated_request']:.2f} |")
+    c = parts["all plans"]
+    if c["groups"]:
+        lines += ["", "| checked replies (all plans) | colour groups | group's corner is the task's | block checks "
+                  "| check right | said \"in\" | truly not in | of those, said \"not in\" |", "|---|---|---|---|---|---|---|---|",
+                  f"| {sum(r['groups'] > 0 for r in all_rows)} of {len(all_rows)} "
+                  f"| {c['groups']} | {c['groups_corner_right'] / c['groups']:.2f} | {c['checks']} "
+                  f"| {c['checks_right'] / max(1, c['checks']):.2f} | {c['said_in']} | {c['truly_not_in']} "
+                  f"| {c['not_in_said'] / max(1, c['truly_not_in']):.2f} |"]
     counts: dict[str, int] = {}
     for r in all_rows:
         if r["acted"]:

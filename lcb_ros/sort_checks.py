@@ -17,6 +17,8 @@ finished corner, the step already done) gets None and the plain answer.
 """
 from __future__ import annotations
 
+import re
+
 from lcb_ros.planner.tokens import ACT_TOKEN
 
 
@@ -59,3 +61,18 @@ def checked_sort_reply(goal: dict, blocks: dict, step: str) -> str | None:
                 return None
             return f"{' '.join(sentences)} So I will {step.strip().rstrip('.')} {ACT_TOKEN}."
     return None   # every group is done: the frame is a stop, not a step
+
+
+CHECK_GROUP = re.compile(r"(\w+) blocks to the ((?:top|bottom) (?:left|right) corner): ([^.]*)\.")
+CHECK_BLOCK = re.compile(r"(\w+ \w+) (not in|in)")
+
+
+def read_checks(reply: str) -> list[tuple[str, str, list[tuple[str, bool]]]]:
+    """The checks a reply states, in its order: [(colour, corner, [(block, said in?)])], the inverse
+    of checked_sort_reply's sentences (benchmarks/sort_plans.py scores a planner's checks with it).
+    Text that is not a check sentence is skipped, so a malformed reply reads as fewer checks."""
+    groups = []
+    for colour, corner, checks in CHECK_GROUP.findall(reply):
+        said = [CHECK_BLOCK.fullmatch(c.strip()) for c in checks.split(",")]
+        groups.append((colour.lower(), corner, [(m.group(1), m.group(2) == "in") for m in said if m]))
+    return groups

@@ -4,13 +4,12 @@ clause says, the longest reply fits the decoding budget, and bad configs are ref
 from __future__ import annotations
 
 import random
-import re
 
 import numpy as np
 import pytest
 
 from lcb_ros import chat_data as cd
-from lcb_ros.sort_checks import checked_sort_reply
+from lcb_ros.sort_checks import checked_sort_reply, read_checks
 
 GOAL = {"assignment": {"red": "top left corner", "blue": "bottom right corner"},
         "order": ["red moon", "red pentagon", "blue moon", "blue cube"]}
@@ -64,13 +63,24 @@ def test_on_the_experts_sort_episode_every_checked_reply_names_its_frames_step(t
         # each "X in" / "X not in" is what the planner's scene text says of that corner
         contents = dict(c.split(": ") for c in corner_contents_text(
             {n: episode.blocks_xy[t, j] for j, n in enumerate(BLOCKS_8)}).split("; "))
-        for sentence in reply.split(". ")[:-1]:
-            head, checks = sentence.split(" to the ")[1].split(": ")
-            for check in checks.rstrip(".").split(", "):
-                name, verdict = re.fullmatch(r"(.+?) (not in|in)", check).groups()
-                assert (name in contents[head].split(", ")) == (verdict == "in"), (t, sentence)
+        groups = read_checks(reply)
+        assert len(groups) == reply.count(" blocks to the ") >= 1
+        for colour, corner, said in groups:
+            assert corner == episode.meta["goal"]["assignment"][colour]
+            assert [name for name, _ in said] == [n for n in BLOCKS_8 if n.startswith(colour + " ")]
+            for name, said_in in said:
+                assert (name in contents[corner].split(", ")) == said_in, (t, reply)
         checked += 1
     assert checked > 20
+    # an unnamed request's episode made with sort_unnamed="fixed" sorts to the fixed map
+    from sim_bridge.constants import SORT_FIXED_ASSIGNMENT
+
+    generate(tmp_path / "fixed", ["sort"], 1, seed=23000, workers=1, progress=False, sort_unnamed="fixed")
+    fixed = EpisodeDataset(tmp_path / "fixed")[0]
+    assert fixed.instruction == episode.instruction == "sort the blocks by color into corners"
+    assert fixed.success and fixed.meta["goal"]["assignment"] == SORT_FIXED_ASSIGNMENT != episode.meta["goal"]["assignment"]
+    replies = [cd.episode_step_sample(fixed, t, rng, cfg).conversation[-1]["content"] for t in range(0, len(fixed), 9)]
+    assert {(c, k) for r in replies for c, k, _ in read_checks(r)} <= set(SORT_FIXED_ASSIGNMENT.items())
     # short mode and the plain config keep the short and stage answers
     assert cd.episode_step_sample(episode, 0, rng, cd.ChatDataConfig(short_prob=1.0, sort_checks=True)) \
         .conversation[-1]["content"] in dict(cd.SHORT_ANSWERS)
