@@ -41,7 +41,8 @@ def conversations(directory: str, planner_config, frames: int, seed: int, reason
         raise SystemExit(f"no episodes in {directory!r} (give the directory `lcb data generate --out` wrote)")
     cfg = ChatDataConfig(short_prob=0.0, explain_first_prob=0.0, reasoning_hops=reasoning_hops,
                          first_hop_form=planner_config.scene_text_form, partner_form=planner_config.partner_form,
-                         sort_checks=planner_config.sort_checks)
+                         sort_checks=planner_config.sort_checks,
+                         sort_check_form=planner_config.sort_check_form)
     rng = random.Random(seed)
     rows, tries = [], 0
     while len(rows) < frames and tries < 50 * frames:

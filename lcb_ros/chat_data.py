@@ -110,6 +110,9 @@ class ChatDataConfig:
     """Full-mode sort answers check each colour group against the board before the step
     (lcb_ros.sort_checks; needs the demonstrations' block positions). Training takes it from the
     planner's sort_checks, whose scene text has the "In corners:" clause the checks read."""
+    sort_check_form: str = "verdict"
+    """How a check states a block (lcb_ros.sort_checks.CHECK_FORMS): "verdict" ("red moon in") or
+    "copy" ("red moon: top left corner"). Training takes it from the planner's sort_check_form."""
     first_hop_form: str = "block_first"
     """How answers state the first hop (FIRST_HOP_FORMS): "The red moon is closest to the top left
     corner" or "The block closest to the top left corner is the red moon". Training takes it from
@@ -249,7 +252,7 @@ def long_horizon_sample(instruction: str, low_level: str, stage: str, previous: 
                       mode, f"long_horizon:{stage}", low_level.strip().rstrip("."))
 
 
-def _checked_sort_answer(episode, t: int, low: str) -> str | None:
+def _checked_sort_answer(episode, t: int, low: str, form: str = "verdict") -> str | None:
     import numpy as np
 
     from lcb_ros.sort_checks import checked_sort_reply
@@ -262,7 +265,7 @@ def _checked_sort_answer(episode, t: int, low: str) -> str | None:
                          "has none (a version-1 dataset: generate it again)")
     blocks = {name: episode.blocks_xy[t, j] for j, name in enumerate(BLOCKS_8)
               if not np.isnan(episode.blocks_xy[t, j]).any()}          # NaN: not on this board
-    return checked_sort_reply(episode.meta["goal"], blocks, low)
+    return checked_sort_reply(episode.meta["goal"], blocks, low, form)
 
 
 def episode_step_sample(episode, t: int, rng: random.Random, config: ChatDataConfig) -> ChatSample:
@@ -278,7 +281,7 @@ def episode_step_sample(episode, t: int, rng: random.Random, config: ChatDataCon
             stage = "stop"   # the task is (about to be) complete
         checked = None
         if config.sort_checks and stage != "stop":
-            checked = _checked_sort_answer(episode, t, low)
+            checked = _checked_sort_answer(episode, t, low, config.sort_check_form)
         return long_horizon_sample(episode.instruction, low, stage, previous, rng, config, checked)
     if episode.family in REASONING_FAMILIES:
         return reasoning_sample(episode, t, rng, config)

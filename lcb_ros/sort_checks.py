@@ -10,6 +10,11 @@ before it:
     "Blue blocks to the top left corner: blue cube in, blue moon in. Green blocks to the top right
     corner: green cube in, green star not in. So I will push the green star to the top right corner <ACT>."
 
+With sort_check_form "copy" each check is instead the block's clause of the by_block scene text
+verbatim ("green cube: top right corner, green star: no corner"): a copy from after the block's
+name in the prompt, so the one decision left is to stop at the first block whose corner is not its
+group's.
+
 The reply is built from the demonstration's goal (the colour order and each colour's corner) and
 its block positions at the frame, with the sort task's own rule for "in its corner", so it agrees
 with the step the expert was executing; a frame where it would not (a block knocked out of a
@@ -45,15 +50,33 @@ def in_corner(xy, corner: str) -> bool:
     return bool(np.linalg.norm(np.asarray(xy, float) - corner_center(corner)) < SORT_SUCCESS)
 
 
-def checked_sort_reply(goal: dict, blocks: dict, step: str) -> str | None:
+CHECK_FORMS = ("verdict", "copy")   # PlannerConfig.sort_check_form
+
+
+def region_of(xy) -> str:
+    """The sort region a table xy lies in ("top left corner", ...), or "no corner" (the by_block
+    scene text's word for a block; the sort task's rule)."""
+    from sim_bridge.constants import CORNERS
+
+    return next((c for c in CORNERS if in_corner(xy, c)), "no corner")
+
+
+def checked_sort_reply(goal: dict, blocks: dict, step: str, form: str = "verdict") -> str | None:
     """The checked reply for the frame whose current sub-goal is `step` ("push the green star to
     the top right corner"), with `blocks` = {name: table xy} in the order the scene text lists
-    them; None when the board and the step disagree (see the module docstring)."""
+    them; None when the board and the step disagree (see the module docstring). form: how each
+    block is checked, "verdict" ("red moon in" / "red moon not in") or "copy" (its by_block scene
+    clause, "red moon: top left corner" / "red moon: no corner")."""
+    if form not in CHECK_FORMS:
+        raise ValueError(f"form must be one of {CHECK_FORMS}, got {form!r}")
     sentences = []
     for colour, corner in colour_groups(goal):
         group = [name for name in blocks if name.split()[0] == colour]
         placed = {name: in_corner(blocks[name], corner) for name in group}
-        checks = ", ".join(f"{name} {'in' if placed[name] else 'not in'}" for name in group)
+        if form == "copy":
+            checks = ", ".join(f"{name}: {region_of(blocks[name])}" for name in group)
+        else:
+            checks = ", ".join(f"{name} {'in' if placed[name] else 'not in'}" for name in group)
         sentences.append(f"{colour[0].upper()}{colour[1:]} blocks to the {corner}: {checks}.")
         if not all(placed.values()):
             todo = [f"push the {name} to the {corner}" for name in group if not placed[name]]
@@ -64,15 +87,17 @@ def checked_sort_reply(goal: dict, blocks: dict, step: str) -> str | None:
 
 
 CHECK_GROUP = re.compile(r"(\w+) blocks to the ((?:top|bottom) (?:left|right) corner): ([^.]*)\.")
-CHECK_BLOCK = re.compile(r"(\w+ \w+) (not in|in)")
+CHECK_BLOCK = re.compile(r"(\w+ \w+)(?: (not in|in)|: (no corner|(?:top|bottom) (?:left|right) corner))")
 
 
 def read_checks(reply: str) -> list[tuple[str, str, list[tuple[str, bool]]]]:
     """The checks a reply states, in its order: [(colour, corner, [(block, said in?)])], the inverse
-    of checked_sort_reply's sentences (benchmarks/sort_plans.py scores a planner's checks with it).
+    of checked_sort_reply's sentences in either form (a copied corner says "in" when it is the
+    group's) (benchmarks/sort_plans.py scores a planner's checks with it).
     Text that is not a check sentence is skipped, so a malformed reply reads as fewer checks."""
     groups = []
     for colour, corner, checks in CHECK_GROUP.findall(reply):
         said = [CHECK_BLOCK.fullmatch(c.strip()) for c in checks.split(",")]
-        groups.append((colour.lower(), corner, [(m.group(1), m.group(2) == "in") for m in said if m]))
+        groups.append((colour.lower(), corner, [(m.group(1), m.group(2) == "in" if m.group(2) else m.group(3) == corner)
+                                                for m in said if m]))
     return groups

@@ -44,6 +44,33 @@ def test_the_reply_walks_the_groups_in_order_and_stops_at_the_first_unfinished()
         checked_sort_reply({"assignment": {"red": "top left corner"}, "order": GOAL["order"]}, board, "push x")
 
 
+def test_the_copy_form_copies_each_blocks_scene_clause_and_reads_back():
+    from lcb_ros.planner.object_tokens import block_corners_text
+
+    board = _board({"red moon": True, "red pentagon": True, "blue moon": True})
+    step = "push the blue cube to the bottom right corner"
+    reply = checked_sort_reply(GOAL, board, step, form="copy")
+    assert reply == ("Red blocks to the top left corner: red moon: top left corner, red pentagon: top left corner. "
+                     "Blue blocks to the bottom right corner: blue moon: bottom right corner, blue cube: no corner. "
+                     "So I will push the blue cube to the bottom right corner <ACT>.")
+    for name, clause in (c.split(": ") for c in block_corners_text(board).split("; ")):
+        assert f"{name}: {clause}" in reply          # each check is the scene text's clause verbatim
+    assert cd.step_from_reply(reply) == step
+    verdicts = checked_sort_reply(GOAL, board, step)
+    assert read_checks(reply) == read_checks(verdicts) == [
+        ("red", "top left corner", [("red moon", True), ("red pentagon", True)]),
+        ("blue", "bottom right corner", [("blue moon", True), ("blue cube", False)])]
+    # a block in another group's corner is copied as that corner, and read as not in
+    from sim_bridge.tasks.higher import corner_center
+    board["red moon"] = corner_center("bottom right corner")
+    reply = checked_sort_reply(GOAL, board, "push the red moon to the top left corner", form="copy")
+    assert reply.startswith("Red blocks to the top left corner: red moon: bottom right corner, ")
+    assert read_checks(reply)[0][2][0] == ("red moon", False)
+    assert read_checks("Sure, I will sort the blocks <ACT>.") == []
+    with pytest.raises(ValueError, match="form must be one of.*'quote'"):
+        checked_sort_reply(GOAL, board, step, form="quote")
+
+
 def test_on_the_experts_sort_episode_every_checked_reply_names_its_frames_step(tmp_path):
     from lcb_ros.planner.object_tokens import corner_contents_text
     from sim_bridge.constants import BLOCKS_8
@@ -92,7 +119,7 @@ def test_the_longest_checked_reply_fits_the_decoding_budget_and_configs_are_chec
     from transformers import AutoTokenizer
 
     from lcb_ros.planner import PlannerConfig
-    from lcb_ros.planner.configuration_planner import SORT_CHECKS_NEW_TOKENS
+    from lcb_ros.planner.configuration_planner import SORT_CHECKS_NEW_TOKENS, SORT_COPY_CHECKS_NEW_TOKENS
     from lcb_ros.planner.llm_loading import default_tokenizer_dir
     from lcb_ros.planner.tokens import add_planner_tokens
     from sim_bridge.constants import BLOCKS_8, CORNERS
@@ -106,13 +133,22 @@ def test_the_longest_checked_reply_fits_the_decoding_budget_and_configs_are_chec
     corner_of = lambda n: goal["assignment"][n.split()[0]]  # noqa: E731
     board = {n: corner_center(corner_of(n)) if n.split()[0] != colours[-1] else np.array([0.4, 0.0]) for n in BLOCKS_8}
     last = [n for n in BLOCKS_8 if n.split()[0] == colours[-1]][0]
-    reply = checked_sort_reply(goal, board, f"push the {last} to the {corner_of(last)}")
-    assert reply.count("blocks to the") == 4
-    n_tokens = len(tokenizer(reply)["input_ids"])
-    assert n_tokens <= SORT_CHECKS_NEW_TOKENS, (n_tokens, reply)
+    for form, budget in (("verdict", SORT_CHECKS_NEW_TOKENS), ("copy", SORT_COPY_CHECKS_NEW_TOKENS)):
+        reply = checked_sort_reply(goal, board, f"push the {last} to the {corner_of(last)}", form)
+        assert reply.count("blocks to the") == 4
+        n_tokens = len(tokenizer(reply)["input_ids"])
+        assert n_tokens <= budget, (form, n_tokens, reply)
 
     with pytest.raises(ValueError, match="sort_checks needs scene_corners.*False"):
         PlannerConfig(sort_checks=True)
     with pytest.raises(ValueError, match=f"max_new_tokens >= {SORT_CHECKS_NEW_TOKENS}.*got 64"):
         PlannerConfig(sort_checks=True, scene_corners=True, scene_text=True, object_tokens=True,
                       detector={"num_block_slots": 8, "image_width": 160, "image_height": 90}, max_new_tokens=64)
+    objects = dict(sort_checks=True, scene_corners=True, scene_text=True, object_tokens=True,
+                   detector={"num_block_slots": 8, "image_width": 160, "image_height": 90})
+    with pytest.raises(ValueError, match="needs scene_corners_form 'by_block', got 'by_corner'"):
+        PlannerConfig(sort_check_form="copy", max_new_tokens=128, **objects)
+    with pytest.raises(ValueError, match=f"max_new_tokens >= {SORT_COPY_CHECKS_NEW_TOKENS}.*got 96"):
+        PlannerConfig(sort_check_form="copy", scene_corners_form="by_block", max_new_tokens=96, **objects)
+    with pytest.raises(ValueError, match="sort_check_form must be.*'quote'"):
+        PlannerConfig(sort_check_form="quote")

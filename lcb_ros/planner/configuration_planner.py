@@ -18,9 +18,11 @@ OBJECT_TOKEN_FORMS = ("identity_xy", "named_geometry")
 ADAPTER_DTYPES = ("float32", "float16")
 SCENE_TEXT_FORMS = ("block_first", "corner_first")   # chat_data.FIRST_HOP_FORMS' keys
 PARTNER_FORMS = ("label", "value", "keyed")          # chat_data.PARTNER_FORMS
-# The longest checked sort reply (four colour groups; lcb_ros.sort_checks) is 84 tokens with the
+# The longest checked sort reply (four colour groups; lcb_ros.sort_checks) is 82 tokens with the
 # default LLM's tokenizer (tests/test_sort_checks.py), and decoding stops at <ACT>.
 SORT_CHECKS_NEW_TOKENS = 96
+# The same with sort_check_form="copy" ("red moon: top left corner" per block) is 102 tokens.
+SORT_COPY_CHECKS_NEW_TOKENS = 128
 
 
 def block_pairs_sentence() -> str:
@@ -134,6 +136,13 @@ class PlannerConfig:
     left corner: blue moon in, blue cube not in. So I will push the blue cube to the top left
     corner <ACT>."; lcb_ros.sort_checks). Needs scene_corners, and max_new_tokens of at least
     SORT_CHECKS_NEW_TOKENS for the longest, four-group reply."""
+    sort_check_form: str = "verdict"
+    """How each check of sort_checks states a block: "verdict", in or not in its group's corner
+    ("red moon in, red pentagon not in"), or "copy", the block's clause of the by_block scene text
+    verbatim ("red moon: top left corner, red pentagon: no corner"), a copy from after the block's
+    name in the prompt, where a verdict must also be computed; the step is the first block whose
+    corner is not its group's (lcb_ros.sort_checks). "copy" needs scene_corners_form "by_block" and
+    max_new_tokens of at least SORT_COPY_CHECKS_NEW_TOKENS."""
     block_pairs: bool = False
     """Also state in both system prompts each block's partner of the same colour and of the same
     shape in the 8-block set (block_pairs_sentence). Knowledge, like scene_blocks, but with the
@@ -189,6 +198,15 @@ class PlannerConfig:
             raise ValueError(f"scene_corners_form must be 'by_corner' or 'by_block', got {self.scene_corners_form!r}")
         if self.sort_checks and not self.scene_corners:
             raise ValueError(f"sort_checks needs scene_corners (its checks read them), got scene_corners={self.scene_corners!r}")
+        if self.sort_check_form not in ("verdict", "copy"):
+            raise ValueError(f"sort_check_form must be 'verdict' or 'copy', got {self.sort_check_form!r}")
+        if self.sort_checks and self.sort_check_form == "copy":
+            if self.scene_corners_form != "by_block":
+                raise ValueError("sort_check_form 'copy' copies the by_block scene clauses: it needs "
+                                 f"scene_corners_form 'by_block', got {self.scene_corners_form!r}")
+            if self.max_new_tokens < SORT_COPY_CHECKS_NEW_TOKENS:
+                raise ValueError(f"sort_check_form 'copy' needs max_new_tokens >= {SORT_COPY_CHECKS_NEW_TOKENS} "
+                                 f"(a four-group copied reply), got {self.max_new_tokens}")
         if self.sort_checks and self.max_new_tokens < SORT_CHECKS_NEW_TOKENS:
             raise ValueError(f"sort_checks needs max_new_tokens >= {SORT_CHECKS_NEW_TOKENS} (a four-group checked reply), "
                              f"got {self.max_new_tokens!r}")

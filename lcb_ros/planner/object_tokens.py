@@ -160,16 +160,9 @@ def block_corners_text(blocks: dict) -> str:
     rule of corner_contents_text: "red moon: top left corner; red pentagon: no corner; ...". The
     block-first form puts a block's state right after its name, so a sort check that names the
     block can copy it, where the corner-first form makes "not in" the absence of a name."""
-    import numpy as np
+    from lcb_ros.sort_checks import region_of
 
-    from sim_bridge.constants import CORNERS, SORT_SUCCESS
-    from sim_bridge.tasks.higher import corner_center
-
-    def region(xy) -> str:
-        inside = [c for c in CORNERS if np.linalg.norm(np.asarray(xy, float) - corner_center(c)) < SORT_SUCCESS]
-        return inside[0] if inside else "no corner"
-
-    return "; ".join(f"{name}: {region(xy)}" for name, xy in blocks.items())
+    return "; ".join(f"{name}: {region_of(xy)}" for name, xy in blocks.items())
 
 
 def _corners_xy() -> torch.Tensor:

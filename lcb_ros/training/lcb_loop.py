@@ -213,7 +213,8 @@ def run(cfg: TrainLCBConfig) -> dict:
                               shuffle_partners=cfg.shuffle_partners, replan_every=cfg.replan_every,
                               first_hop_form=planner.config.scene_text_form,
                               partner_form=planner.config.partner_form,
-                              sort_checks=planner.config.sort_checks)
+                              sort_checks=planner.config.sort_checks,
+                              sort_check_form=planner.config.sort_check_form)
     sampler = PlannerBatchSampler(steps_ds, planner.tokenizer, planner.config, chat_cfg, replay,
                                   cfg.replay_prob, cfg.seed, rank, layout.step_sample, planner.image_texts)
     planner.to(device).train()
