@@ -62,6 +62,19 @@ def check_counts(task, state, reply: str) -> dict:
     return n
 
 
+def groups_step(reply: str) -> str | None:
+    """The step a checked reply's own checks point to: its first block said not in its group's
+    corner, sent there (None when no check says so). Whether the reply then names it separates the
+    reply's decision from its reading of the board."""
+    from lcb_ros.sort_checks import read_checks
+
+    for _, corner, said in read_checks(reply):
+        left = [block for block, said_in in said if not said_in]
+        if left:
+            return f"push the {left[0]} to the {corner}"
+    return None
+
+
 def episode_plans(env, expert_factory, conditioner, policy, encoder, seed: int, replan_every: int) -> list[dict]:
     import numpy as np
     import torch
@@ -89,6 +102,7 @@ def episode_plans(env, expert_factory, conditioner, policy, encoder, seed: int, 
             row = {"step": t, "truth": obs.low_level_instruction, "reply": plan.text, "acted": plan.latent is not None}
             stated = step_from_reply(plan.text)
             row.update(check_counts(task, state, plan.text))
+            row["follows_checks"] = groups_step(plan.text) is not None and groups_step(plan.text) == stated
             row["stated"] = stated
             row["stated_right"] = stated is not None and stated == obs.low_level_instruction.strip().rstrip(".")
             if plan.latent is not None:
@@ -118,6 +132,7 @@ def summarise(rows: list[dict]) -> dict:
     out["stated_request"] = sum(r["stated"] is not None and not r["stated"].startswith("push ") for r in rows) / \
         len(rows) if rows else float("nan")
     out.update({k: sum(r[k] for r in rows) for k in CHECK_COUNTS})
+    out["follows_checks"] = sum(r["follows_checks"] for r in rows)
     return out
 
 
@@ -185,11 +200,12 @@ def main() -> int:
     c = parts["all plans"]
     if c["groups"]:
         lines += ["", "| checked replies (all plans) | colour groups | group's corner is the task's | block checks "
-                  "| check right | said \"in\" | truly not in | of those, said \"not in\" |", "|---|---|---|---|---|---|---|---|",
+                  "| check right | said \"in\" | truly not in | of those, said \"not in\" | step is its checks' first \"not in\" |",
+                  "|---|---|---|---|---|---|---|---|---|",
                   f"| {sum(r['groups'] > 0 for r in all_rows)} of {len(all_rows)} "
                   f"| {c['groups']} | {c['groups_corner_right'] / c['groups']:.2f} | {c['checks']} "
                   f"| {c['checks_right'] / max(1, c['checks']):.2f} | {c['said_in']} | {c['truly_not_in']} "
-                  f"| {c['not_in_said'] / max(1, c['truly_not_in']):.2f} |"]
+                  f"| {c['not_in_said'] / max(1, c['truly_not_in']):.2f} | {c['follows_checks']} |"]
     counts: dict[str, int] = {}
     for r in all_rows:
         if r["acted"]:
