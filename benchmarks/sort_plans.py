@@ -102,7 +102,7 @@ def episode_plans(env, expert_factory, conditioner, policy, encoder, seed: int, 
             row = {"step": t, "truth": obs.low_level_instruction, "reply": plan.text, "acted": plan.latent is not None}
             stated = step_from_reply(plan.text)
             row.update(check_counts(task, state, plan.text))
-            row["follows_checks"] = groups_step(plan.text) is not None and groups_step(plan.text) == stated
+            row["follows_checks"] = stated is not None and groups_step(plan.text) == stated
             row["stated"] = stated
             row["stated_right"] = stated is not None and stated == obs.low_level_instruction.strip().rstrip(".")
             if plan.latent is not None:
@@ -145,7 +145,9 @@ def main() -> int:
     ap.add_argument("--replan-every", type=int, default=40)
     ap.add_argument("--mode", choices=("short", "full"), default="short")
     ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--sort-unnamed", choices=("cheapest", "fixed"), default="cheapest",
+    from sim_bridge.constants import SORT_UNNAMED
+
+    ap.add_argument("--sort-unnamed", choices=SORT_UNNAMED, default="cheapest",
                     help="the expert's corners for an unnamed sort request (PushingEnvConfig.sort_unnamed): "
                          "the benchmark's cheapest, or the fixed map a planner trained on such data uses")
     ap.add_argument("--name", default="sort_plans")

@@ -111,7 +111,7 @@ class ChatDataConfig:
     (lcb_ros.sort_checks; needs the demonstrations' block positions). Training takes it from the
     planner's sort_checks, whose scene text has the "In corners:" clause the checks read."""
     sort_check_form: str = "verdict"
-    """How a check states a block (lcb_ros.sort_checks.CHECK_FORMS): "verdict" ("red moon in") or
+    """How a check states a block (PlannerConfig's SORT_CHECK_FORMS): "verdict" ("red moon in") or
     "copy" ("red moon: top left corner"). Training takes it from the planner's sort_check_form."""
     first_hop_form: str = "block_first"
     """How answers state the first hop (FIRST_HOP_FORMS): "The red moon is closest to the top left

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import re
 
+from lcb_ros.planner.configuration_planner import SORT_CHECK_FORMS
 from lcb_ros.planner.tokens import ACT_TOKEN
 
 
@@ -50,9 +51,6 @@ def in_corner(xy, corner: str) -> bool:
     return bool(np.linalg.norm(np.asarray(xy, float) - corner_center(corner)) < SORT_SUCCESS)
 
 
-CHECK_FORMS = ("verdict", "copy")   # PlannerConfig.sort_check_form
-
-
 def region_of(xy) -> str:
     """The sort region a table xy lies in ("top left corner", ...), or "no corner" (the by_block
     scene text's word for a block; the sort task's rule)."""
@@ -67,8 +65,8 @@ def checked_sort_reply(goal: dict, blocks: dict, step: str, form: str = "verdict
     them; None when the board and the step disagree (see the module docstring). form: how each
     block is checked, "verdict" ("red moon in" / "red moon not in") or "copy" (its by_block scene
     clause, "red moon: top left corner" / "red moon: no corner")."""
-    if form not in CHECK_FORMS:
-        raise ValueError(f"form must be one of {CHECK_FORMS}, got {form!r}")
+    if form not in SORT_CHECK_FORMS:
+        raise ValueError(f"form must be one of {SORT_CHECK_FORMS}, got {form!r}")
     sentences = []
     for colour, corner in colour_groups(goal):
         group = [name for name in blocks if name.split()[0] == colour]

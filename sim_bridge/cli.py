@@ -161,7 +161,9 @@ def register(top, groups) -> None:
     p.add_argument("--action-noise", type=float, default=0.0,
                    help="std of Gaussian noise added to executed expert actions (pushing: metres; panda: "
                         "action input units, motion only); labels stay clean")
-    p.add_argument("--sort-unnamed", choices=("cheapest", "fixed"), default="cheapest",
+    from sim_bridge.constants import SORT_UNNAMED
+
+    p.add_argument("--sort-unnamed", choices=SORT_UNNAMED, default="cheapest",
                    help="sort episodes whose request names no corners: the expert uses the cheapest "
                         "assignment (the benchmark's) or a fixed colour-to-corner map "
                         "(sim_bridge.constants.SORT_FIXED_ASSIGNMENT; planner training data)")

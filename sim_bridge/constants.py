@@ -156,6 +156,7 @@ SORT_CORNER_INSET = 0.06
 SORT_SUCCESS = 0.10
 # Sort's corner for each colour when the request names none and the task is made with
 # unnamed="fixed" (planner training data; the benchmark's sort uses the cheapest assignment).
+SORT_UNNAMED = ("cheapest", "fixed")  # how sort assigns corners when the request names none
 SORT_FIXED_ASSIGNMENT = {"red": "top left corner", "blue": "top right corner",
                          "green": "bottom left corner", "yellow": "bottom right corner"}
 SORT_STEPS_PER_BLOCK = 120  # step budget = this x number of blocks assigned to corners

@@ -59,7 +59,7 @@ def generate(root, families, episodes: int, seed: int, workers: int = 2,
 
     if routes not in ROUTES:
         raise ValueError(f"routes must be one of {ROUTES}, got {routes!r}")
-    from sim_bridge.tasks.higher import SORT_UNNAMED
+    from sim_bridge.constants import SORT_UNNAMED
 
     if sort_unnamed not in SORT_UNNAMED:
         raise ValueError(f"sort_unnamed must be one of {SORT_UNNAMED}, got {sort_unnamed!r}")

@@ -45,10 +45,8 @@ class PushingEnvConfig:
                 raise ValueError(f"{name} must be a positive int, got {value!r}")
         if self.family not in C.FAMILIES:
             raise ValueError(f"unknown family {self.family!r}; valid: {', '.join(C.FAMILIES)}")
-        from sim_bridge.tasks.higher import SORT_UNNAMED
-
-        if self.sort_unnamed not in SORT_UNNAMED:
-            raise ValueError(f"sort_unnamed must be one of {SORT_UNNAMED}, got {self.sort_unnamed!r}")
+        if self.sort_unnamed not in C.SORT_UNNAMED:
+            raise ValueError(f"sort_unnamed must be one of {C.SORT_UNNAMED}, got {self.sort_unnamed!r}")
 
 
 def validate_action(action) -> np.ndarray:

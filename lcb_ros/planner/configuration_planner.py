@@ -18,6 +18,8 @@ OBJECT_TOKEN_FORMS = ("identity_xy", "named_geometry")
 ADAPTER_DTYPES = ("float32", "float16")
 SCENE_TEXT_FORMS = ("block_first", "corner_first")   # chat_data.FIRST_HOP_FORMS' keys
 PARTNER_FORMS = ("label", "value", "keyed")          # chat_data.PARTNER_FORMS
+SCENE_CORNERS_FORMS = ("by_corner", "by_block")      # object_tokens.corner_contents
+SORT_CHECK_FORMS = ("verdict", "copy")               # lcb_ros.sort_checks.checked_sort_reply
 # The longest checked sort reply (four colour groups; lcb_ros.sort_checks) is 82 tokens with the
 # default LLM's tokenizer (tests/test_sort_checks.py), and decoding stops at <ACT>.
 SORT_CHECKS_NEW_TOKENS = 96
@@ -194,12 +196,12 @@ class PlannerConfig:
             raise ValueError(f"scene_blocks needs scene_text (it extends the scene text), got scene_text={self.scene_text!r}")
         if self.scene_corners and not self.scene_text:
             raise ValueError(f"scene_corners needs scene_text (it extends the scene text), got scene_text={self.scene_text!r}")
-        if self.scene_corners_form not in ("by_corner", "by_block"):
-            raise ValueError(f"scene_corners_form must be 'by_corner' or 'by_block', got {self.scene_corners_form!r}")
+        if self.scene_corners_form not in SCENE_CORNERS_FORMS:
+            raise ValueError(f"scene_corners_form must be one of {SCENE_CORNERS_FORMS}, got {self.scene_corners_form!r}")
         if self.sort_checks and not self.scene_corners:
             raise ValueError(f"sort_checks needs scene_corners (its checks read them), got scene_corners={self.scene_corners!r}")
-        if self.sort_check_form not in ("verdict", "copy"):
-            raise ValueError(f"sort_check_form must be 'verdict' or 'copy', got {self.sort_check_form!r}")
+        if self.sort_check_form not in SORT_CHECK_FORMS:
+            raise ValueError(f"sort_check_form must be one of {SORT_CHECK_FORMS}, got {self.sort_check_form!r}")
         if self.sort_checks and self.sort_check_form == "copy":
             if self.scene_corners_form != "by_block":
                 raise ValueError("sort_check_form 'copy' copies the by_block scene clauses: it needs "

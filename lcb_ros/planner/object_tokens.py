@@ -116,9 +116,10 @@ class ObjectTokens(nn.Module):
         block_corners_text ("Corner of each block: ...")."""
         from sim_bridge.constants import BLOCKS_8
 
-        text = {"by_corner": lambda b: f"In corners: {corner_contents_text(b)}",
-                "by_block": lambda b: f"Corner of each block: {block_corners_text(b)}"}[form]
-        return [text(dict(zip(BLOCKS_8, row.tolist()))) for row in xy.cpu()]
+        boards = [dict(zip(BLOCKS_8, row.tolist())) for row in xy.cpu()]
+        if form == "by_block":
+            return [f"Corner of each block: {block_corners_text(b)}" for b in boards]
+        return [f"In corners: {corner_contents_text(b)}" for b in boards]
 
     def features(self, slots: torch.Tensor) -> torch.Tensor:
         """Detected slots (B, S, 2), normalised -> what the embedding MLP reads (B, S, F)."""
@@ -142,15 +143,12 @@ def corner_contents_text(blocks: dict) -> str:
     corner in the order of sim_bridge.constants.CORNERS, blocks in the given order: "top left
     corner: red moon, red cube; top right corner: nothing; ...". A block is in a corner's region
     when the sort task would count it there (within SORT_SUCCESS of the corner centre)."""
-    import numpy as np
-
-    from sim_bridge.constants import CORNERS, SORT_SUCCESS
-    from sim_bridge.tasks.higher import corner_center
+    from lcb_ros.sort_checks import in_corner
+    from sim_bridge.constants import CORNERS
 
     clauses = []
     for corner in CORNERS:
-        centre = corner_center(corner)
-        inside = [n for n, xy in blocks.items() if np.linalg.norm(np.asarray(xy, float) - centre) < SORT_SUCCESS]
+        inside = [n for n, xy in blocks.items() if in_corner(xy, corner)]
         clauses.append(f"{corner}: {', '.join(inside) if inside else 'nothing'}")
     return "; ".join(clauses)
 

@@ -23,7 +23,6 @@ from sim_bridge.tasks.base import BoardRejected, Task, dist
 
 ATTRIBUTES = ("color", "shape")
 SORT_CORNER_NAMES = tuple(C.CORNERS)  # "top left corner", ...
-SORT_UNNAMED = ("cheapest", "fixed")  # how Sort assigns corners when the request names none
 
 
 def corner_center(corner: str) -> np.ndarray:
@@ -71,8 +70,8 @@ class Sort(Task):
     family = "sort"
 
     def __init__(self, rng: np.random.Generator, num_blocks: int = 8, unnamed: str = "cheapest"):
-        if unnamed not in SORT_UNNAMED:
-            raise ValueError(f"unnamed must be one of {SORT_UNNAMED}, got {unnamed!r}")
+        if unnamed not in C.SORT_UNNAMED:
+            raise ValueError(f"unnamed must be one of {C.SORT_UNNAMED}, got {unnamed!r}")
         super().__init__(rng, num_blocks)
         self.unnamed = unnamed
 
