@@ -62,17 +62,27 @@ def check_counts(task, state, reply: str) -> dict:
     return n
 
 
-def groups_step(reply: str) -> str | None:
-    """The step a checked reply's own checks point to: its first block said not in its group's
-    corner, sent there (None when no check says so). Whether the reply then names it separates the
-    reply's decision from its reading of the board."""
+def checks_steps(reply: str) -> set[str]:
+    """The steps a checked reply's own checks point to: each block its first group with a block
+    said not in its corner says so of, sent to that corner (the training replies take either
+    unplaced block of that group). Whether the reply then names one separates its decision from
+    its reading of the board."""
     from lcb_ros.sort_checks import read_checks
 
     for _, corner, said in read_checks(reply):
         left = [block for block, said_in in said if not said_in]
         if left:
-            return f"push the {left[0]} to the {corner}"
-    return None
+            return {f"push the {block} to the {corner}" for block in left}
+    return set()
+
+
+def left_agrees(reply: str) -> tuple[int, int]:
+    """(groups with a "Left: ..." sentence, of those whose blocks are the ones the group's checks
+    said not in) for a copy_left reply; (0, 0) for the other forms."""
+    from lcb_ros.sort_checks import read_checks, read_left
+
+    pairs = list(zip(read_checks(reply), read_left(reply)))
+    return len(pairs), sum(sorted(b for b, said_in in said if not said_in) == sorted(left) for (_, _, said), left in pairs)
 
 
 def episode_plans(env, expert_factory, conditioner, policy, encoder, seed: int, replan_every: int) -> list[dict]:
@@ -102,7 +112,8 @@ def episode_plans(env, expert_factory, conditioner, policy, encoder, seed: int, 
             row = {"step": t, "truth": obs.low_level_instruction, "reply": plan.text, "acted": plan.latent is not None}
             stated = step_from_reply(plan.text)
             row.update(check_counts(task, state, plan.text))
-            row["follows_checks"] = stated is not None and groups_step(plan.text) == stated
+            row["follows_checks"] = stated is not None and stated in checks_steps(plan.text)
+            row["left_sentences"], row["left_agrees"] = left_agrees(plan.text)
             row["stated"] = stated
             row["stated_right"] = stated is not None and stated == obs.low_level_instruction.strip().rstrip(".")
             if plan.latent is not None:
@@ -132,7 +143,8 @@ def summarise(rows: list[dict]) -> dict:
     out["stated_request"] = sum(r["stated"] is not None and not r["stated"].startswith("push ") for r in rows) / \
         len(rows) if rows else float("nan")
     out.update({k: sum(r[k] for r in rows) for k in CHECK_COUNTS})
-    out["follows_checks"] = sum(r["follows_checks"] for r in rows)
+    for k in ("follows_checks", "left_sentences", "left_agrees"):
+        out[k] = sum(r.get(k, 0) for r in rows)
     return out
 
 
@@ -202,12 +214,13 @@ def main() -> int:
     c = parts["all plans"]
     if c["groups"]:
         lines += ["", "| checked replies (all plans) | colour groups | group's corner is the task's | block checks "
-                  "| check right | said \"in\" | truly not in | of those, said \"not in\" | step is its checks' first \"not in\" |",
-                  "|---|---|---|---|---|---|---|---|---|",
+                  "| check right | said \"in\" | truly not in | of those, said \"not in\" | step is a \"not in\" block of its checks' first such group | \"Left:\" sentences that agree with their checks |",
+                  "|---|---|---|---|---|---|---|---|---|---|",
                   f"| {sum(r['groups'] > 0 for r in all_rows)} of {len(all_rows)} "
                   f"| {c['groups']} | {c['groups_corner_right'] / c['groups']:.2f} | {c['checks']} "
                   f"| {c['checks_right'] / max(1, c['checks']):.2f} | {c['said_in']} | {c['truly_not_in']} "
-                  f"| {c['not_in_said'] / max(1, c['truly_not_in']):.2f} | {c['follows_checks']} |"]
+                  f"| {c['not_in_said'] / max(1, c['truly_not_in']):.2f} | {c['follows_checks']} "
+                  f"| {c['left_agrees']} of {c['left_sentences']} |"]
     counts: dict[str, int] = {}
     for r in all_rows:
         if r["acted"]:

@@ -13,7 +13,13 @@ before it:
 With sort_check_form "copy" each check is instead the block's clause of the by_block scene text
 verbatim ("green cube: top right corner, green star: no corner"): a copy from after the block's
 name in the prompt, so the one decision left is to stop at the first block whose corner is not its
-group's.
+group's. In R22-R23 that decision failed most often (docs/results.md, "Sort"), so sort_check_form
+"copy_left" also states it, group by group, a few tokens after the checks it reads ("Left: green
+star." / "Left: none."), and the step copies the first name of the last such sentence.
+
+Inside a group the expert's order is by distance at reset, which the text does not show; a frame
+whose step is a group's second unplaced block lists that block first under "Left:", so the text
+and the step agree (either unplaced block of the group is progress).
 
 The reply is built from the demonstration's goal (the colour order and each colour's corner) and
 its block positions at the frame, with the sort task's own rule for "in its corner", so it agrees
@@ -63,28 +69,34 @@ def checked_sort_reply(goal: dict, blocks: dict, step: str, form: str = "verdict
     """The checked reply for the frame whose current sub-goal is `step` ("push the green star to
     the top right corner"), with `blocks` = {name: table xy} in the order the scene text lists
     them; None when the board and the step disagree (see the module docstring). form: how each
-    block is checked, "verdict" ("red moon in" / "red moon not in") or "copy" (its by_block scene
-    clause, "red moon: top left corner" / "red moon: no corner")."""
+    block is checked, "verdict" ("red moon in" / "red moon not in"), "copy" (its by_block scene
+    clause, "red moon: top left corner" / "red moon: no corner"), or "copy_left" (the copy with a
+    "Left: ..." sentence after each group)."""
     if form not in SORT_CHECK_FORMS:
         raise ValueError(f"form must be one of {SORT_CHECK_FORMS}, got {form!r}")
     sentences = []
     for colour, corner in colour_groups(goal):
         group = [name for name in blocks if name.split()[0] == colour]
         placed = {name: in_corner(blocks[name], corner) for name in group}
-        if form == "copy":
+        if form != "verdict":
             checks = ", ".join(f"{name}: {region_of(blocks[name])}" for name in group)
         else:
             checks = ", ".join(f"{name} {'in' if placed[name] else 'not in'}" for name in group)
         sentences.append(f"{colour[0].upper()}{colour[1:]} blocks to the {corner}: {checks}.")
-        if not all(placed.values()):
-            todo = [f"push the {name} to the {corner}" for name in group if not placed[name]]
-            if step.strip().rstrip(".") not in todo:
+        left = [name for name in group if not placed[name]]
+        step_block = next((name for name in left if step.strip().rstrip(".") == f"push the {name} to the {corner}"), None)
+        if form == "copy_left":
+            left.sort(key=lambda name: name != step_block)           # the step's block first; stable
+            sentences.append(f"Left: {', '.join(left) if left else 'none'}.")
+        if left:
+            if step_block is None:
                 return None
             return f"{' '.join(sentences)} So I will {step.strip().rstrip('.')} {ACT_TOKEN}."
     return None   # every group is done: the frame is a stop, not a step
 
 
 CHECK_GROUP = re.compile(r"(\w+) blocks to the ((?:top|bottom) (?:left|right) corner): ([^.]*)\.")
+LEFT = re.compile(r"Left: ([^.]*)\.")
 CHECK_BLOCK = re.compile(r"(\w+ \w+)(?: (not in|in)|: (no corner|(?:top|bottom) (?:left|right) corner))")
 
 
@@ -99,3 +111,10 @@ def read_checks(reply: str) -> list[tuple[str, str, list[tuple[str, bool]]]]:
         groups.append((colour.lower(), corner, [(m.group(1), m.group(2) == "in" if m.group(2) else m.group(3) == corner)
                                                 for m in said if m]))
     return groups
+
+
+def read_left(reply: str) -> list[list[str]]:
+    """The blocks each "Left: ..." sentence of a copy_left reply names, in its order ([] for
+    "Left: none."); no sentences for the other forms."""
+    return [[] if names.strip() == "none" else [n.strip() for n in names.split(",")]
+            for names in LEFT.findall(reply)]

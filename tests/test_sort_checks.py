@@ -3,13 +3,14 @@ names the step the expert was executing, its checks say what the scene text's "I
 clause says, the longest reply fits the decoding budget, and bad configs are refused."""
 from __future__ import annotations
 
+import itertools
 import random
 
 import numpy as np
 import pytest
 
 from lcb_ros import chat_data as cd
-from lcb_ros.sort_checks import checked_sort_reply, read_checks
+from lcb_ros.sort_checks import checked_sort_reply, read_checks, read_left
 
 GOAL = {"assignment": {"red": "top left corner", "blue": "bottom right corner"},
         "order": ["red moon", "red pentagon", "blue moon", "blue cube"]}
@@ -71,6 +72,20 @@ def test_the_copy_form_copies_each_blocks_scene_clause_and_reads_back():
         checked_sort_reply(GOAL, board, step, form="quote")
 
 
+def test_the_copy_left_form_states_each_groups_verdict_and_the_step_copies_the_first_left_block():
+    board = _board({"red moon": True, "red pentagon": True})
+    # the expert's step is the group's second listed block: "Left:" names it first
+    reply = checked_sort_reply(GOAL, board, "push the blue cube to the bottom right corner", form="copy_left")
+    assert reply == ("Red blocks to the top left corner: red moon: top left corner, red pentagon: top left corner. "
+                     "Left: none. Blue blocks to the bottom right corner: blue moon: no corner, blue cube: no corner. "
+                     "Left: blue cube, blue moon. So I will push the blue cube to the bottom right corner <ACT>.")
+    assert read_left(reply) == [[], ["blue cube", "blue moon"]]
+    assert read_checks(reply) == read_checks(checked_sort_reply(GOAL, board, "push the blue cube to the bottom right corner"))
+    other = checked_sort_reply(GOAL, board, "push the blue moon to the bottom right corner", form="copy_left")
+    assert read_left(other)[-1] == ["blue moon", "blue cube"] and cd.step_from_reply(other).startswith("push the blue moon")
+    assert read_left(checked_sort_reply(GOAL, board, "push the blue cube to the bottom right corner", form="copy")) == []
+
+
 def test_on_the_experts_sort_episode_every_checked_reply_names_its_frames_step(tmp_path):
     from lcb_ros.planner.object_tokens import corner_contents_text
     from sim_bridge.constants import BLOCKS_8
@@ -99,6 +114,19 @@ def test_on_the_experts_sort_episode_every_checked_reply_names_its_frames_step(t
                 assert (name in contents[corner].split(", ")) == said_in, (t, reply)
         checked += 1
     assert checked > 20
+    # copy_left: each "Left:" names the blocks its checks say are not in, and the step its first
+    left_cfg = cd.ChatDataConfig(short_prob=0.0, sort_checks=True, sort_check_form="copy_left")
+    for t in range(0, len(episode), 7):
+        sample = cd.episode_step_sample(episode, t, rng, left_cfg)
+        if sample.form == "long_horizon:stop":
+            continue
+        reply = sample.conversation[-1]["content"]
+        groups, lefts = read_checks(reply), read_left(reply)
+        assert len(groups) == len(lefts) >= 1, reply
+        for (_, _, said), left in zip(groups, lefts):
+            assert sorted(left) == sorted(name for name, said_in in said if not said_in), reply
+        assert all(not left for left in lefts[:-1]) and lefts[-1], reply
+        assert sample.target == episode.low_level_instructions[t] == f"push the {lefts[-1][0]} to the {groups[-1][1]}"
     # an unnamed request's episode made with sort_unnamed="fixed" sorts to the fixed map
     from sim_bridge.constants import SORT_FIXED_ASSIGNMENT
 
@@ -119,7 +147,8 @@ def test_the_longest_checked_reply_fits_the_decoding_budget_and_configs_are_chec
     from transformers import AutoTokenizer
 
     from lcb_ros.planner import PlannerConfig
-    from lcb_ros.planner.configuration_planner import SORT_CHECKS_NEW_TOKENS, SORT_COPY_CHECKS_NEW_TOKENS
+    from lcb_ros.planner.configuration_planner import (SORT_CHECK_NEW_TOKENS, SORT_CHECKS_NEW_TOKENS,
+                                                       SORT_COPY_CHECKS_NEW_TOKENS, SORT_COPY_LEFT_NEW_TOKENS)
     from lcb_ros.planner.llm_loading import default_tokenizer_dir
     from lcb_ros.planner.tokens import add_planner_tokens
     from sim_bridge.constants import BLOCKS_8, CORNERS
@@ -127,17 +156,24 @@ def test_the_longest_checked_reply_fits_the_decoding_budget_and_configs_are_chec
 
     tokenizer = AutoTokenizer.from_pretrained(str(default_tokenizer_dir()))
     add_planner_tokens(tokenizer)
+    # every colour order and corner map, the last group unplaced in each other corner: the longest
+    # replies (the copied clause "top left corner" is longer than "no corner")
     colours = list(dict.fromkeys(n.split()[0] for n in BLOCKS_8))
-    corners = list(CORNERS)
-    goal = {"assignment": dict(zip(colours, corners)), "order": list(BLOCKS_8)}
-    corner_of = lambda n: goal["assignment"][n.split()[0]]  # noqa: E731
-    board = {n: corner_center(corner_of(n)) if n.split()[0] != colours[-1] else np.array([0.4, 0.0]) for n in BLOCKS_8}
-    last = [n for n in BLOCKS_8 if n.split()[0] == colours[-1]][0]
-    for form, budget in (("verdict", SORT_CHECKS_NEW_TOKENS), ("copy", SORT_COPY_CHECKS_NEW_TOKENS)):
-        reply = checked_sort_reply(goal, board, f"push the {last} to the {corner_of(last)}", form)
-        assert reply.count("blocks to the") == 4
-        n_tokens = len(tokenizer(reply)["input_ids"])
-        assert n_tokens <= budget, (form, n_tokens, reply)
+    longest = dict.fromkeys(SORT_CHECK_NEW_TOKENS, 0)
+    for order in itertools.permutations(colours):
+        for corners in itertools.permutations(CORNERS):
+            goal = {"assignment": dict(zip(order, corners)),
+                    "order": [n for c in order for n in BLOCKS_8 if n.split()[0] == c]}
+            group = [n for n in BLOCKS_8 if n.split()[0] == order[-1]]
+            for wrong in corners[:-1]:
+                board = {n: corner_center(wrong if n in group else goal["assignment"][n.split()[0]]) for n in BLOCKS_8}
+                for form in longest:
+                    replies = [checked_sort_reply(goal, board, f"push the {n} to the {corners[-1]}", form) for n in group]
+                    assert all(r.count("blocks to the") == 4 for r in replies)
+                    longest[form] = max(longest[form], *(len(ids) for ids in tokenizer(replies)["input_ids"]))
+    # each budget holds its form's longest reply, and is not needlessly long (decoding costs)
+    assert all(longest[f] <= budget < longest[f] + 24 for f, budget in SORT_CHECK_NEW_TOKENS.items()), longest
+    assert longest == {"verdict": 83, "copy": 105, "copy_left": 126}      # the numbers configuration_planner quotes
 
     with pytest.raises(ValueError, match="sort_checks needs scene_corners.*False"):
         PlannerConfig(sort_checks=True)
@@ -150,5 +186,8 @@ def test_the_longest_checked_reply_fits_the_decoding_budget_and_configs_are_chec
         PlannerConfig(sort_check_form="copy", max_new_tokens=128, **objects)
     with pytest.raises(ValueError, match=f"max_new_tokens >= {SORT_COPY_CHECKS_NEW_TOKENS}.*got 96"):
         PlannerConfig(sort_check_form="copy", scene_corners_form="by_block", max_new_tokens=96, **objects)
+    with pytest.raises(ValueError, match=f"'copy_left' needs max_new_tokens >= {SORT_COPY_LEFT_NEW_TOKENS}.*got 128"):
+        PlannerConfig(sort_check_form="copy_left", scene_corners_form="by_block", max_new_tokens=128, **objects)
+    PlannerConfig(sort_check_form="copy_left", scene_corners_form="by_block", max_new_tokens=144, **objects)
     with pytest.raises(ValueError, match="sort_check_form must be.*'quote'"):
         PlannerConfig(sort_check_form="quote")

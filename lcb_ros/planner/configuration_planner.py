@@ -19,12 +19,16 @@ ADAPTER_DTYPES = ("float32", "float16")
 SCENE_TEXT_FORMS = ("block_first", "corner_first")   # chat_data.FIRST_HOP_FORMS' keys
 PARTNER_FORMS = ("label", "value", "keyed")          # chat_data.PARTNER_FORMS
 SCENE_CORNERS_FORMS = ("by_corner", "by_block")      # object_tokens.corner_contents
-SORT_CHECK_FORMS = ("verdict", "copy")               # lcb_ros.sort_checks.checked_sort_reply
-# The longest checked sort reply (four colour groups; lcb_ros.sort_checks) is 82 tokens with the
-# default LLM's tokenizer (tests/test_sort_checks.py), and decoding stops at <ACT>.
+SORT_CHECK_FORMS = ("verdict", "copy", "copy_left")  # lcb_ros.sort_checks.checked_sort_reply
+# The longest checked sort reply (four colour groups; lcb_ros.sort_checks) with the default LLM's
+# tokenizer is 83 tokens; with sort_check_form="copy" ("red moon: top left corner" per block) 105;
+# with "copy_left" (also "Left: ..." after each group) 126 (tests/test_sort_checks.py, over every
+# colour order and corner map). Decoding stops at <ACT>, so a budget costs only when it is used.
 SORT_CHECKS_NEW_TOKENS = 96
-# The same with sort_check_form="copy" ("red moon: top left corner" per block) is 102 tokens.
 SORT_COPY_CHECKS_NEW_TOKENS = 128
+SORT_COPY_LEFT_NEW_TOKENS = 144
+SORT_CHECK_NEW_TOKENS = {"verdict": SORT_CHECKS_NEW_TOKENS, "copy": SORT_COPY_CHECKS_NEW_TOKENS,
+                         "copy_left": SORT_COPY_LEFT_NEW_TOKENS}
 
 
 def block_pairs_sentence() -> str:
@@ -143,8 +147,11 @@ class PlannerConfig:
     ("red moon in, red pentagon not in"), or "copy", the block's clause of the by_block scene text
     verbatim ("red moon: top left corner, red pentagon: no corner"), a copy from after the block's
     name in the prompt, where a verdict must also be computed; the step is the first block whose
-    corner is not its group's (lcb_ros.sort_checks). "copy" needs scene_corners_form "by_block" and
-    max_new_tokens of at least SORT_COPY_CHECKS_NEW_TOKENS."""
+    corner is not its group's (lcb_ros.sort_checks); or "copy_left", the copy form with each
+    group's verdict after its checks ("Left: red pentagon." / "Left: none."), so the step copies
+    the first name of the last "Left:" sentence rather than deciding across the checks. The copy
+    forms need scene_corners_form "by_block"; each form needs max_new_tokens of at least
+    SORT_CHECK_NEW_TOKENS[form]."""
     block_pairs: bool = False
     """Also state in both system prompts each block's partner of the same colour and of the same
     shape in the 8-block set (block_pairs_sentence). Knowledge, like scene_blocks, but with the
@@ -202,15 +209,12 @@ class PlannerConfig:
             raise ValueError(f"sort_checks needs scene_corners (its checks read them), got scene_corners={self.scene_corners!r}")
         if self.sort_check_form not in SORT_CHECK_FORMS:
             raise ValueError(f"sort_check_form must be one of {SORT_CHECK_FORMS}, got {self.sort_check_form!r}")
-        if self.sort_checks and self.sort_check_form == "copy":
-            if self.scene_corners_form != "by_block":
-                raise ValueError("sort_check_form 'copy' copies the by_block scene clauses: it needs "
-                                 f"scene_corners_form 'by_block', got {self.scene_corners_form!r}")
-            if self.max_new_tokens < SORT_COPY_CHECKS_NEW_TOKENS:
-                raise ValueError(f"sort_check_form 'copy' needs max_new_tokens >= {SORT_COPY_CHECKS_NEW_TOKENS} "
-                                 f"(a four-group copied reply), got {self.max_new_tokens}")
-        if self.sort_checks and self.max_new_tokens < SORT_CHECKS_NEW_TOKENS:
-            raise ValueError(f"sort_checks needs max_new_tokens >= {SORT_CHECKS_NEW_TOKENS} (a four-group checked reply), "
+        if self.sort_checks and self.sort_check_form != "verdict" and self.scene_corners_form != "by_block":
+            raise ValueError(f"sort_check_form {self.sort_check_form!r} copies the by_block scene clauses: it needs "
+                             f"scene_corners_form 'by_block', got {self.scene_corners_form!r}")
+        if self.sort_checks and self.max_new_tokens < SORT_CHECK_NEW_TOKENS[self.sort_check_form]:
+            raise ValueError(f"sort_check_form {self.sort_check_form!r} needs max_new_tokens >= "
+                             f"{SORT_CHECK_NEW_TOKENS[self.sort_check_form]} (its four-group reply), "
                              f"got {self.max_new_tokens!r}")
         if self.object_tokens:
             if not self.detector.get("num_block_slots"):
