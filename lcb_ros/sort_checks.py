@@ -74,7 +74,7 @@ def checked_sort_reply(goal: dict, blocks: dict, step: str, form: str = "verdict
     "Left: ..." sentence after each group)."""
     if form not in SORT_CHECK_FORMS:
         raise ValueError(f"form must be one of {SORT_CHECK_FORMS}, got {form!r}")
-    sentences = []
+    sentences, step = [], step.strip().rstrip(".")
     for colour, corner in colour_groups(goal):
         group = [name for name in blocks if name.split()[0] == colour]
         placed = {name: in_corner(blocks[name], corner) for name in group}
@@ -84,14 +84,14 @@ def checked_sort_reply(goal: dict, blocks: dict, step: str, form: str = "verdict
             checks = ", ".join(f"{name} {'in' if placed[name] else 'not in'}" for name in group)
         sentences.append(f"{colour[0].upper()}{colour[1:]} blocks to the {corner}: {checks}.")
         left = [name for name in group if not placed[name]]
-        step_block = next((name for name in left if step.strip().rstrip(".") == f"push the {name} to the {corner}"), None)
+        step_block = next((name for name in left if step == f"push the {name} to the {corner}"), None)
         if form == "copy_left":
             left.sort(key=lambda name: name != step_block)           # the step's block first; stable
             sentences.append(f"Left: {', '.join(left) if left else 'none'}.")
         if left:
             if step_block is None:
                 return None
-            return f"{' '.join(sentences)} So I will {step.strip().rstrip('.')} {ACT_TOKEN}."
+            return f"{' '.join(sentences)} So I will {step} {ACT_TOKEN}."
     return None   # every group is done: the frame is a stop, not a step
 
 

@@ -147,8 +147,7 @@ def test_the_longest_checked_reply_fits_the_decoding_budget_and_configs_are_chec
     from transformers import AutoTokenizer
 
     from lcb_ros.planner import PlannerConfig
-    from lcb_ros.planner.configuration_planner import (SORT_CHECK_NEW_TOKENS, SORT_CHECKS_NEW_TOKENS,
-                                                       SORT_COPY_CHECKS_NEW_TOKENS, SORT_COPY_LEFT_NEW_TOKENS)
+    from lcb_ros.planner.configuration_planner import SORT_CHECK_NEW_TOKENS
     from lcb_ros.planner.llm_loading import default_tokenizer_dir
     from lcb_ros.planner.tokens import add_planner_tokens
     from sim_bridge.constants import BLOCKS_8, CORNERS
@@ -177,16 +176,16 @@ def test_the_longest_checked_reply_fits_the_decoding_budget_and_configs_are_chec
 
     with pytest.raises(ValueError, match="sort_checks needs scene_corners.*False"):
         PlannerConfig(sort_checks=True)
-    with pytest.raises(ValueError, match=f"max_new_tokens >= {SORT_CHECKS_NEW_TOKENS}.*got 64"):
+    with pytest.raises(ValueError, match=f"max_new_tokens >= {SORT_CHECK_NEW_TOKENS['verdict']}.*got 64"):
         PlannerConfig(sort_checks=True, scene_corners=True, scene_text=True, object_tokens=True,
                       detector={"num_block_slots": 8, "image_width": 160, "image_height": 90}, max_new_tokens=64)
     objects = dict(sort_checks=True, scene_corners=True, scene_text=True, object_tokens=True,
                    detector={"num_block_slots": 8, "image_width": 160, "image_height": 90})
     with pytest.raises(ValueError, match="needs scene_corners_form 'by_block', got 'by_corner'"):
         PlannerConfig(sort_check_form="copy", max_new_tokens=128, **objects)
-    with pytest.raises(ValueError, match=f"max_new_tokens >= {SORT_COPY_CHECKS_NEW_TOKENS}.*got 96"):
+    with pytest.raises(ValueError, match=f"max_new_tokens >= {SORT_CHECK_NEW_TOKENS['copy']}.*got 96"):
         PlannerConfig(sort_check_form="copy", scene_corners_form="by_block", max_new_tokens=96, **objects)
-    with pytest.raises(ValueError, match=f"'copy_left' needs max_new_tokens >= {SORT_COPY_LEFT_NEW_TOKENS}.*got 128"):
+    with pytest.raises(ValueError, match=f"'copy_left' needs max_new_tokens >= {SORT_CHECK_NEW_TOKENS['copy_left']}.*got 128"):
         PlannerConfig(sort_check_form="copy_left", scene_corners_form="by_block", max_new_tokens=128, **objects)
     PlannerConfig(sort_check_form="copy_left", scene_corners_form="by_block", max_new_tokens=144, **objects)
     with pytest.raises(ValueError, match="sort_check_form must be.*'quote'"):

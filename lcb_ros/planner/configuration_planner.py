@@ -24,11 +24,7 @@ SORT_CHECK_FORMS = ("verdict", "copy", "copy_left")  # lcb_ros.sort_checks.check
 # tokenizer is 83 tokens; with sort_check_form="copy" ("red moon: top left corner" per block) 105;
 # with "copy_left" (also "Left: ..." after each group) 126 (tests/test_sort_checks.py, over every
 # colour order and corner map). Decoding stops at <ACT>, so a budget costs only when it is used.
-SORT_CHECKS_NEW_TOKENS = 96
-SORT_COPY_CHECKS_NEW_TOKENS = 128
-SORT_COPY_LEFT_NEW_TOKENS = 144
-SORT_CHECK_NEW_TOKENS = {"verdict": SORT_CHECKS_NEW_TOKENS, "copy": SORT_COPY_CHECKS_NEW_TOKENS,
-                         "copy_left": SORT_COPY_LEFT_NEW_TOKENS}
+SORT_CHECK_NEW_TOKENS = {"verdict": 96, "copy": 128, "copy_left": 144}   # max_new_tokens, per form
 
 
 def block_pairs_sentence() -> str:
@@ -141,7 +137,7 @@ class PlannerConfig:
     request's order, block by block, as the "In corners:" clause says ("Blue blocks to the top
     left corner: blue moon in, blue cube not in. So I will push the blue cube to the top left
     corner <ACT>."; lcb_ros.sort_checks). Needs scene_corners, and max_new_tokens of at least
-    SORT_CHECKS_NEW_TOKENS for the longest, four-group reply."""
+    SORT_CHECK_NEW_TOKENS["verdict"] for the longest, four-group reply."""
     sort_check_form: str = "verdict"
     """How each check of sort_checks states a block: "verdict", in or not in its group's corner
     ("red moon in, red pentagon not in"), or "copy", the block's clause of the by_block scene text
