@@ -86,6 +86,42 @@ def test_lora_and_vision_parameters_train(trained, llm_dir):
     assert not torch.equal(dict(planner.named_parameters())[lora_b], fresh_params[lora_b])
 
 
+def test_the_lm_loss_on_labelled_positions_equals_the_loss_over_full_logits(trained):
+    """Training projects only the reply's positions onto the vocabulary; the loss, its gradient and
+    the exact-reply flags must be those of the full (B, T, V) logits."""
+    import torch.nn.functional as F
+
+    from lcb_ros.planner.prompting import IGNORE
+
+    planner, _, images = trained
+    general = [{"role": "user", "content": "What is a robot?"}, {"role": "assistant", "content": "A machine."}]
+    batch = _batch(planner, [ACTIONABLE + [{"role": "assistant", "content": REPLY}], general])
+    pixels = images.expand(2, -1, -1, -1)
+    sparse = planner(batch["input_ids"], batch["attention_mask"], pixels, batch["labels"], need_logits=False)
+    full = planner(batch["input_ids"], batch["attention_mask"], pixels, batch["labels"], need_logits=True)
+    logits, target = full["logits"][:, :-1].float(), batch["labels"][:, 1:]          # (B, T-1, V), (B, T-1)
+    reference = F.cross_entropy(logits.reshape(-1, logits.shape[-1]), target.reshape(-1), ignore_index=IGNORE)
+    torch.testing.assert_close(sparse["lm_loss"], reference)
+    exact = ((logits.argmax(-1) == target) | (target == IGNORE)).all(1)             # (B,)
+    assert torch.equal(sparse["reply_exact"], exact)
+    relabelled = batch["labels"].clone()                   # row 0's labels := its own greedy prediction
+    relabelled[0, 1:] = torch.where(target[0] == IGNORE, IGNORE, logits[0].argmax(-1))
+    flags = planner(batch["input_ids"], batch["attention_mask"], pixels, relabelled, need_logits=False)["reply_exact"]
+    assert flags.tolist() == [True, bool(exact[1])]
+    assert sparse["logits"].shape[1] == 1                                           # the full projection was skipped
+
+    def grads(loss):
+        planner.zero_grad(set_to_none=True)
+        loss.backward()
+        return [p.grad.clone() for p in planner.trainable_parameters() if p.grad is not None]
+
+    a, b = grads(sparse["lm_loss"]), grads(reference)
+    assert len(a) == len(b) > 0
+    for ga, gb in zip(a, b):
+        torch.testing.assert_close(ga, gb)
+    planner.zero_grad(set_to_none=True)
+
+
 def test_teacher_forced_act_state_equals_inference_state(trained):
     from lcb_ros.planner.inference import Planner
     from lcb_ros.planner.prompting import encode, prompt_parts

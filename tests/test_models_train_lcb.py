@@ -348,17 +348,10 @@ def test_registration_imports_nothing_heavy():
 
 
 def test_reply_exact_counts_a_form_right_only_when_its_whole_reply_is():
-    from lcb_ros.planner.prompting import IGNORE
     from lcb_ros.training.lcb_loop import reply_exact_by_form
 
-    vocab = 5
-    labels = torch.full((3, 4), IGNORE)
-    labels[:, 2:] = torch.tensor([[1, 2], [1, 3], [4, 4]])             # replies at positions 2..3
-    logits = torch.zeros(3, 4, vocab)
-    for row, (a, b) in enumerate([(1, 2), (1, 2), (4, 4)]):            # row 1 gets its second token wrong
-        logits[row, 1, a] = logits[row, 2, b] = 1.0                     # position t predicts label t + 1
-    logits[0, 0, 3] = 1.0                                               # outside the reply: not counted
-    out = reply_exact_by_form(logits, labels, ["scene_question", "scene_question", "reasoning"],
+    exact = torch.tensor([True, False, True])                            # row 1 got a reply token wrong
+    out = reply_exact_by_form(exact, ["scene_question", "scene_question", "reasoning"],
                               ("scene_question", "reasoning", "replay"))
     assert out == {"exact_scene_question": 0.5, "exact_reasoning": 1.0}
 

@@ -155,12 +155,14 @@ class LCBPlanner(nn.Module):
         return F.normalize(z, dim=-1) if self.config.normalize_latent else z
 
     def forward(self, input_ids, attention_mask, images=None, labels=None, need_logits: bool = True) -> dict:
-        """Teacher-forced pass. Returns logits, lm_loss (if labels), and for each sample the state
-        at its last `<ACT>` input position: act_hidden (B, hidden), z_act (B, latent), has_act (B,).
-        need_logits=False skips the vocabulary projection (most of a small model's cost)."""
+        """Teacher-forced pass. Returns logits, and for each sample the state at its last `<ACT>`
+        input position: act_hidden (B, hidden), z_act (B, latent), has_act (B,). With labels also
+        lm_loss and reply_exact (B,): whether the greedy prediction gets every labelled token right.
+        need_logits=False skips the vocabulary projection (most of a small model's cost) except at
+        the labelled positions, which is all the LM loss needs: "logits" is then the last position's."""
         embeds = self.embed(input_ids, images)
         out = self.llm(inputs_embeds=embeds, attention_mask=attention_mask, output_hidden_states=True,
-                       use_cache=False, logits_to_keep=0 if need_logits or labels is not None else 1)
+                       use_cache=False, logits_to_keep=0 if need_logits else 1)
         last = out.hidden_states[-1]                                # (B, T, hidden), after final norm
         is_act = input_ids == self.act_id                           # (B, T)
         has_act = is_act.any(1)                                     # (B,)
@@ -170,10 +172,16 @@ class LCBPlanner(nn.Module):
         result = {"logits": out.logits, "act_hidden": act_hidden, "z_act": self.z_from_hidden(act_hidden),
                   "has_act": has_act}
         if labels is not None:
-            logits = out.logits[:, :-1].float()                     # (B, T-1, V)
+            # position t predicts token t + 1; a reply is a fifth of a training row, so projecting
+            # only the labelled positions saves most of the (B, T, V) logits and their gradient
             target = labels[:, 1:]                                  # (B, T-1)
-            result["lm_loss"] = F.cross_entropy(logits.reshape(-1, logits.shape[-1]), target.reshape(-1),
-                                                ignore_index=IGNORE)
+            labelled = target != IGNORE                             # (B, T-1)
+            logits = self.llm.get_output_embeddings()(last[:, :-1][labelled]).float()   # (N, V)
+            result["lm_loss"] = F.cross_entropy(logits, target[labelled])
+            with torch.no_grad():
+                wrong = torch.zeros_like(labelled)
+                wrong[labelled] = logits.argmax(-1) != target[labelled]
+                result["reply_exact"] = ~wrong.any(1)               # (B,)
         return result
 
     # ---- parameters ---------------------------------------------------------------------------

@@ -11,7 +11,6 @@ from pathlib import Path
 import torch
 
 from lcb_ros.training.lcb_batches import POLICY_KEYS, layout_for  # noqa: F401 (POLICY_KEYS: the pushing layout)
-from lcb_ros.planner.prompting import IGNORE
 from lcb_ros.training.losses import alignment_loss, clip_loss, policy_loss, retrieval_top1
 from lcb_ros.training.train_lcb import TrainLCBConfig, _lr_factor
 
@@ -153,13 +152,12 @@ def _replay(cfg, planner, dtype) -> dict:
     return out
 
 
-def reply_exact_by_form(logits: torch.Tensor, labels: torch.Tensor, forms, wanted) -> dict:
+def reply_exact_by_form(exact: torch.Tensor, forms, wanted) -> dict:
     """{"exact_<form>": share of this batch's rows of that form whose whole reply the teacher-forced
-    greedy prediction gets right} for the forms in `wanted` the batch has. The LM loss averages
-    over every reply token, so it hides whether the few tokens that depend on the frame (the block
-    a scene question names) are learnt; this does not."""
-    pred, target = logits[:, :-1].argmax(-1), labels[:, 1:]                  # (B, T-1) each
-    exact = ((pred == target) | (target == IGNORE)).all(1)                  # (B,)
+    greedy prediction gets right} for the forms in `wanted` the batch has; exact is the planner
+    forward's reply_exact (B,). The LM loss averages over every reply token, so it hides whether
+    the few tokens that depend on the frame (the block a scene question names) are learnt; this
+    does not."""
     out = {}
     for form in wanted:
         rows = [i for i, f in enumerate(forms) if f == form]
@@ -311,7 +309,7 @@ def run(cfg: TrainLCBConfig) -> dict:
             pb = layout.policy_inputs(pb, policy)
         zero = torch.zeros((), device=device)
         with autocast():
-            result = model(ids, mask, batch["images"].to(device), labels)
+            result = model(ids, mask, batch["images"].to(device), labels, need_logits=False)
             z = result["z_act"][acts]                                         # (A, latent)
             lm = result["lm_loss"]
             clip = clip_loss(z, pb["latent"], batch["target_ids"].to(device)[acts], cfg.clip_temperature) \
@@ -333,7 +331,7 @@ def run(cfg: TrainLCBConfig) -> dict:
                        "too_long_rows": len(sampler.too_long),
                        "grad_norm": float(grad_norm), "grad_norm_groups": group_norms,
                        "lr": opt.param_groups[0]["lr"], "s_per_step": time.time() - t0,
-                       **reply_exact_by_form(result["logits"].detach(), labels, _exact_forms(batch), EXACT_FORMS)}
+                       **reply_exact_by_form(result["reply_exact"], _exact_forms(batch), EXACT_FORMS)}
             if rank == 0:
                 with log_path.open("a") as f:
                     f.write(json.dumps(metrics) + "\n")
