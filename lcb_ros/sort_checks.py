@@ -17,6 +17,12 @@ group's. In R22-R23 that decision failed most often (docs/results.md, "Sort"), s
 "copy_left" also states it, group by group, a few tokens after the checks it reads ("Left: green
 star." / "Left: none."), and the step copies the first name of the last such sentence.
 
+Those forms stop at the first group with a block left, so every group before it reads "in": in
+training most copied clauses are the group's own corner, and R24's wrong checks mostly wrote it
+(a block in another corner or none said to be in the header's). sort_check_form "copy_left_all"
+checks every group, so a clause is as often "no corner" as the board has unplaced blocks, and the
+step names the first block of the first "Left:" that is not "none".
+
 Inside a group the expert's order is by distance at reset, which the text does not show; a frame
 whose step is a group's second unplaced block lists that block first under "Left:", so the text
 and the step agree (either unplaced block of the group is progress).
@@ -74,7 +80,7 @@ def checked_sort_reply(goal: dict, blocks: dict, step: str, form: str = "verdict
     "Left: ..." sentence after each group)."""
     if form not in SORT_CHECK_FORMS:
         raise ValueError(f"form must be one of {SORT_CHECK_FORMS}, got {form!r}")
-    sentences, step = [], step.strip().rstrip(".")
+    sentences, step, found = [], step.strip().rstrip("."), None   # found: the step is the first unfinished group's
     for colour, corner in colour_groups(goal):
         group = [name for name in blocks if name.split()[0] == colour]
         placed = {name: in_corner(blocks[name], corner) for name in group}
@@ -84,15 +90,18 @@ def checked_sort_reply(goal: dict, blocks: dict, step: str, form: str = "verdict
             checks = ", ".join(f"{name} {'in' if placed[name] else 'not in'}" for name in group)
         sentences.append(f"{colour[0].upper()}{colour[1:]} blocks to the {corner}: {checks}.")
         left = [name for name in group if not placed[name]]
-        step_block = next((name for name in left if step == f"push the {name} to the {corner}"), None)
-        if form == "copy_left":
-            left.sort(key=lambda name: name != step_block)           # the step's block first; stable
+        is_step = {name: step == f"push the {name} to the {corner}" for name in left}
+        if form in ("copy_left", "copy_left_all"):
+            if found is None:
+                left.sort(key=lambda name: not is_step[name])           # the step's block first; stable
             sentences.append(f"Left: {', '.join(left) if left else 'none'}.")
-        if left:
-            if step_block is None:
-                return None
-            return f"{' '.join(sentences)} So I will {step} {ACT_TOKEN}."
-    return None   # every group is done: the frame is a stop, not a step
+        if left and found is None:
+            found = any(is_step.values())
+            if form != "copy_left_all":
+                break
+    if not found:
+        return None   # every group is done (a stop, not a step), or the board disagrees with the step
+    return f"{' '.join(sentences)} So I will {step} {ACT_TOKEN}."
 
 
 CHECK_GROUP = re.compile(r"(\w+) blocks to the ((?:top|bottom) (?:left|right) corner): ([^.]*)\.")

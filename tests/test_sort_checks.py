@@ -127,6 +127,19 @@ def test_on_the_experts_sort_episode_every_checked_reply_names_its_frames_step(t
             assert sorted(left) == sorted(name for name, said_in in said if not said_in), reply
         assert all(not left for left in lefts[:-1]) and lefts[-1], reply
         assert sample.target == episode.low_level_instructions[t] == f"push the {lefts[-1][0]} to the {groups[-1][1]}"
+    # copy_left_all: every group is checked; the step is the first "Left:" that is not "none"
+    all_cfg = cd.ChatDataConfig(short_prob=0.0, sort_checks=True, sort_check_form="copy_left_all")
+    for t in range(0, len(episode), 7):
+        sample = cd.episode_step_sample(episode, t, rng, all_cfg)
+        if sample.form == "long_horizon:stop":
+            continue
+        reply = sample.conversation[-1]["content"]
+        groups, lefts = read_checks(reply), read_left(reply)
+        assert len(groups) == len(lefts) == len(episode.meta["goal"]["assignment"]), reply
+        for (_, _, said), left in zip(groups, lefts):
+            assert sorted(left) == sorted(name for name, said_in in said if not said_in), reply
+        k = next(i for i, left in enumerate(lefts) if left)
+        assert sample.target == episode.low_level_instructions[t] == f"push the {lefts[k][0]} to the {groups[k][1]}"
     # an unnamed request's episode made with sort_unnamed="fixed" sorts to the fixed map
     from sim_bridge.constants import SORT_FIXED_ASSIGNMENT
 
@@ -170,9 +183,17 @@ def test_the_longest_checked_reply_fits_the_decoding_budget_and_configs_are_chec
                     replies = [checked_sort_reply(goal, board, f"push the {n} to the {corners[-1]}", form) for n in group]
                     assert all(r.count("blocks to the") == 4 for r in replies)
                     longest[form] = max(longest[form], *(len(ids) for ids in tokenizer(replies)["input_ids"]))
+            # copy_left_all checks every group, so its longest reply has every group left, each block
+            # in another colour's corner
+            shifted = {c: corners[(k + 1) % 4] for k, c in enumerate(order)}
+            board = {n: corner_center(shifted[n.split()[0]]) for n in BLOCKS_8}
+            first = [n for n in BLOCKS_8 if n.split()[0] == order[0]]
+            replies = [checked_sort_reply(goal, board, f"push the {n} to the {corners[0]}", "copy_left_all") for n in first]
+            assert all(r.count("Left: ") == 4 and "none" not in r for r in replies)
+            longest["copy_left_all"] = max(longest["copy_left_all"], *(len(ids) for ids in tokenizer(replies)["input_ids"]))
     # each budget holds its form's longest reply, and is not needlessly long (decoding costs)
     assert all(longest[f] <= budget < longest[f] + 24 for f, budget in SORT_CHECK_NEW_TOKENS.items()), longest
-    assert longest == {"verdict": 83, "copy": 105, "copy_left": 126}      # the numbers configuration_planner quotes
+    assert longest == {"verdict": 83, "copy": 105, "copy_left": 126, "copy_left_all": 139}      # the numbers configuration_planner quotes
 
     with pytest.raises(ValueError, match="sort_checks needs scene_corners.*False"):
         PlannerConfig(sort_checks=True)
@@ -188,5 +209,7 @@ def test_the_longest_checked_reply_fits_the_decoding_budget_and_configs_are_chec
     with pytest.raises(ValueError, match=f"'copy_left' needs max_new_tokens >= {SORT_CHECK_NEW_TOKENS['copy_left']}.*got 128"):
         PlannerConfig(sort_check_form="copy_left", scene_corners_form="by_block", max_new_tokens=128, **objects)
     PlannerConfig(sort_check_form="copy_left", scene_corners_form="by_block", max_new_tokens=144, **objects)
+    with pytest.raises(ValueError, match=f"'copy_left_all' needs max_new_tokens >= {SORT_CHECK_NEW_TOKENS['copy_left_all']}.*got 144"):
+        PlannerConfig(sort_check_form="copy_left_all", scene_corners_form="by_block", max_new_tokens=144, **objects)
     with pytest.raises(ValueError, match="sort_check_form must be.*'quote'"):
         PlannerConfig(sort_check_form="quote")
