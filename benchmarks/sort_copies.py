@@ -1,0 +1,95 @@
+"""Which way a checked sort reply's copied clauses go wrong, from a sort_plans.py result file.
+
+    python benchmarks/sort_copies.py benchmarks/results/sort_plans_r24_full.json [--name NAME]
+
+A copy-form check ("red moon: top left corner", sort_check_form "copy" / "copy_left" /
+"copy_left_all") should be the block's clause of the scene text's "Corner of each block:". The
+result file keeps each re-plan's reply and its episode seed, but not the board, so this replays the
+same episodes with the scripted expert (the boards sort_plans.py asked about; deterministic) and
+compares each copied clause with the block's true sort region (the task's rule). A wrong clause
+is one of: the group's own corner (the header's: "Red blocks to the top left corner: red moon: top
+left corner" for a block that is not there), "no corner" for a block in a corner, or another
+corner. Writes benchmarks/results/NAME.{json,md} (default: the input's name + "_copies").
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from sim_common import save  # noqa: E402
+
+CLAUSE = re.compile(r"(\w+ \w+): (no corner|(?:top|bottom) (?:left|right) corner)")
+KINDS = ("right", "wrote_group_corner", "wrote_no_corner", "wrote_other_corner")
+
+
+def clause_kinds(reply: str, blocks_xy: dict) -> dict:
+    """Counts of KINDS over the reply's copied clauses, group by group."""
+    from lcb_ros.sort_checks import CHECK_GROUP, region_of
+
+    n = dict.fromkeys(KINDS, 0)
+    for _, corner, checks in CHECK_GROUP.findall(reply):
+        for block, said in CLAUSE.findall(checks):
+            if block not in blocks_xy:
+                continue
+            true = region_of(blocks_xy[block])
+            kind = ("right" if said == true else "wrote_group_corner" if said == corner
+                    else "wrote_no_corner" if said == "no corner" else "wrote_other_corner")
+            n[kind] += 1
+    return n
+
+
+def main(argv=None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("results", help="a benchmarks/sort_plans.py JSON (full mode, a copy form)")
+    ap.add_argument("--name", default=None)
+    args = ap.parse_args(argv)
+    path = Path(args.results)
+    data = json.loads(path.read_text())
+    if data.get("benchmark") is None or "episodes" not in data:
+        raise SystemExit(f"{path} is not a sort_plans.py result (no 'episodes')")
+    unnamed = re.search(r"--sort-unnamed (\w+)", data.get("command", ""))
+    from sim_bridge.experts import make_expert
+    from sim_bridge.pushing_env import PushingEnv, PushingEnvConfig
+
+    env = PushingEnv(PushingEnvConfig(num_blocks=8, sort_unnamed=unnamed.group(1) if unnamed else "cheapest"))
+    totals = dict.fromkeys(KINDS, 0)
+    try:
+        for ep in data["episodes"]:
+            plans = {p["step"]: p for p in ep["plans"]}
+            env.reset(seed=ep["seed"], family="sort")
+            if env.task_info.instruction != ep["instruction"]:
+                raise SystemExit(f"seed {ep['seed']} replays {env.task_info.instruction!r}, the file has "
+                                 f"{ep['instruction']!r}: not the file's episodes")
+            expert = make_expert("sort")
+            expert.reset(env)
+            for t in range(max(plans) + 1):
+                if t in plans:
+                    xy = {b: p[:2] for b, p in env.block_positions().items()}
+                    for k, v in clause_kinds(plans[t]["reply"], xy).items():
+                        totals[k] += v
+                _, _, done, info = env.step(expert.act(env))
+                if done or info.get("success"):
+                    break
+    finally:
+        env.close()
+    wrong = sum(totals[k] for k in KINDS[1:])
+    name = args.name or f"{path.stem}_copies"
+    payload = {"source": str(path), "source_commit": data.get("commit"), "counts": totals, "wrong": wrong}
+    md = (f"From `{path.name}` (commit `{data.get('commit')}`): `python benchmarks/sort_copies.py {path}`\n\n"
+          "| copied clauses | right | wrong | wrote the group's own corner | wrote \"no corner\" | wrote another corner |\n"
+          "|---|---|---|---|---|---|\n"
+          f"| {sum(totals.values())} | {totals['right']} | {wrong} | {totals['wrote_group_corner']} "
+          f"| {totals['wrote_no_corner']} | {totals['wrote_other_corner']} |\n")
+    save(name, payload, md)
+    print(md)
+    return payload
+
+
+if __name__ == "__main__":
+    main()
