@@ -114,6 +114,7 @@ def episode_plans(env, expert_factory, conditioner, policy, encoder, seed: int, 
             row.update(check_counts(task, state, plan.text))
             row["follows_checks"] = stated is not None and stated in checks_steps(plan.text)
             row["left_sentences"], row["left_agrees"] = left_agrees(plan.text)
+            row["copies_left"] = stated is not None and stated == left_step(plan.text)
             row["stated"] = stated
             row["stated_right"] = stated is not None and stated == obs.low_level_instruction.strip().rstrip(".")
             if plan.latent is not None:
@@ -133,6 +134,17 @@ def episode_plans(env, expert_factory, conditioner, policy, encoder, seed: int, 
     return rows
 
 
+def left_step(reply: str) -> str | None:
+    """The step a copy_left / copy_left_all reply's "Left:" sentences point to: the first block of
+    the first one that is not "none", sent to its group's corner; None for the other forms."""
+    from lcb_ros.sort_checks import read_checks, read_left
+
+    for (_, corner, _), left in zip(read_checks(reply), read_left(reply)):
+        if left:
+            return f"push the {left[0]} to the {corner}"
+    return None
+
+
 def summarise(rows: list[dict]) -> dict:
     acted = [r for r in rows if r["acted"]]
     out = {"plans": len(rows), "acted": len(acted)}
@@ -143,7 +155,7 @@ def summarise(rows: list[dict]) -> dict:
     out["stated_request"] = sum(r["stated"] is not None and not r["stated"].startswith("push ") for r in rows) / \
         len(rows) if rows else float("nan")
     out.update({k: sum(r[k] for r in rows) for k in CHECK_COUNTS})
-    for k in ("follows_checks", "left_sentences", "left_agrees"):
+    for k in ("follows_checks", "left_sentences", "left_agrees", "copies_left"):
         out[k] = sum(r.get(k, 0) for r in rows)
     return out
 
@@ -214,13 +226,13 @@ def main() -> int:
     c = parts["all plans"]
     if c["groups"]:
         lines += ["", "| checked replies (all plans) | colour groups | group's corner is the task's | block checks "
-                  "| check right | said \"in\" | truly not in | of those, said \"not in\" | step is a \"not in\" block of its checks' first such group | \"Left:\" sentences that agree with their checks |",
-                  "|---|---|---|---|---|---|---|---|---|---|",
+                  "| check right | said \"in\" | truly not in | of those, said \"not in\" | step is a \"not in\" block of its checks' first such group | \"Left:\" sentences that agree with their checks | step is the first name of the first \"Left:\" with one |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|",
                   f"| {sum(r['groups'] > 0 for r in all_rows)} of {len(all_rows)} "
                   f"| {c['groups']} | {c['groups_corner_right'] / c['groups']:.2f} | {c['checks']} "
                   f"| {c['checks_right'] / max(1, c['checks']):.2f} | {c['said_in']} | {c['truly_not_in']} "
                   f"| {c['not_in_said'] / max(1, c['truly_not_in']):.2f} | {c['follows_checks']} "
-                  f"| {c['left_agrees']} of {c['left_sentences']} |"]
+                  f"| {c['left_agrees']} of {c['left_sentences']} | {c['copies_left']} |"]
     counts: dict[str, int] = {}
     for r in all_rows:
         if r["acted"]:
