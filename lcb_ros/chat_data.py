@@ -113,8 +113,9 @@ class ChatDataConfig:
     sort_check_form: str = "verdict"
     """How a check states a block (PlannerConfig's SORT_CHECK_FORMS): "verdict" ("red moon in"),
     "copy" ("red moon: top left corner"), "copy_left" (the copy, and "Left: red pentagon." after
-    each group), or "copy_left_all" (copy_left through every group). Training takes it from the
-    planner's sort_check_form."""
+    each group), "copy_left_all" (copy_left through every group), or "copy_all" (every group's
+    checks, "Left:" up to the first group with a block left). Training takes it from the planner's
+    sort_check_form."""
     first_hop_form: str = "block_first"
     """How answers state the first hop (FIRST_HOP_FORMS): "The red moon is closest to the top left
     corner" or "The block closest to the top left corner is the red moon". Training takes it from

@@ -21,7 +21,10 @@ Those forms stop at the first group with a block left, so every group before it 
 training most copied clauses are the group's own corner, and R24's wrong checks mostly wrote it
 (a block in another corner or none said to be in the header's). sort_check_form "copy_left_all"
 checks every group, so a clause is as often "no corner" as the board has unplaced blocks, and the
-step names the first block of the first "Left:" that is not "none".
+step names the first block of the first "Left:" that is not "none". R25 read the board better so
+(docs/results.md, "Sort") but seldom named that first one, a choice among up to four sentences;
+"copy_all" keeps every group's checks and copy_left's "Left:" sentences, which stop at the first
+group with a block left, so the step again copies the last "Left:".
 
 Inside a group the expert's order is by distance at reset, which the text does not show; a frame
 whose step is a group's second unplaced block lists that block first under "Left:", so the text
@@ -76,8 +79,10 @@ def checked_sort_reply(goal: dict, blocks: dict, step: str, form: str = "verdict
     the top right corner"), with `blocks` = {name: table xy} in the order the scene text lists
     them; None when the board and the step disagree (see the module docstring). form: how each
     block is checked, "verdict" ("red moon in" / "red moon not in"), "copy" (its by_block scene
-    clause, "red moon: top left corner" / "red moon: no corner"), or "copy_left" (the copy with a
-    "Left: ..." sentence after each group)."""
+    clause, "red moon: top left corner" / "red moon: no corner"), "copy_left" (the copy with a
+    "Left: ..." sentence after each group), "copy_left_all" (copy_left for every group, not only
+    up to the first one with a block left), or "copy_all" (every group's copy, with copy_left's
+    "Left:" sentences: up to the first group with a block left)."""
     if form not in SORT_CHECK_FORMS:
         raise ValueError(f"form must be one of {SORT_CHECK_FORMS}, got {form!r}")
     sentences, step, found = [], step.strip().rstrip("."), None   # found: the step is the first unfinished group's
@@ -91,13 +96,13 @@ def checked_sort_reply(goal: dict, blocks: dict, step: str, form: str = "verdict
         sentences.append(f"{colour[0].upper()}{colour[1:]} blocks to the {corner}: {checks}.")
         left = [name for name in group if not placed[name]]
         is_step = {name: step == f"push the {name} to the {corner}" for name in left}
-        if form in ("copy_left", "copy_left_all"):
+        if form in ("copy_left", "copy_left_all") or (form == "copy_all" and found is None):
             if found is None:
                 left.sort(key=lambda name: not is_step[name])           # the step's block first; stable
             sentences.append(f"Left: {', '.join(left) if left else 'none'}.")
         if left and found is None:
             found = any(is_step.values())
-            if form != "copy_left_all":
+            if form not in ("copy_left_all", "copy_all"):
                 break
     if not found:
         return None   # every group is done (a stop, not a step), or the board disagrees with the step

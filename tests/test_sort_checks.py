@@ -140,6 +140,20 @@ def test_on_the_experts_sort_episode_every_checked_reply_names_its_frames_step(t
             assert sorted(left) == sorted(name for name, said_in in said if not said_in), reply
         k = next(i for i, left in enumerate(lefts) if left)
         assert sample.target == episode.low_level_instructions[t] == f"push the {lefts[k][0]} to the {groups[k][1]}"
+    # copy_all: every group is checked, "Left:" sentences stop at the first group with a block left
+    copy_all_cfg = cd.ChatDataConfig(short_prob=0.0, sort_checks=True, sort_check_form="copy_all")
+    for t in range(0, len(episode), 7):
+        sample = cd.episode_step_sample(episode, t, rng, copy_all_cfg)
+        if sample.form == "long_horizon:stop":
+            continue
+        reply = sample.conversation[-1]["content"]
+        groups, lefts = read_checks(reply), read_left(reply)
+        assert len(groups) == len(episode.meta["goal"]["assignment"]) >= len(lefts) >= 1, reply
+        assert all(not left for left in lefts[:-1]) and lefts[-1], reply
+        for (_, _, said), left in zip(groups, lefts):
+            assert sorted(left) == sorted(name for name, said_in in said if not said_in), reply
+        k = len(lefts) - 1
+        assert sample.target == episode.low_level_instructions[t] == f"push the {lefts[k][0]} to the {groups[k][1]}"
     # an unnamed request's episode made with sort_unnamed="fixed" sorts to the fixed map
     from sim_bridge.constants import SORT_FIXED_ASSIGNMENT
 
@@ -193,7 +207,8 @@ def test_the_longest_checked_reply_fits_the_decoding_budget_and_configs_are_chec
             longest["copy_left_all"] = max(longest["copy_left_all"], *(len(ids) for ids in tokenizer(replies)["input_ids"]))
     # each budget holds its form's longest reply, and is not needlessly long (decoding costs)
     assert all(longest[f] <= budget < longest[f] + 24 for f, budget in SORT_CHECK_NEW_TOKENS.items()), longest
-    assert longest == {"verdict": 83, "copy": 105, "copy_left": 126, "copy_left_all": 139}      # the numbers configuration_planner quotes
+    assert longest == {"verdict": 83, "copy": 105, "copy_left": 126, "copy_left_all": 139,
+                       "copy_all": 126}      # the numbers configuration_planner quotes
 
     with pytest.raises(ValueError, match="sort_checks needs scene_corners.*False"):
         PlannerConfig(sort_checks=True)

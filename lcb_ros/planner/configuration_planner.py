@@ -19,13 +19,14 @@ ADAPTER_DTYPES = ("float32", "float16")
 SCENE_TEXT_FORMS = ("block_first", "corner_first")   # chat_data.FIRST_HOP_FORMS' keys
 PARTNER_FORMS = ("label", "value", "keyed")          # chat_data.PARTNER_FORMS
 SCENE_CORNERS_FORMS = ("by_corner", "by_block")      # object_tokens.corner_contents
-SORT_CHECK_FORMS = ("verdict", "copy", "copy_left", "copy_left_all")  # sort_checks.checked_sort_reply
+SORT_CHECK_FORMS = ("verdict", "copy", "copy_left", "copy_left_all", "copy_all")  # sort_checks
 # The longest checked sort reply (four colour groups; lcb_ros.sort_checks) with the default LLM's
 # tokenizer is 83 tokens; with sort_check_form="copy" ("red moon: top left corner" per block) 105;
 # with "copy_left" (also "Left: ..." after each group) 126; with "copy_left_all" (every group
-# checked, each with blocks left) 139 (tests/test_sort_checks.py, over every colour order and
+# checked, each with blocks left) 139; with "copy_all" (every group's checks, "Left:" up to the
+# first group with a block left) 126 (tests/test_sort_checks.py, over every colour order and
 # corner map). Decoding stops at <ACT>, so a budget costs only when it is used.
-SORT_CHECK_NEW_TOKENS = {"verdict": 96, "copy": 128, "copy_left": 144, "copy_left_all": 152}   # max_new_tokens, per form
+SORT_CHECK_NEW_TOKENS = {"verdict": 96, "copy": 128, "copy_left": 144, "copy_left_all": 152, "copy_all": 144}   # max_new_tokens, per form
 
 
 def block_pairs_sentence() -> str:
@@ -149,7 +150,8 @@ class PlannerConfig:
     the first name of the last "Left:" sentence rather than deciding across the checks; or
     "copy_left_all", copy_left through every group rather than up to the first with a block left,
     so the copied clauses are not mostly the group's own corner, and the step copies the first
-    "Left:" that is not "none". The copy
+    "Left:" that is not "none"; or "copy_all", every group's checks with copy_left's "Left:"
+    sentences (up to the first group with a block left), so the step copies the last "Left:". The copy
     forms need scene_corners_form "by_block"; each form needs max_new_tokens of at least
     SORT_CHECK_NEW_TOKENS[form]."""
     block_pairs: bool = False
