@@ -9,7 +9,8 @@ same episodes with the scripted expert (the boards sort_plans.py asked about; de
 compares each copied clause with the block's true sort region (the task's rule). A wrong clause
 is one of: the group's own corner (the header's: "Red blocks to the top left corner: red moon: top
 left corner" for a block that is not there), "no corner" for a block in a corner, or another
-corner. Writes benchmarks/results/NAME.{json,md} (default: the input's name + "_copies").
+corner. It also counts, from the replies alone, those whose step is the first name of their first
+"Left:" sentence with one (copy_left forms). Writes benchmarks/results/NAME.{json,md} (default: the input's name + "_copies").
 """
 from __future__ import annotations
 
@@ -23,6 +24,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from sim_common import save  # noqa: E402
+from sort_plans import left_step  # noqa: E402
 
 CLAUSE = re.compile(r"(\w+ \w+): (no corner|(?:top|bottom) (?:left|right) corner)")
 KINDS = ("right", "wrote_group_corner", "wrote_no_corner", "wrote_other_corner")
@@ -79,13 +81,21 @@ def main(argv=None) -> dict:
     finally:
         env.close()
     wrong = sum(totals[k] for k in KINDS[1:])
+    from lcb_ros.chat_data import step_from_reply
+
+    replies = [p["reply"] for ep in data["episodes"] for p in ep["plans"]]
+    with_left = [r for r in replies if left_step(r)]
+    copies_left = sum(step_from_reply(r) == left_step(r) for r in with_left)
     name = args.name or f"{path.stem}_copies"
-    payload = {"source": str(path), "source_commit": data.get("commit"), "counts": totals, "wrong": wrong}
+    payload = {"source": str(path), "source_commit": data.get("commit"), "counts": totals, "wrong": wrong,
+               "replies": len(replies), "replies_with_left": len(with_left), "step_is_first_left": copies_left}
     md = (f"From `{path.name}` (commit `{data.get('commit')}`): `python benchmarks/sort_copies.py {path}`\n\n"
           "| copied clauses | right | wrong | wrote the group's own corner | wrote \"no corner\" | wrote another corner |\n"
           "|---|---|---|---|---|---|\n"
           f"| {sum(totals.values())} | {totals['right']} | {wrong} | {totals['wrote_group_corner']} "
-          f"| {totals['wrote_no_corner']} | {totals['wrote_other_corner']} |\n")
+          f"| {totals['wrote_no_corner']} | {totals['wrote_other_corner']} |\n\n"
+          f"Of {len(replies)} replies, {len(with_left)} have a \"Left:\" sentence that names a block; in "
+          f"{copies_left} of them the step is the first name of the first such sentence.\n")
     save(name, payload, md)
     print(md)
     return payload
