@@ -26,7 +26,8 @@ SORT_CHECK_FORMS = ("verdict", "copy", "copy_left", "copy_left_all", "copy_all")
 # checked, each with blocks left) 139; with "copy_all" (every group's checks, "Left:" up to the
 # first group with a block left) 126 (tests/test_sort_checks.py, over every colour order and
 # corner map). Decoding stops at <ACT>, so a budget costs only when it is used.
-SORT_CHECK_NEW_TOKENS = {"verdict": 96, "copy": 128, "copy_left": 144, "copy_left_all": 152, "copy_all": 144}   # max_new_tokens, per form
+SORT_CHECK_NEW_TOKENS = {"verdict": 96, "copy": 128, "copy_left": 144,   # max_new_tokens, per form
+                         "copy_left_all": 152, "copy_all": 144}
 
 
 def block_pairs_sentence() -> str:
