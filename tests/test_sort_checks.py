@@ -114,46 +114,26 @@ def test_on_the_experts_sort_episode_every_checked_reply_names_its_frames_step(t
                 assert (name in contents[corner].split(", ")) == said_in, (t, reply)
         checked += 1
     assert checked > 20
-    # copy_left: each "Left:" names the blocks its checks say are not in, and the step its first
-    left_cfg = cd.ChatDataConfig(short_prob=0.0, sort_checks=True, sort_check_form="copy_left")
-    for t in range(0, len(episode), 7):
-        sample = cd.episode_step_sample(episode, t, rng, left_cfg)
-        if sample.form == "long_horizon:stop":
-            continue
-        reply = sample.conversation[-1]["content"]
-        groups, lefts = read_checks(reply), read_left(reply)
-        assert len(groups) == len(lefts) >= 1, reply
-        for (_, _, said), left in zip(groups, lefts):
-            assert sorted(left) == sorted(name for name, said_in in said if not said_in), reply
-        assert all(not left for left in lefts[:-1]) and lefts[-1], reply
-        assert sample.target == episode.low_level_instructions[t] == f"push the {lefts[-1][0]} to the {groups[-1][1]}"
-    # copy_left_all: every group is checked; the step is the first "Left:" that is not "none"
-    all_cfg = cd.ChatDataConfig(short_prob=0.0, sort_checks=True, sort_check_form="copy_left_all")
-    for t in range(0, len(episode), 7):
-        sample = cd.episode_step_sample(episode, t, rng, all_cfg)
-        if sample.form == "long_horizon:stop":
-            continue
-        reply = sample.conversation[-1]["content"]
-        groups, lefts = read_checks(reply), read_left(reply)
-        assert len(groups) == len(lefts) == len(episode.meta["goal"]["assignment"]), reply
-        for (_, _, said), left in zip(groups, lefts):
-            assert sorted(left) == sorted(name for name, said_in in said if not said_in), reply
-        k = next(i for i, left in enumerate(lefts) if left)
-        assert sample.target == episode.low_level_instructions[t] == f"push the {lefts[k][0]} to the {groups[k][1]}"
-    # copy_all: every group is checked, "Left:" sentences stop at the first group with a block left
-    copy_all_cfg = cd.ChatDataConfig(short_prob=0.0, sort_checks=True, sort_check_form="copy_all")
-    for t in range(0, len(episode), 7):
-        sample = cd.episode_step_sample(episode, t, rng, copy_all_cfg)
-        if sample.form == "long_horizon:stop":
-            continue
-        reply = sample.conversation[-1]["content"]
-        groups, lefts = read_checks(reply), read_left(reply)
-        assert len(groups) == len(episode.meta["goal"]["assignment"]) >= len(lefts) >= 1, reply
-        assert all(not left for left in lefts[:-1]) and lefts[-1], reply
-        for (_, _, said), left in zip(groups, lefts):
-            assert sorted(left) == sorted(name for name, said_in in said if not said_in), reply
-        k = len(lefts) - 1
-        assert sample.target == episode.low_level_instructions[t] == f"push the {lefts[k][0]} to the {groups[k][1]}"
+    # the Left forms: each "Left:" names the blocks its checks say are not in, and the step is the
+    # first name of the first one with a name, sent to its group's corner
+    n_groups = len(episode.meta["goal"]["assignment"])
+    for form, all_groups, all_lefts in (("copy_left", False, True), ("copy_left_all", True, True),
+                                        ("copy_all", True, False)):
+        form_cfg = cd.ChatDataConfig(short_prob=0.0, sort_checks=True, sort_check_form=form)
+        for t in range(0, len(episode), 7):
+            sample = cd.episode_step_sample(episode, t, rng, form_cfg)
+            if sample.form == "long_horizon:stop":
+                continue
+            reply = sample.conversation[-1]["content"]
+            groups, lefts = read_checks(reply), read_left(reply)
+            assert (len(groups) == n_groups) if all_groups else (len(groups) == len(lefts)), (form, reply)
+            assert (len(lefts) == len(groups)) if all_lefts else (all(not left for left in lefts[:-1]) and lefts[-1])
+            for (_, _, said), left in zip(groups, lefts):
+                assert sorted(left) == sorted(name for name, said_in in said if not said_in), (form, reply)
+            k = next(i for i, left in enumerate(lefts) if left)
+            assert sample.target == episode.low_level_instructions[t] == f"push the {lefts[k][0]} to the {groups[k][1]}"
+            if form == "copy_left":
+                assert k == len(lefts) - 1 and len(groups) <= n_groups
     # an unnamed request's episode made with sort_unnamed="fixed" sorts to the fixed map
     from sim_bridge.constants import SORT_FIXED_ASSIGNMENT
 
