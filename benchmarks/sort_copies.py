@@ -3,7 +3,7 @@
     python benchmarks/sort_copies.py benchmarks/results/sort_plans_r24_full.json [--name NAME]
 
 A copy-form check ("red moon: top left corner", sort_check_form "copy" / "copy_left" /
-"copy_left_all") should be the block's clause of the scene text's "Corner of each block:". The
+"copy_left_all" / "copy_all") should be the block's clause of the scene text's "Corner of each block:". The
 result file keeps each re-plan's reply and its episode seed, but not the board, so this replays the
 same episodes with the scripted expert (the boards sort_plans.py asked about; deterministic) and
 compares each copied clause with the block's true sort region (the task's rule). A wrong clause
@@ -26,19 +26,20 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 from sim_common import save  # noqa: E402
 from sort_plans import left_step  # noqa: E402
 
-CLAUSE = re.compile(r"(\w+ \w+): (no corner|(?:top|bottom) (?:left|right) corner)")
 KINDS = ("right", "wrote_group_corner", "wrote_no_corner", "wrote_other_corner")
 
 
 def clause_kinds(reply: str, blocks_xy: dict) -> dict:
     """Counts of KINDS over the reply's copied clauses, group by group."""
-    from lcb_ros.sort_checks import CHECK_GROUP, region_of
+    from lcb_ros.sort_checks import CHECK_BLOCK, CHECK_GROUP, region_of
 
     n = dict.fromkeys(KINDS, 0)
     for _, corner, checks in CHECK_GROUP.findall(reply):
-        for block, said in CLAUSE.findall(checks):
-            if block not in blocks_xy:
-                continue
+        for check in checks.split(","):
+            m = CHECK_BLOCK.fullmatch(check.strip())
+            if m is None or m.group(3) is None or m.group(1) not in blocks_xy:
+                continue                                             # not a copied clause
+            block, said = m.group(1), m.group(3)
             true = region_of(blocks_xy[block])
             kind = ("right" if said == true else "wrote_group_corner" if said == corner
                     else "wrote_no_corner" if said == "no corner" else "wrote_other_corner")
@@ -56,6 +57,7 @@ def main(argv=None) -> dict:
     if data.get("benchmark") is None or "episodes" not in data:
         raise SystemExit(f"{path} is not a sort_plans.py result (no 'episodes')")
     unnamed = re.search(r"--sort-unnamed (\w+)", data.get("command", ""))
+    from lcb_ros.chat_data import step_from_reply
     from sim_bridge.experts import make_expert
     from sim_bridge.pushing_env import PushingEnv, PushingEnvConfig
 
@@ -81,8 +83,6 @@ def main(argv=None) -> dict:
     finally:
         env.close()
     wrong = sum(totals[k] for k in KINDS[1:])
-    from lcb_ros.chat_data import step_from_reply
-
     replies = [p["reply"] for ep in data["episodes"] for p in ep["plans"]]
     with_left = [r for r in replies if left_step(r)]
     copies_left = sum(step_from_reply(r) == left_step(r) for r in with_left)

@@ -135,8 +135,9 @@ def episode_plans(env, expert_factory, conditioner, policy, encoder, seed: int, 
 
 
 def left_step(reply: str) -> str | None:
-    """The step a copy_left / copy_left_all reply's "Left:" sentences point to: the first block of
-    the first one that is not "none", sent to its group's corner; None for the other forms."""
+    """The step a reply's "Left:" sentences point to (copy_left, copy_left_all, copy_all): the
+    first block of the first one that is not "none", sent to its group's corner; None for the
+    other forms."""
     from lcb_ros.sort_checks import read_checks, read_left
 
     for (_, corner, _), left in zip(read_checks(reply), read_left(reply)):

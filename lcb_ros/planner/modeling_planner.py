@@ -176,7 +176,8 @@ class LCBPlanner(nn.Module):
             # only the labelled positions saves most of the (B, T, V) logits and their gradient
             target = labels[:, 1:]                                  # (B, T-1)
             labelled = target != IGNORE                             # (B, T-1)
-            logits = self.llm.get_output_embeddings()(last[:, :-1][labelled]).float()   # (N, V)
+            logits = (out.logits[:, :-1][labelled] if need_logits else
+                      self.llm.get_output_embeddings()(last[:, :-1][labelled])).float()  # (N, V)
             result["lm_loss"] = F.cross_entropy(logits, target[labelled])
             with torch.no_grad():
                 wrong = torch.zeros_like(labelled)
