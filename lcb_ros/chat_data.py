@@ -116,6 +116,9 @@ class ChatDataConfig:
     each group), "copy_left_all" (copy_left through every group), or "copy_all" (every group's
     checks, "Left:" up to the first group with a block left). Training takes it from the planner's
     sort_check_form."""
+    sort_previous_step: bool = True
+    """Sort re-plans show the previous step (False: asked as the first re-plan is). Training takes
+    it from the planner's sort_previous_step, as request_message does at run time."""
     first_hop_form: str = "block_first"
     """How answers state the first hop (FIRST_HOP_FORMS): "The red moon is closest to the top left
     corner" or "The block closest to the top left corner is the red moon". Training takes it from
@@ -208,13 +211,17 @@ def step_from_reply(reply: str | None) -> str | None:
 
 
 def request_message(family: str | None, instruction: str, previous_reply: str | None = None,
-                    template: str = "Can you {i}?", previous_step: str | None = None) -> str:
+                    template: str = "Can you {i}?", previous_step: str | None = None,
+                    sort_previous_step: bool = True) -> str:
     """The user turn the planner gets at inference, built the way the training data builds it.
 
     planner_node and in-process evaluation both call this, so the two see identical prompts.
     Long-horizon requests carry the previous step, read from the planner's own last reply, or given
-    as `previous_step` (the language baseline, whose reply is the step itself).
+    as `previous_step` (the language baseline, whose reply is the step itself); sort requests only
+    with `sort_previous_step` (the planner config's field of that name, which its training used).
     """
+    if family == "sort" and not sort_previous_step:
+        return long_horizon_user_message(instruction, None)
     if family in LONG_HORIZON_FAMILIES or family in REASONING_FAMILIES:
         return long_horizon_user_message(instruction, previous_step or step_from_reply(previous_reply))
     return question(instruction, template)
@@ -282,6 +289,8 @@ def episode_step_sample(episode, t: int, rng: random.Random, config: ChatDataCon
         if (stages is not None and stages[t] == "stop") or \
                 (t == len(episode.low_level_instructions) - 1 and getattr(episode, "success", False)):
             stage = "stop"   # the task is (about to be) complete
+        if episode.family == "sort" and not config.sort_previous_step and stage != "stop":
+            stage, previous = "start", None     # asked as the first re-plan, as request_message asks it
         checked = None
         if config.sort_checks and stage != "stop":
             checked = _checked_sort_answer(episode, t, low, config.sort_check_form)

@@ -1,6 +1,7 @@
 """`lcb eval`'s loop: seeded, deterministic, independent of workers; methods never fall back."""
 import json
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -164,6 +165,8 @@ def test_the_planner_mode_reaches_the_lcb_planner(tmp_path, monkeypatch):
     modes = []
 
     class _Planner:
+        config = SimpleNamespace(sort_previous_step=True)
+
         def plan(self, image, conversation, mode):
             modes.append(mode)
             return type("R", (), {"z_act": np.zeros(384, np.float32), "text": "Sure, I will go <ACT>"})()
@@ -185,8 +188,6 @@ def test_language_baseline_gets_the_user_turn_lcb_gets():
     """The fine-tuned language planner is asked as LCB's planner is (and as both were trained):
     a question for a basic task; the request plus the previous step, its own last instruction, for
     a reasoning task."""
-    from types import SimpleNamespace
-
     from lcb_ros.chat_data import request_message
     from lcb_ros.evaluation.text_writers import LanguagePlannerWriter
 

@@ -118,6 +118,23 @@ def test_a_short_mode_replan_is_trained_as_inference_asks_it():
     assert "The previous step was" in transition.conversation[0]["content"]
 
 
+def test_without_sort_previous_step_every_sort_replan_is_asked_and_trained_as_the_first():
+    """sort_previous_step=False: the planner must read the step from the board, so no sort user
+    turn carries the previous step, in training or at run time; reasoning requests still do."""
+    rng, cfg = random.Random(0), cd.ChatDataConfig(short_prob=0.0, replan_every=1, sort_previous_step=False)
+    first = cd.long_horizon_user_message(SORT.instruction, None)
+    reply = cd.LONG_HORIZON_ANSWERS["regular"].format(i=SORT.low_level_instructions[0])
+    assert cd.request_message("sort", SORT.instruction, reply, sort_previous_step=False) == first
+    for t, low in enumerate(SORT.low_level_instructions[:3]):    # start, regular, transition frames
+        sample = cd.episode_step_sample(SORT, t, rng, cfg)
+        assert sample.conversation == [{"role": "user", "content": first},
+                                       {"role": "assistant", "content": cd.LONG_HORIZON_ANSWERS["start"].format(i=low)}], t
+        assert sample.form == "long_horizon:start" and sample.target == low
+    assert cd.episode_step_sample(SORT, 3, rng, cfg).form == "long_horizon:stop"
+    assert "The previous step was" in cd.request_message("reasoning", REASON.instruction, reply,
+                                                         sort_previous_step=False)
+
+
 def test_a_short_mode_reasoning_replan_carries_no_previous_step():
     import numpy as np
 

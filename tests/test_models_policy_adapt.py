@@ -15,6 +15,7 @@ class RecordingPlanner:
     Frames whose first pixel is 0 get no <ACT> (no latent), like a planner that only chats."""
 
     latent_dim = 384
+    config = SimpleNamespace(sort_previous_step=True)
 
     def __init__(self):
         self.calls = []
@@ -110,4 +111,5 @@ def test_bad_settings_are_refused_naming_the_value(tmp_path, demos):
         AdaptPolicyConfig(**{**ok, "out": str(tmp_path / "p")})
     with pytest.raises(ValueError, match="no <ACT>"):
         adapt_policy(AdaptPolicyConfig(**ok, steps=1), planner=SimpleNamespace(
-            latent_dim=384, plan=lambda *a, **k: SimpleNamespace(text="hello", z_act=None)))
+            latent_dim=384, config=RecordingPlanner.config,
+            plan=lambda *a, **k: SimpleNamespace(text="hello", z_act=None)))

@@ -3,6 +3,7 @@ chain; the first failure ends the chain; the subtask budget; the 1..5-in-a-row a
 planner sees the static camera and the current subtask's instruction; workers speak JSON."""
 import hashlib
 import json
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -108,6 +109,8 @@ def test_oracle_language_latent_is_the_current_subtasks_instruction(env):
 
 
 class FakePlanner:
+    config = SimpleNamespace(sort_previous_step=True)
+
     def __init__(self):
         self.calls = []
 

@@ -57,7 +57,8 @@ class LCBConditioner:
     def plan(self, obs, request: str) -> Plan:
         from lcb_ros.chat_data import request_message
 
-        content = request_message(self.family, request, self.previous_reply)
+        content = request_message(self.family, request, self.previous_reply,
+                                  sort_previous_step=self.planner.config.sort_previous_step)
         result = self.planner.plan(obs.rgb, [{"role": "user", "content": content}], mode=self.mode)
         self.previous_reply = result.text
         return Plan(result.z_act, result.text)

@@ -163,7 +163,8 @@ class PlannerNode(Node):
     def plan_once(self, stamp: int, rgb, instruction: str, episode: int) -> None:
         # The parameter spells the slot {instruction} for users; chat_data's templates spell it {i}.
         template = self.config.prompt_template.replace("{instruction}", "{i}")
-        content = request_message(self.family, instruction, self.previous_reply, template)
+        content = request_message(self.family, instruction, self.previous_reply, template,
+                                  sort_previous_step=self.planner.config.sort_previous_step)
         conversation = [{"role": "user", "content": content}]
         t0 = common.steady_ns()
         try:

@@ -155,6 +155,12 @@ class PlannerConfig:
     sentences (up to the first group with a block left), so the step copies the last "Left:". The copy
     forms need scene_corners_form "by_block"; each form needs max_new_tokens of at least
     SORT_CHECK_NEW_TOKENS[form]."""
+    sort_previous_step: bool = True
+    """Sort re-plans carry the previous step in the user turn, as the paper's long-horizon requests
+    do. False asks every sort re-plan as the first one, in training and at run time
+    (chat_data.request_message): a checked reply reads the step from the board, and with the
+    previous step to lean on, R26's wrong sort steps repeated it in 20 of 41 re-plans
+    (docs/results.md, "Sort")."""
     block_pairs: bool = False
     """Also state in both system prompts each block's partner of the same colour and of the same
     shape in the 8-block set (block_pairs_sentence). Knowledge, like scene_blocks, but with the

@@ -89,7 +89,8 @@ def planner_latents(planner, steps_ds, replan_every: int, progress: bool = True)
     for j, ep in enumerate(tqdm(steps_ds._eps, desc="planner latents", mininterval=5, disable=not progress)):
         start, length, previous = int(steps_ds._start[j]), len(ep.actions), None
         for t in range(0, length, replan_every):
-            content = request_message(ep.family, ep.instruction, previous)
+            content = request_message(ep.family, ep.instruction, previous,
+                                      sort_previous_step=planner.config.sort_previous_step)
             result = planner.plan(np.asarray(ep.rgb[t]), [{"role": "user", "content": content}], mode="short")
             previous = result.text
             if result.z_act is not None:

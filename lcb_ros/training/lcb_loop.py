@@ -212,7 +212,8 @@ def run(cfg: TrainLCBConfig) -> dict:
                               first_hop_form=planner.config.scene_text_form,
                               partner_form=planner.config.partner_form,
                               sort_checks=planner.config.sort_checks,
-                              sort_check_form=planner.config.sort_check_form)
+                              sort_check_form=planner.config.sort_check_form,
+                              sort_previous_step=planner.config.sort_previous_step)
     sampler = PlannerBatchSampler(steps_ds, planner.tokenizer, planner.config, chat_cfg, replay,
                                   cfg.replay_prob, cfg.seed, rank, layout.step_sample, planner.image_texts)
     planner.to(device).train()

@@ -76,7 +76,8 @@ def refit_act_head(cfg: RefitActHeadConfig) -> dict:
                                                  first_hop_form=planner.config.scene_text_form,
                                                  partner_form=planner.config.partner_form,
                                                  sort_checks=planner.config.sort_checks,
-                                                 sort_check_form=planner.config.sort_check_form),
+                                                 sort_check_form=planner.config.sort_check_form,
+                                                 sort_previous_step=planner.config.sort_previous_step),
                                   {}, 0.0, cfg.seed + 7919, step_sample=layout.step_sample,
                                   image_texts=planner.image_texts)
     # fp32 states: what Planner.plan computes at run time
