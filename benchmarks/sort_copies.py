@@ -10,7 +10,7 @@ compares each copied clause with the block's true sort region (the task's rule).
 is one of: the group's own corner (the header's: "Red blocks to the top left corner: red moon: top
 left corner" for a block that is not there), "no corner" for a block in a corner, or another
 corner. It also counts, from the replies alone, those whose step is the first name of their first
-"Left:" sentence with one (copy_left forms). Writes benchmarks/results/NAME.{json,md} (default: the input's name + "_copies").
+"Left:" sentence with one (copy_left forms), and how the wrong steps go wrong (step_errors). Writes benchmarks/results/NAME.{json,md} (default: the input's name + "_copies").
 """
 from __future__ import annotations
 
@@ -27,6 +27,7 @@ from sim_common import save  # noqa: E402
 from sort_plans import left_step  # noqa: E402
 
 KINDS = ("right", "wrote_group_corner", "wrote_no_corner", "wrote_other_corner")
+STEP_ERRORS = ("wrong", "repeats_previous", "verdict_lists_current", "verdict_block_other_corner")
 
 
 def clause_kinds(reply: str, blocks_xy: dict) -> dict:
@@ -47,6 +48,32 @@ def clause_kinds(reply: str, blocks_xy: dict) -> dict:
     return n
 
 
+def step_errors(plans: list[dict]) -> dict:
+    """How one episode's wrong steps go wrong, from its replies and the simulator's sub-goal: the
+    step repeats the previous re-plan's step; the reply's own verdict (the blocks of its first
+    "Left:" with one) lists the current block; the step names one of those blocks but not its
+    group's corner."""
+    from lcb_ros.chat_data import step_from_reply
+    from lcb_ros.sort_checks import read_checks, read_left
+
+    n = dict.fromkeys(STEP_ERRORS, 0)
+    previous = None
+    for p in plans:
+        stated, truth = step_from_reply(p["reply"]), p["truth"].strip().rstrip(".")
+        if stated is not None and stated != truth:
+            n["wrong"] += 1
+            n["repeats_previous"] += stated == previous
+            left = next(((corner, names) for (_, corner, _), names in zip(read_checks(p["reply"]), read_left(p["reply"]))
+                         if names), None)
+            if left is not None:
+                corner, names = left
+                n["verdict_lists_current"] += any(truth.startswith(f"push the {b} ") for b in names)
+                n["verdict_block_other_corner"] += any(stated.startswith(f"push the {b} ") for b in names) and \
+                    not stated.endswith(f" {corner}")
+        previous = stated
+    return n
+
+
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("results", help="a benchmarks/sort_plans.py JSON (full mode, a copy form)")
@@ -62,9 +89,11 @@ def main(argv=None) -> dict:
     from sim_bridge.pushing_env import PushingEnv, PushingEnvConfig
 
     env = PushingEnv(PushingEnvConfig(num_blocks=8, sort_unnamed=unnamed.group(1) if unnamed else "cheapest"))
-    totals = dict.fromkeys(KINDS, 0)
+    totals, errors = dict.fromkeys(KINDS, 0), dict.fromkeys(STEP_ERRORS, 0)
     try:
         for ep in data["episodes"]:
+            for k, v in step_errors(ep["plans"]).items():
+                errors[k] += v
             plans = {p["step"]: p for p in ep["plans"]}
             env.reset(seed=ep["seed"], family="sort")
             if env.task_info.instruction != ep["instruction"]:
@@ -88,14 +117,19 @@ def main(argv=None) -> dict:
     copies_left = sum(step_from_reply(r) == left_step(r) for r in with_left)
     name = args.name or f"{path.stem}_copies"
     payload = {"source": str(path), "source_commit": data.get("commit"), "counts": totals, "wrong": wrong,
-               "replies": len(replies), "replies_with_left": len(with_left), "step_is_first_left": copies_left}
+               "replies": len(replies), "replies_with_left": len(with_left), "step_is_first_left": copies_left,
+               "step_errors": errors}
     md = (f"From `{path.name}` (commit `{data.get('commit')}`): `python benchmarks/sort_copies.py {path}`\n\n"
           "| copied clauses | right | wrong | wrote the group's own corner | wrote \"no corner\" | wrote another corner |\n"
           "|---|---|---|---|---|---|\n"
           f"| {sum(totals.values())} | {totals['right']} | {wrong} | {totals['wrote_group_corner']} "
           f"| {totals['wrote_no_corner']} | {totals['wrote_other_corner']} |\n\n"
           f"Of {len(replies)} replies, {len(with_left)} have a \"Left:\" sentence that names a block; in "
-          f"{copies_left} of them the step is the first name of the first such sentence.\n")
+          f"{copies_left} of them the step is the first name of the first such sentence.\n\n"
+          "| wrong steps | repeat the previous re-plan's step | the reply's verdict lists the current block "
+          "| name a block of the verdict, not its group's corner |\n|---|---|---|---|\n"
+          f"| {errors['wrong']} | {errors['repeats_previous']} | {errors['verdict_lists_current']} "
+          f"| {errors['verdict_block_other_corner']} |\n")
     save(name, payload, md)
     print(md)
     return payload
