@@ -214,6 +214,30 @@ def test_language_baseline_gets_the_user_turn_lcb_gets():
         "Can you push the red moon to the blue cube?"
 
 
+@pytest.mark.parametrize("sort_previous_step", [True, False])
+def test_lcb_asks_a_sort_replan_with_the_previous_step_only_if_its_planner_was_trained_so(sort_previous_step):
+    from lcb_ros.chat_data import long_horizon_user_message
+    from lcb_ros.evaluation.conditioners import LCBConditioner
+
+    asked = []
+
+    class _Planner:
+        config = SimpleNamespace(sort_previous_step=sort_previous_step)
+
+        def plan(self, image, conversation, mode):
+            asked.append(conversation[-1]["content"])
+            return SimpleNamespace(z_act=np.zeros(384, np.float32), text="So I will push the red moon to the top left corner<ACT>")
+
+    lcb, request = LCBConditioner(_Planner(), "full"), "sort the blocks by color into corners"
+    lcb.reset(SimpleNamespace(family="sort"), request)
+    obs = SimpleNamespace(rgb=np.zeros((180, 320, 3), np.uint8))
+    lcb.plan(obs, request)
+    lcb.plan(obs, request)
+    first = long_horizon_user_message(request, None)
+    assert asked == [first, first + " The previous step was: push the red moon to the top left corner."
+                     if sort_previous_step else first]
+
+
 def test_frozen_llm_writer_reuses_its_few_shot_prefix_and_writes_what_generate_writes(tmp_path):
     """The few-shot turns are prefilled once; each instruction is the greedy reply `generate`
     gives for the whole prompt, and the cache is cut back to the prefix after every call."""
