@@ -192,6 +192,8 @@ def test_language_baseline_gets_the_user_turn_lcb_gets():
     from lcb_ros.evaluation.text_writers import LanguagePlannerWriter
 
     class RecordingPlanner:
+        config = SimpleNamespace(sort_previous_step=True)
+
         def __init__(self):
             self.asked = []
 

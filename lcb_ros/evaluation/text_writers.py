@@ -138,7 +138,8 @@ class LanguagePlannerWriter:
         the previous instruction as the previous step of long-horizon and reasoning requests."""
         from lcb_ros.chat_data import request_message
 
-        content = request_message(self.family, request, previous_step=self.previous)
+        content = request_message(self.family, request, previous_step=self.previous,
+                                  sort_previous_step=self.planner.config.sort_previous_step)
         reply = self.planner.plan(obs.rgb, [{"role": "user", "content": content}], mode="full").text
         text = instruction_line(reply)
         self.previous = text or None
