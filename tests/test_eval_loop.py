@@ -131,6 +131,7 @@ def test_replan_period_and_latent_delay(sync):
         assert used[:8] == [None, None, 1, 1, 1, 1, 1, 2]
         assert runner.seen[2][1] == pytest.approx(0.2)
     assert out.held_steps == (0 if sync else 2)
+    assert (out.subgoals_done, out.subgoals) == (0, 1)      # a held policy pushed nothing
 
 
 def test_paraphrase_split_is_held_out_and_fills_every_family():

@@ -163,6 +163,7 @@ def test_sort_success_rule_subgoals_and_budget():
     # Sub-goal index = first block of the order not yet in its corner.
     half = place(done, task.order[1], [0.375, 0.0])
     assert task.subgoal_index(half) == 1
+    assert task.subgoals_done(done) == len(task.order) and task.subgoals_done(half) == len(task.order) - 1
     assert task.low_level_instruction(1) == f"push the {task.order[1]} to the {assign[task.order[1].split()[0]]}"
 
 

@@ -77,6 +77,8 @@ class EpisodeOutcome:
     held_steps: int
     plans: int
     planner_texts: list[str]
+    subgoals_done: int = 0  # of the task's sub-goals, how many hold at the end (sort: blocks placed)
+    subgoals: int = 1
 
     def to_json(self) -> dict:
         return dict(self.__dict__)
@@ -115,7 +117,8 @@ def run_episode(env, conditioner, runner, family: str, seed: int, cfg: EvalConfi
         success = bool(info.get("success", False))
         if done or success:
             break
-    return EpisodeOutcome(family, seed, request, success, steps, held, plans, texts[:8])
+    return EpisodeOutcome(family, seed, request, success, steps, held, plans, texts[:8],
+                          env.task.subgoals_done(env.state()), len(env.task_info.low_level_instructions))
 
 
 def episode_specs(cfg: EvalConfig) -> list[tuple[str, int]]:

@@ -65,6 +65,11 @@ class Task:
         """Index of the current ground-truth sub-goal (single-step families: always 0)."""
         return 0
 
+    def subgoals_done(self, state: SceneState) -> int:
+        """How many of the task's sub-goals hold on this board: what a failed episode got done
+        (single-step families: 1 on success, else 0)."""
+        return int(self.success(state))
+
     def low_level_instruction(self, index: int) -> str:
         subgoals = self.info.low_level_instructions
         return subgoals[min(index, len(subgoals) - 1)]

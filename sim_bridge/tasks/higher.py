@@ -128,6 +128,12 @@ class Sort(Task):
         return any(self._satisfied(state, dict(zip(self.colors, corners)))
                    for corners in itertools.permutations(SORT_CORNER_NAMES, len(self.colors)))
 
+    def subgoals_done(self, state) -> int:
+        """Blocks in their colour's corner (all of them on success, whichever corners it used)."""
+        if self.success(state):
+            return len(self.order)
+        return sum(self.block_in_corner(state, n, self.assignment[n.split()[0]]) for n in self.order)
+
     def subgoal_index(self, state):
         for i, n in enumerate(self.order):
             if not self.block_in_corner(state, n, self.assignment[n.split()[0]]):
