@@ -10,7 +10,8 @@ compares each copied clause with the block's true sort region (the task's rule).
 is one of: the group's own corner (the header's: "Red blocks to the top left corner: red moon: top
 left corner" for a block that is not there), "no corner" for a block in a corner, or another
 corner. It also counts, from the replies alone, those whose step is the first name of their first
-"Left:" sentence with one (copy_left forms), and how the wrong steps go wrong (step_errors). Writes benchmarks/results/NAME.{json,md} (default: the input's name + "_copies").
+"Left:" sentence with one (copy_left forms), and how the wrong steps go wrong (step_errors).
+Writes benchmarks/results/NAME.{json,md} (default: the input's name + "_copies").
 """
 from __future__ import annotations
 

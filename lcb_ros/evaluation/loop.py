@@ -77,8 +77,8 @@ class EpisodeOutcome:
     held_steps: int
     plans: int
     planner_texts: list[str]
-    subgoals_done: int = 0  # of the task's sub-goals, how many hold at the end (sort: blocks placed)
-    subgoals: int = 1
+    subgoals_done: int  # of the task's sub-goals, how many hold at the end (sort: blocks placed)
+    subgoals: int
 
     def to_json(self) -> dict:
         return dict(self.__dict__)
