@@ -177,6 +177,9 @@ def test_sort_by_color_accepts_any_distinct_corner_assignment():
     assert task.reward(sorted_board(rotated))[1]
     same_corner = dict(rotated, blue="bottom right corner")  # two colours share a corner
     assert not task.reward(sorted_board(same_corner))[1]
+    # blocks placed count under the map that places most, as success does, not the task's own
+    half = place(sorted_board(rotated), "red moon", [0.375, 0.0])
+    assert task.subgoals_done(half) == 7 and task.subgoals_done(sorted_board(rotated)) == 8
 
 
 def test_sort_unnamed_fixed_uses_the_fixed_map_and_keeps_the_rest_of_the_episode():

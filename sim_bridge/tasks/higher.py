@@ -129,10 +129,15 @@ class Sort(Task):
                    for corners in itertools.permutations(SORT_CORNER_NAMES, len(self.colors)))
 
     def subgoals_done(self, state) -> int:
-        """Blocks in their colour's corner (all of them on success, whichever corners it used)."""
-        if self.success(state):
-            return len(self.order)
-        return sum(self.block_in_corner(state, n, self.assignment[n.split()[0]]) for n in self.order)
+        """Blocks in their colour's corner; for a request that names no corners, under the
+        assignment that places most (success takes any, and a planner may use another map)."""
+        def placed(assignment) -> int:
+            return sum(self.block_in_corner(state, n, assignment[n.split()[0]]) for n in self.order)
+
+        if not self.any_assignment:
+            return placed(self.assignment)
+        return max(placed(dict(zip(self.colors, corners)))
+                   for corners in itertools.permutations(SORT_CORNER_NAMES, len(self.colors)))
 
     def subgoal_index(self, state):
         for i, n in enumerate(self.order):
