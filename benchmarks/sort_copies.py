@@ -25,7 +25,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from sim_common import save  # noqa: E402
-from sort_plans import left_step  # noqa: E402
+from sort_plans import first_left, left_step  # noqa: E402
 
 KINDS = ("right", "wrote_group_corner", "wrote_no_corner", "wrote_other_corner")
 STEP_ERRORS = ("wrong", "repeats_previous", "verdict_lists_current", "verdict_block_other_corner")
@@ -55,7 +55,6 @@ def step_errors(plans: list[dict]) -> dict:
     "Left:" with one) lists the current block; the step names one of those blocks but not its
     group's corner."""
     from lcb_ros.chat_data import step_from_reply
-    from lcb_ros.sort_checks import read_checks, read_left
 
     n = dict.fromkeys(STEP_ERRORS, 0)
     previous = None
@@ -64,10 +63,9 @@ def step_errors(plans: list[dict]) -> dict:
         if stated is not None and stated != truth:
             n["wrong"] += 1
             n["repeats_previous"] += stated == previous
-            left = next(((corner, names) for (_, corner, _), names in zip(read_checks(p["reply"]), read_left(p["reply"]))
-                         if names), None)
-            if left is not None:
-                corner, names = left
+            verdict = first_left(p["reply"])
+            if verdict is not None:
+                corner, names = verdict
                 n["verdict_lists_current"] += any(truth.startswith(f"push the {b} ") for b in names)
                 n["verdict_block_other_corner"] += any(stated.startswith(f"push the {b} ") for b in names) and \
                     not stated.endswith(f" {corner}")

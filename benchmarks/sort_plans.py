@@ -134,16 +134,18 @@ def episode_plans(env, expert_factory, conditioner, policy, encoder, seed: int, 
     return rows
 
 
-def left_step(reply: str) -> str | None:
-    """The step a reply's "Left:" sentences point to (copy_left, copy_left_all, copy_all): the
-    first block of the first one that is not "none", sent to its group's corner; None for the
-    other forms."""
+def first_left(reply: str) -> tuple[str, list[str]] | None:
+    """The reply's verdict (copy_left, copy_left_all, copy_all): (its group's corner, the blocks)
+    of the first "Left:" sentence that is not "none"; None for the other forms."""
     from lcb_ros.sort_checks import read_checks, read_left
 
-    for (_, corner, _), left in zip(read_checks(reply), read_left(reply)):
-        if left:
-            return f"push the {left[0]} to the {corner}"
-    return None
+    return next(((corner, left) for (_, corner, _), left in zip(read_checks(reply), read_left(reply)) if left), None)
+
+
+def left_step(reply: str) -> str | None:
+    """The step the reply's verdict points to: its first block, sent to its group's corner."""
+    verdict = first_left(reply)
+    return None if verdict is None else f"push the {verdict[1][0]} to the {verdict[0]}"
 
 
 def summarise(rows: list[dict]) -> dict:

@@ -118,26 +118,26 @@ class Sort(Task):
     def block_in_corner(state, block: str, corner: str) -> bool:
         return dist(state.xy(block), corner_center(corner)) < C.SORT_SUCCESS
 
-    def _satisfied(self, state, assignment) -> bool:
-        return all(self.block_in_corner(state, n, assignment[n.split()[0]])
-                   for n in state.blocks if n.split()[0] in assignment)
+    def _assignments(self):
+        """The colour-to-corner maps the request accepts: its own, or, for a request that names no
+        corners, every one-colour-per-corner map (lazily: success stops at the first that holds)."""
+        if not self.any_assignment:
+            yield self.assignment
+            return
+        for corners in itertools.permutations(SORT_CORNER_NAMES, len(self.colors)):
+            yield dict(zip(self.colors, corners))
+
+    def _in_place(self, state, assignment):
+        return (self.block_in_corner(state, n, assignment[n.split()[0]])
+                for n in state.blocks if n.split()[0] in assignment)
 
     def success(self, state):
-        if not self.any_assignment:
-            return self._satisfied(state, self.assignment)
-        return any(self._satisfied(state, dict(zip(self.colors, corners)))
-                   for corners in itertools.permutations(SORT_CORNER_NAMES, len(self.colors)))
+        return any(all(self._in_place(state, a)) for a in self._assignments())
 
     def subgoals_done(self, state) -> int:
-        """Blocks in their colour's corner; for a request that names no corners, under the
-        assignment that places most (success takes any, and a planner may use another map)."""
-        def placed(assignment) -> int:
-            return sum(self.block_in_corner(state, n, assignment[n.split()[0]]) for n in self.order)
-
-        if not self.any_assignment:
-            return placed(self.assignment)
-        return max(placed(dict(zip(self.colors, corners)))
-                   for corners in itertools.permutations(SORT_CORNER_NAMES, len(self.colors)))
+        """Blocks in their colour's corner, under the accepted map that places most (a planner may
+        use another map than the task's sub-goals for a request that names no corners)."""
+        return max(sum(self._in_place(state, a)) for a in self._assignments())
 
     def subgoal_index(self, state):
         for i, n in enumerate(self.order):
