@@ -134,6 +134,47 @@ def test_replan_period_and_latent_delay(sync):
     assert (out.subgoals_done, out.subgoals) == (0, 1)      # a held policy pushed nothing
 
 
+class _CountingEncoder:
+    def __init__(self):
+        self.texts = []
+
+    def encode_one(self, text):
+        self.texts.append(text)
+        return np.full(384, float(len(self.texts)), np.float32)
+
+
+@pytest.mark.parametrize("rate", ["step", "replan"])
+def test_oracle_at_the_planner_rate_reads_the_true_sub_goal_only_when_a_planner_would(rate, tiny_checkpoint):
+    from lcb_ros.evaluation.evaluate import build_conditioner
+    from lcb_ros.evaluation.report import markdown
+    from sim_bridge.pushing_env import PushingEnv, PushingEnvConfig
+
+    cfg = EvalConfig(families=("block_to_block",), episodes=1, max_steps=12, replan_every=5,
+                     planner_delay_steps=2, oracle_rate=rate)
+    encoder, runner = _CountingEncoder(), _RecordingRunner()
+    oracle = build_conditioner("oracle-language", tiny_checkpoint, encoder, oracle_rate=cfg.oracle_rate)
+    env = PushingEnv(PushingEnvConfig(num_blocks=4, max_steps=12, render=False))
+    try:
+        out = run_episode(env, oracle, runner, "block_to_block", 7, cfg)
+        truth = env.task_info.low_level_instructions
+    finally:
+        env.close()
+    used = [s[0] for s in runner.seen]
+    if rate == "step":   # privileged: a fresh reading on every step, no delay
+        assert out.plans == 12 and used == [float(i) for i in range(1, 13)]
+    else:                # a perfect planner: read at steps 0, 5, 10 and delivered 2 steps later
+        assert out.plans == 3 and used == [None, None, 1, 1, 1, 1, 1, 2, 2, 2, 2, 2]
+    assert set(encoder.texts) <= set(truth)
+    results = {"oracle-language": {"block_to_block": {"episodes": 1, "successes": 0, "success_rate": 0.0,
+                                                      "ci95": [0.0, 0.79]}}, "config": {"oracle_rate": rate, "replan_every": 5}}
+    assert ("oracle instruction every 5 steps" in markdown(results)) == (rate == "replan")
+
+
+def test_a_bad_oracle_rate_is_named():
+    with pytest.raises(ValueError, match="'sometimes'"):
+        EvalConfig(families=("block_to_block",), oracle_rate="sometimes")
+
+
 def test_paraphrase_split_is_held_out_and_fills_every_family():
     from sim_bridge import constants as C
     from sim_bridge.pushing_env import PushingEnv, PushingEnvConfig

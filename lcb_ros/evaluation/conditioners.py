@@ -23,13 +23,13 @@ class Plan:
 
 
 class OracleLanguage:
-    """The simulator's ground-truth sub-goal, re-read every step (it is privileged, and free)."""
+    """The simulator's ground-truth sub-goal, re-read every step (it is privileged, and free), or
+    with every_step=False at the planner's update period, as a perfect planner would send it."""
 
     name = "oracle-language"
-    every_step = True
 
-    def __init__(self, encoder):
-        self.encoder = encoder
+    def __init__(self, encoder, every_step: bool = True):
+        self.encoder, self.every_step = encoder, every_step
 
     def reset(self, task_info, request: str, scene: str = "") -> None:
         pass

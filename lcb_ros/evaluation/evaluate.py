@@ -37,14 +37,15 @@ def check_checkpoint(method: str, checkpoint: Path) -> None:
                                     f"(train it with `lcb train ...`), and does not fall back to another")
 
 
-def build_conditioner(method: str, checkpoint: Path, encoder, planner_mode: str = "short"):
+def build_conditioner(method: str, checkpoint: Path, encoder, planner_mode: str = "short",
+                      oracle_rate: str = "step"):
     """The method's conditioner, loaded from its part of `checkpoint`; planner_mode: the LCB
-    planner's reply mode (short | full)."""
+    planner's reply mode (short | full); oracle_rate: EvalConfig.oracle_rate."""
     from lcb_ros.evaluation import conditioners as M
 
     check_checkpoint(method, checkpoint)
     if method == "oracle-language":
-        return M.OracleLanguage(encoder)
+        return M.OracleLanguage(encoder, every_step=oracle_rate == "step")
     if method == "lcb":
         from lcb_ros.planner import Planner
         return M.LCBConditioner(Planner.from_pretrained(Path(checkpoint) / "planner"), mode=planner_mode)
@@ -69,7 +70,7 @@ def run_specs(cfg: EvalConfig, method: str, checkpoint: Path, specs, num_threads
         import torch
         torch.set_num_threads(num_threads)
     encoder = TextEncoder.load()
-    conditioner = build_conditioner(method, checkpoint, encoder, cfg.planner_mode)
+    conditioner = build_conditioner(method, checkpoint, encoder, cfg.planner_mode, cfg.oracle_rate)
     runner = PolicyRunner.from_pretrained(Path(checkpoint) / "policy", num_threads=num_threads)
     env = PushingEnv(PushingEnvConfig(num_blocks=cfg.num_blocks, max_steps=cfg.max_steps))
     outcomes = []

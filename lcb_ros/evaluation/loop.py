@@ -42,6 +42,10 @@ class EvalConfig:
     # The LCB planner's reply: "short" (the canned draft "Sure, <ACT>.", no decoding) or "full"
     # (it says the step it will take, then <ACT>; a few hundred ms more per plan on this CPU).
     planner_mode: str = "short"
+    # oracle-language reads the ground-truth sub-goal "step" (every step, privileged, the paper's
+    # LangTable) or "replan" (at the planner's rate and delay: what a perfect planner would give the
+    # policy, so the gap to lcb is the planner's and the gap to "step" is the update period's).
+    oracle_rate: str = "step"
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self):
@@ -60,6 +64,8 @@ class EvalConfig:
             raise ValueError(f"instructions must be 'templated' or 'paraphrase', got {self.instructions!r}")
         if self.planner_mode not in ("short", "full"):
             raise ValueError(f"planner_mode must be 'short' or 'full', got {self.planner_mode!r}")
+        if self.oracle_rate not in ("step", "replan"):
+            raise ValueError(f"oracle_rate must be 'step' or 'replan', got {self.oracle_rate!r}")
 
     def seed_for(self, family: str, index: int) -> int:
         from sim_bridge import constants as C

@@ -21,6 +21,14 @@ METHOD_LABELS = {
 }
 
 
+def method_label(method: str, results: dict) -> str:
+    """The method's row name; an oracle read at the planner's rate says so (it is another ceiling)."""
+    config = results.get("config") or {}
+    if method == "oracle-language" and config.get("oracle_rate") == "replan":
+        return f"language-conditioned policy alone (oracle instruction every {config['replan_every']} steps)"
+    return METHOD_LABELS.get(method, method)
+
+
 def _methods(results: dict) -> list[str]:
     return [k for k, v in results.items() if isinstance(v, dict) and any(
         isinstance(x, dict) and "success_rate" in x for x in v.values())]
@@ -44,13 +52,13 @@ def markdown(results: dict) -> str:
             row = [_cell(results[m].get(f)) for f, _ in TABLE1_COLUMNS]
             avg = results[m].get("mean_lt5")
             avg_cell = f"{avg:.2f}" if avg is not None else "–"
-            lines.append(f"| {METHOD_LABELS.get(m, m)} | " + " | ".join(row) + f" | {avg_cell} |")
+            lines.append(f"| {method_label(m, results)} | " + " | ".join(row) + f" | {avg_cell} |")
     others = [(f, h) for f, h in OTHER_COLUMNS if any(f in results[m] for m in methods)]
     if others:
         lines += ([""] if lines else []) + ["| model | " + " | ".join(h for _, h in others) + " |",
                                             "|---" * (len(others) + 1) + "|"]
         for m in methods:
-            lines.append(f"| {METHOD_LABELS.get(m, m)} | "
+            lines.append(f"| {method_label(m, results)} | "
                          + " | ".join(_cell(results[m].get(f)) for f, _ in others) + " |")
     lines += ["", "Success rate with Wilson 95 % interval; episodes per cell: "
               + ", ".join(sorted({str(e['episodes']) for m in methods for e in results[m].values()
