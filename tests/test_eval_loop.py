@@ -132,6 +132,9 @@ def test_replan_period_and_latent_delay(sync):
         assert runner.seen[2][1] == pytest.approx(0.2)
     assert out.held_steps == (0 if sync else 2)
     assert (out.subgoals_done, out.subgoals) == (0, 1)      # a held policy pushed nothing
+    # each plan is traced at the step it was asked, with what it said
+    assert out.plan_trace == [[0, 0, 0], [5, 0, 1], [10, 0, 2]]
+    assert [out.planner_texts[i] for _, _, i in out.plan_trace] == ["plan 1", "plan 2", "plan 3"]
 
 
 class _CountingEncoder:
@@ -161,9 +164,10 @@ def test_oracle_at_the_planner_rate_reads_the_true_sub_goal_only_when_a_planner_
         env.close()
     used = [s[0] for s in runner.seen]
     if rate == "step":   # privileged: a fresh reading on every step, no delay
-        assert out.plans == 12 and used == [float(i) for i in range(1, 13)]
+        assert out.plans == 12 and used == [float(i) for i in range(1, 13)] and out.plan_trace == []
     else:                # a perfect planner: read at steps 0, 5, 10 and delivered 2 steps later
         assert out.plans == 3 and used == [None, None, 1, 1, 1, 1, 1, 2, 2, 2, 2, 2]
+        assert [row[0] for row in out.plan_trace] == [0, 5, 10]
     assert set(encoder.texts) <= set(truth)
     results = {"oracle-language": {"block_to_block": {"episodes": 1, "successes": 0, "success_rate": 0.0,
                                                       "ci95": [0.0, 0.79]}}, "config": {"oracle_rate": rate, "replan_every": 5}}

@@ -85,6 +85,9 @@ class EpisodeOutcome:
     planner_texts: list[str]
     subgoals_done: int  # of the task's sub-goals, how many hold at the end (sort: blocks placed)
     subgoals: int
+    # One row per plan: [step, sub-goals holding when it was asked, index into planner_texts or -1]
+    # (a failed long-horizon episode shows where it stalled, and what the planner said there).
+    plan_trace: list[list[int]]
 
     def to_json(self) -> dict:
         return dict(self.__dict__)
@@ -104,6 +107,7 @@ def run_episode(env, conditioner, runner, family: str, seed: int, cfg: EvalConfi
     pending: list[tuple[int, int, object]] = []  # (ready_step, planned_step, latent)
     held = plans = 0
     texts: list[str] = []
+    trace: list[list[int]] = []
     success, steps, info = False, 0, {}
     for t in range(env.max_steps):
         if conditioner.every_step or t % cfg.replan_every == 0:
@@ -111,6 +115,8 @@ def run_episode(env, conditioner, runner, family: str, seed: int, cfg: EvalConfi
             plans += 1
             if plan.text and (not texts or texts[-1] != plan.text):
                 texts.append(plan.text)
+            if not conditioner.every_step:   # a privileged every-step oracle has no plans to trace
+                trace.append([t, env.task.subgoals_done(env.state()), len(texts) - 1 if plan.text else -1])
             delay = 0 if (cfg.sync or conditioner.every_step) else cfg.planner_delay_steps
             pending.append((t + delay, t, plan.latent))
         while pending and pending[0][0] <= t:
@@ -123,8 +129,9 @@ def run_episode(env, conditioner, runner, family: str, seed: int, cfg: EvalConfi
         success = bool(info.get("success", False))
         if done or success:
             break
-    return EpisodeOutcome(family, seed, request, success, steps, held, plans, texts[:8],
-                          env.task.subgoals_done(env.state()), len(env.task_info.low_level_instructions))
+    return EpisodeOutcome(family, seed, request, success, steps, held, plans, texts,
+                          env.task.subgoals_done(env.state()), len(env.task_info.low_level_instructions),
+                          trace)
 
 
 def episode_specs(cfg: EvalConfig) -> list[tuple[str, int]]:
