@@ -1,9 +1,10 @@
 """Is the pushing policy limited by what it sees or by how it pushes?
 
-    python benchmarks/goal_injection.py [--checkpoint DIR] [--episodes 20] [--workers 2] [--name goal_injection]
+    python benchmarks/goal_injection.py [--checkpoint DIR] [--families lt5] [--episodes 20] [--workers 2]
+                                        [--name goal_injection]
 
 Runs the oracle-language policy (ground-truth instruction -> text encoder -> policy) on the
-`lcb eval` seeds of the five LT families twice in one run:
+`lcb eval` seeds of the families (default: the five LT families) twice in one run:
 - `policy`: the goal head's own block and goal points (what `lcb eval` measures);
 - `expert`: the scripted expert's exact points given to the policy instead (`PolicyRunner.act(...,
   goal=)`), so only the action head's control is tested.
@@ -38,7 +39,7 @@ def run_shard(job: tuple[str, list[tuple[str, int]]]) -> list[dict]:
     policy_dir, specs = job
     torch.set_num_threads(1)
     encoder, runner = TextEncoder.load(), PolicyRunner.from_pretrained(policy_dir, num_threads=1)
-    env = PushingEnv(PushingEnvConfig(num_blocks=8, max_steps=200))
+    env = PushingEnv(PushingEnvConfig(num_blocks=8, max_steps=200))   # sort keeps its own budget
     rows = []
     try:
         for family, seed in specs:
@@ -63,12 +64,15 @@ def run_shard(job: tuple[str, list[tuple[str, int]]]) -> list[dict]:
 
 
 def main(argv=None) -> int:
+    from lcb_ros.cli_eval import _families
     from lcb_ros.evaluation.loop import EvalConfig, episode_specs
     from lcb_ros.evaluation.stats import mean_rate, summarise
     from lcb_ros.policy import DEFAULT_CHECKPOINT
+    from sim_bridge import constants as C
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--checkpoint", default=str(DEFAULT_CHECKPOINT), help="policy directory")
+    ap.add_argument("--families", default="lt5", type=_families, help="as `lcb eval --families` (default lt5)")
     ap.add_argument("--episodes", type=int, default=20, help="per family")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--name", default="goal_injection", help="results file stem")
@@ -76,7 +80,7 @@ def main(argv=None) -> int:
     if not (Path(args.checkpoint) / "model.safetensors").exists():
         raise SystemExit(f"no policy checkpoint in {args.checkpoint!r}")
 
-    cfg = EvalConfig(episodes=args.episodes)
+    cfg = EvalConfig(families=args.families, episodes=args.episodes)
     specs = episode_specs(cfg)
     t0 = time.perf_counter()
     with mp.get_context("spawn").Pool(args.workers) as pool:
@@ -87,23 +91,24 @@ def main(argv=None) -> int:
     for source in SOURCES:
         per_family = summarise([(r["family"], r["success"], r["steps"]) for r in rows if r["source"] == source])
         results[source] = {f: per_family[f].to_json() for f in cfg.families}
-        results[source]["mean_lt5"] = round(mean_rate(per_family, cfg.families), 4)
+        results[source]["mean"] = round(mean_rate(per_family, cfg.families), 4)
 
     table = ["| family | policy's own goal | expert's goal |", "|---|---|---|"]
     for f in cfg.families:
         cells = [f"{results[s][f]['success_rate']:.2f} [{results[s][f]['ci95'][0]:.2f}, {results[s][f]['ci95'][1]:.2f}]"
                  for s in SOURCES]
         table.append(f"| {f} | " + " | ".join(cells) + " |")
-    table.append("| **mean** | " + " | ".join(f"**{results[s]['mean_lt5']:.2f}**" for s in SOURCES) + " |")
+    table.append("| **mean** | " + " | ".join(f"**{results[s]['mean']:.2f}**" for s in SOURCES) + " |")
     ckpt = Path(args.checkpoint).resolve()
     shown = ckpt.relative_to(ROOT) if ckpt.is_relative_to(ROOT) else ckpt
-    md = (f"`python benchmarks/goal_injection.py --checkpoint {shown} --episodes {args.episodes}"
-          f" --workers {args.workers}`; oracle-language instructions, 8 blocks, <= 200 steps, the `lcb eval` "
+    fams = "" if cfg.families == tuple(C.LT5) else f" --families {','.join(cfg.families)}"
+    md = (f"`python benchmarks/goal_injection.py --checkpoint {shown}{fams} --episodes {args.episodes}"
+          f" --workers {args.workers}`; oracle-language instructions, 8 blocks, <= 200 steps (sort: its budget), the `lcb eval` "
           f"seeds; {wall / 60:.1f} min.\n\n" + "\n".join(table) +
           "\n\nSuccess rate [Wilson 95 %]. \"expert's goal\": the scripted expert's block and goal points "
           "replace the goal head's, so the column measures the action head's control alone.\n")
     print(md)
-    paths = save(args.name, {"checkpoint": str(shown), "episodes_per_family": args.episodes,
+    paths = save(args.name, {"checkpoint": str(shown), "families": list(cfg.families), "episodes_per_family": args.episodes,
                              "wall_s": round(wall, 1), "results": results, "episodes": rows}, md)
     print("saved", *paths)
     return 0

@@ -81,7 +81,7 @@ def throughput_lines(results: dict) -> list[str]:
         return []
     lines = ["", "| model | wall time | episodes per minute | simulated / wall time |", "|---|---|---|---|"]
     for m, t in rows:
-        lines.append(f"| {METHOD_LABELS.get(m, m)} | {t['wall_seconds'] / 60:.1f} min | "
+        lines.append(f"| {method_label(m, results)} | {t['wall_seconds'] / 60:.1f} min | "
                      f"{t['episodes_per_minute']:.1f} | {t['sim_time_over_wall_time']:.1f}× |")
     total = sum(t["wall_seconds"] for _, t in rows)
     return lines + ["", f"Wall time of the run: {total / 60:.1f} min (sim time: success does not depend on it)."]
@@ -97,7 +97,8 @@ def paired_lines(results: dict) -> list[str]:
 
     methods = _methods(results)
     ref = "oracle-language" if "oracle-language" in methods else (methods[0] if methods else None)
-    ref_name = "the oracle instruction" if ref == "oracle-language" else METHOD_LABELS.get(ref, ref)
+    ref_name = ("the oracle instruction" + (" at the planner's rate" if (results.get("config") or {}).get(
+        "oracle_rate") == "replan" else "")) if ref == "oracle-language" else METHOD_LABELS.get(ref, ref)
     reference = _episode_outcomes(results, ref)
     lines = []
     for m in methods:
