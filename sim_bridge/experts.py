@@ -50,9 +50,15 @@ def _on_board(xy, margin: float = 0.0) -> np.ndarray:
                      np.clip(xy[1], C.Y_MIN + margin, C.Y_MAX - margin)])
 
 
-def _reachable(xy, slack: float = 0.015) -> bool:
+def reachable(xy, slack: float = 0.015) -> bool:
     """A block this close to the board (or on it) still has a side the effector can push from."""
     return (C.X_MIN - slack < xy[0] < C.X_MAX + slack) and (C.Y_MIN - slack < xy[1] < C.Y_MAX + slack)
+
+
+def blocks_beyond_reach(state) -> list[str]:
+    """The blocks pushed so far off the board that the effector (confined to it) cannot bring them
+    back: a task that still needs one of them can no longer be solved."""
+    return [name for name, xy in state.blocks.items() if not reachable(xy)]
 
 
 ROUTES = ("all", "named")
@@ -217,7 +223,7 @@ class SortExpert(PushExpert):
             corner = task.assignment[block.split()[0]]
             if task.block_in_corner(state, block, corner):
                 continue
-            if not _reachable(state.xy(block)):
+            if not reachable(state.xy(block)):
                 continue  # beyond the board edge: cannot be pushed back; sort the others
             return block, self.slot(task, block, corner)
         return None, None

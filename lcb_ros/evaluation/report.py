@@ -63,6 +63,7 @@ def markdown(results: dict) -> str:
     lines += ["", "Success rate with Wilson 95 % interval; episodes per cell: "
               + ", ".join(sorted({str(e['episodes']) for m in methods for e in results[m].values()
                                   if isinstance(e, dict) and 'episodes' in e}))]
+    lines += progress_lines(results)
     paired = paired_lines(results)
     if paired:
         lines += [""] + paired
@@ -72,6 +73,29 @@ def markdown(results: dict) -> str:
         lines += ["", "Config: `" + json.dumps(config, sort_keys=True) + "`"]
     lines += provenance(results, "")
     return "\n".join(lines) + "\n"
+
+
+def progress_lines(results: dict) -> list[str]:
+    """Markdown table for the long-horizon families (more than one sub-goal, e.g. sort): how far
+    the episodes got, and in how many a block ended beyond the effector's reach, which makes the
+    episode unsolvable (a count of "–" is an older file that did not record it)."""
+    rows = []
+    for m in _methods(results):
+        by_family: dict[str, list[dict]] = {}
+        for e in results.get("episodes", {}).get(m, []):
+            if e.get("subgoals", 1) > 1:
+                by_family.setdefault(e["family"], []).append(e)
+        for family, episodes in by_family.items():
+            done = [e["subgoals_done"] for e in episodes]
+            lost = [e.get("blocks_lost") for e in episodes]
+            lost_cell = "–" if None in lost else f"{sum(n > 0 for n in lost)} of {len(episodes)}"
+            failed_lost = "–" if None in lost else str(sum(n > 0 and not e["success"] for n, e in zip(lost, episodes)))
+            rows.append(f"| {method_label(m, results)} | {family} | {sum(done) / len(done):.1f} of "
+                        f"{episodes[0]['subgoals']} | {lost_cell} | {failed_lost} |")
+    if not rows:
+        return []
+    return ["", "| model | family | sub-goals held at the end (mean) | episodes with a block beyond reach "
+            "| failures with one |", "|---|---|---|---|---|"] + rows
 
 
 def throughput_lines(results: dict) -> list[str]:
