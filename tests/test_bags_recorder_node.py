@@ -3,7 +3,6 @@ a malformed status is counted (node alive), its report says when it hears the st
 SIGTERM / SIGINT close the bag properly."""
 import os
 import signal
-import sys
 import time
 
 import numpy as np
