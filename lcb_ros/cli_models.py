@@ -63,7 +63,7 @@ def cmd_train_controller(args) -> int:
         policy=args.policy, data=tuple(args.data), out=args.out, steps=args.steps, batch_size=args.batch_size,
         lr=args.lr, weight_decay=args.weight_decay, warmup_steps=args.warmup_steps, reinit=args.reinit,
         seed=args.seed, threads=args.threads, log_every=args.log_every, eval_episodes=args.eval_episodes,
-        eval_seed=args.eval_seed))
+        eval_seed=args.eval_seed, goal_noise_m=args.goal_noise))
     return 0
 
 
@@ -144,6 +144,8 @@ def register(top, groups) -> None:
     c.add_argument("--weight-decay", type=float, default=1e-4)
     c.add_argument("--warmup-steps", type=int, default=200)
     c.add_argument("--reinit", action="store_true", help="start from fresh head weights")
+    c.add_argument("--goal-noise", type=float, default=None, metavar="METRES",
+                   help="Gaussian noise on the expert's points the head is fed (default: the policy's goal_input_noise_m)")
     c.add_argument("--seed", type=int, default=0)
     c.add_argument("--threads", type=int, default=2, help="torch threads")
     c.add_argument("--log-every", type=int, default=500)

@@ -55,6 +55,20 @@ def test_the_refit_changes_only_the_head_and_lowers_its_loss(tmp_path, demos):
     assert runner.model.config.action_head_input == "goal"
 
 
+def test_goal_noise_changes_the_fit_and_is_saved_with_the_policy(tmp_path, demos):
+    saved_policy(tmp_path / "policy", demos)
+    heads = {}
+    for noise in (None, 0.01):
+        out = tmp_path / f"refit_{noise}"
+        train_controller(TrainControllerConfig(policy=str(tmp_path / "policy"), data=(str(demos),), out=str(out),
+                                               steps=10, batch_size=32, warmup_steps=2, goal_noise_m=noise))
+        model = PolicyModel.from_pretrained(out)
+        heads[noise] = model.head.state_dict()
+        assert model.config.goal_input_noise_m == (noise or 0.0)
+        assert model.config.notes["controller"]["goal_noise_m"] == (noise or 0.0)
+    assert any(not torch.equal(heads[None][k], heads[0.01][k]) for k in heads[None])   # same seed, other fit
+
+
 def test_the_state_batch_is_the_batch_without_frames(demos):
     steps = steps_of(demos)
     rows = np.array([0, 3, 5])
@@ -82,6 +96,7 @@ def test_only_a_goal_conditioned_policy_with_known_goals_is_refit(tmp_path, demo
     ("out", "SAME", "is the input policy"),
     ("batch_size", 0, "batch_size must be >= 1, got 0"),
     ("lr", -1.0, "-1.0"),
+    ("goal_noise_m", -0.01, "goal_noise_m must be >= 0 .* got -0.01"),
 ])
 def test_bad_controller_runs_name_the_value(tmp_path, demos, field, value, named):
     saved_policy(tmp_path / "policy", demos)

@@ -37,6 +37,10 @@ class TrainControllerConfig:
     warmup_steps: int = 200  # linear warm-up before cosine decay to 5 % of lr
     grad_clip: float = 1.0  # max gradient norm
     reinit: bool = False  # start the head from fresh weights instead of the trained ones
+    # Gaussian noise (metres) on the expert's points fed to the head, or None for the policy's own
+    # goal_input_noise_m. At run time the head reads the goal head's points, which are off by about
+    # a centimetre; a head fit on exact points alone can depend on them more sharply than that allows.
+    goal_noise_m: float | None = None
     seed: int = 0  # torch / numpy seed
     threads: int = 2  # torch intra-op threads
     log_every: int = 500  # steps between log lines (train_log.jsonl)
@@ -54,6 +58,8 @@ class TrainControllerConfig:
                              f"{self.warmup_steps!r}, {self.eval_episodes!r}")
         if not self.lr > 0:
             raise ValueError(f"lr must be > 0, got {self.lr!r}")
+        if self.goal_noise_m is not None and not self.goal_noise_m >= 0:
+            raise ValueError(f"goal_noise_m must be >= 0 (metres) or None, got {self.goal_noise_m!r}")
 
 
 def goal_rows(steps_ds) -> np.ndarray:
@@ -84,6 +90,8 @@ def train_controller(cfg: TrainControllerConfig) -> dict:
     if model.config.action_head_input != "goal":
         raise ValueError(f"policy {cfg.policy!r} has action_head_input={model.config.action_head_input!r}; "
                          f"only a goal-conditioned head ('goal') can be refit on state alone")
+    if cfg.goal_noise_m is not None:   # saved with the refit policy, so its config says how it was fit
+        model.config.goal_input_noise_m = float(cfg.goal_noise_m)
     episodes = []
     for d in cfg.data:
         ds = EpisodeDataset(d)
@@ -123,7 +131,8 @@ def train_controller(cfg: TrainControllerConfig) -> dict:
     model.eval()
     model.config.notes = dict(model.config.notes, controller={
         "from": str(cfg.policy), "data": list(cfg.data), "steps": cfg.steps, "batch_size": cfg.batch_size,
-        "seed": cfg.seed, "reinit": cfg.reinit, "final_mse": round(logs["mse"], 5)})
+        "seed": cfg.seed, "reinit": cfg.reinit,
+        "goal_noise_m": model.config.goal_input_noise_m, "final_mse": round(logs["mse"], 5)})
     model.save_pretrained(out)
     summary = {"steps": cfg.steps, "rows": int(len(rows)), "seconds": round(time.perf_counter() - t0, 1),
                "final_mse": logs["mse"]}
