@@ -24,6 +24,7 @@ import numpy as np
 from sim_bridge import constants as C
 from sim_bridge.env_types import SceneState
 from sim_bridge.planning import plan_path, segment_clear
+from sim_bridge.tasks.base import reachable
 from sim_bridge.tasks.higher import corner_center
 
 EFFECTOR_CLEARANCE = 0.045  # effector centre kept this far from block centres while travelling
@@ -48,17 +49,6 @@ def _unit(v) -> np.ndarray:
 def _on_board(xy, margin: float = 0.0) -> np.ndarray:
     return np.array([np.clip(xy[0], C.X_MIN + margin, C.X_MAX - margin),
                      np.clip(xy[1], C.Y_MIN + margin, C.Y_MAX - margin)])
-
-
-def reachable(xy, slack: float = 0.015) -> bool:
-    """A block this close to the board (or on it) still has a side the effector can push from."""
-    return (C.X_MIN - slack < xy[0] < C.X_MAX + slack) and (C.Y_MIN - slack < xy[1] < C.Y_MAX + slack)
-
-
-def blocks_beyond_reach(state) -> list[str]:
-    """The blocks pushed so far off the board that the effector (confined to it) cannot bring them
-    back: a task that still needs one of them can no longer be solved."""
-    return [name for name, xy in state.blocks.items() if not reachable(xy)]
 
 
 ROUTES = ("all", "named")

@@ -131,7 +131,7 @@ def test_replan_period_and_latent_delay(sync):
         assert used[:8] == [None, None, 1, 1, 1, 1, 1, 2]
         assert runner.seen[2][1] == pytest.approx(0.2)
     assert out.held_steps == (0 if sync else 2)
-    assert (out.subgoals_done, out.subgoals, out.blocks_lost) == (0, 1, 0)  # a held policy pushed nothing
+    assert (out.subgoals_done, out.subgoals, out.blocks_stranded) == (0, 1, 0)  # a held policy pushed nothing
     # each plan is traced at the step it was asked, with what it said
     assert out.plan_trace == [[0, 0, 0], [5, 0, 1], [10, 0, 2]]
     assert [out.planner_texts[i] for _, _, i in out.plan_trace] == ["plan 1", "plan 2", "plan 3"]

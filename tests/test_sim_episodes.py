@@ -75,16 +75,6 @@ def test_sort_expert_pushes_the_block_its_instruction_names(fast_env):
             assert np.array_equal(blocks[named], goal[:2]), f"seed {seed} frame {t}: {text!r}"
 
 
-def test_blocks_beyond_reach_are_those_off_the_board_by_more_than_the_slack():
-    from sim_bridge.env_types import SceneState
-    from sim_bridge.experts import blocks_beyond_reach
-
-    blocks = {"on board": np.array([0.3, 0.0]), "just over the edge": np.array([C.X_MIN - 0.01, 0.0]),
-              "off the near edge": np.array([C.X_MIN - 0.03, 0.0]), "off the side": np.array([0.4, C.Y_MAX + 0.02])}
-    state = SceneState(blocks, np.zeros(2), np.zeros(2))
-    assert blocks_beyond_reach(state) == ["off the near edge", "off the side"]
-
-
 def test_dataset_roundtrip_and_resume(tmp_path):
     from sim_bridge.dataset import EpisodeDataset, generate
 

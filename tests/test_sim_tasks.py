@@ -167,6 +167,29 @@ def test_sort_success_rule_subgoals_and_budget():
     assert task.low_level_instruction(1) == f"push the {task.order[1]} to the {assign[task.order[1].split()[0]]}"
 
 
+def test_stranded_blocks_are_needed_blocks_beyond_reach():
+    # The effector is confined to the board; a block more than 1.5 cm past an edge cannot be pushed back.
+    base, _ = reset_task("block_to_block", seed=0)
+    state = SceneState({"on board": np.array([0.3, 0.0]), "just over": np.array([C.X_MIN - 0.01, 0.0]),
+                        "off the near edge": np.array([C.X_MIN - 0.03, 0.0]),
+                        "off the side": np.array([0.4, C.Y_MAX + 0.02])}, np.zeros(2), np.zeros(2))
+    assert base.stranded_blocks(state) == ["off the near edge", "off the side"]
+    # Sort: a corner region reaches past the edge, so a block beyond reach can still be placed.
+    for s in range(40):
+        task, _ = reset_task("sort", seed=s)
+        if not task.any_assignment:
+            break
+    done = sorted_board(task.assignment)
+    first = task.order[0]
+    corner = task.assignment[first.split()[0]]
+    edge_x = C.CORNERS[corner][0]
+    over_edge_x = edge_x + 0.02 * np.sign(edge_x - C.BOARD_CENTER[0])       # 2 cm past the board's edge
+    placed_over_edge = place(done, first, [over_edge_x, corner_center(corner)[1]])
+    assert task.reward(placed_over_edge)[1] and task.stranded_blocks(placed_over_edge) == []
+    lost = place(done, first, [C.X_MIN - 0.05, 0.0])
+    assert not task.reward(lost)[1] and task.stranded_blocks(lost) == [first]
+
+
 def test_sort_by_color_accepts_any_distinct_corner_assignment():
     for s in range(40):
         task, st = reset_task("sort", seed=s)

@@ -88,7 +88,7 @@ class EpisodeOutcome:
     # One row per plan: [step, sub-goals holding when it was asked, index into planner_texts or -1]
     # (a failed long-horizon episode shows where it stalled, and what the planner said there).
     plan_trace: list[list[int]]
-    blocks_lost: int  # blocks left beyond the effector's reach at the end (sim_bridge.experts.blocks_beyond_reach)
+    blocks_stranded: int  # blocks the task needs left beyond the effector's reach at the end (Task.stranded_blocks)
 
     def to_json(self) -> dict:
         return dict(self.__dict__)
@@ -102,7 +102,6 @@ def run_episode(env, conditioner, runner, family: str, seed: int, cfg: EvalConfi
     conditioner.reset(env.task_info, request, env.describe_scene())
     runner.reset()
     from sim_bridge.constants import CONTROL_HZ
-    from sim_bridge.experts import blocks_beyond_reach
 
     control_dt = 1.0 / CONTROL_HZ
     latent, latent_step = None, 0
@@ -133,7 +132,7 @@ def run_episode(env, conditioner, runner, family: str, seed: int, cfg: EvalConfi
             break
     return EpisodeOutcome(family, seed, request, success, steps, held, plans, texts,
                           env.task.subgoals_done(env.state()), len(env.task_info.low_level_instructions),
-                          trace, len(blocks_beyond_reach(env.state())))
+                          trace, len(env.task.stranded_blocks(env.state())))
 
 
 def episode_specs(cfg: EvalConfig) -> list[tuple[str, int]]:

@@ -77,8 +77,8 @@ def markdown(results: dict) -> str:
 
 def progress_lines(results: dict) -> list[str]:
     """Markdown table for the long-horizon families (more than one sub-goal, e.g. sort): how far
-    the episodes got, and in how many a block ended beyond the effector's reach, which makes the
-    episode unsolvable (a count of "–" is an older file that did not record it)."""
+    the episodes got, and in how many a block the task needs ended beyond the effector's reach,
+    which makes the episode unsolvable (a count of "–" is an older file that did not record it)."""
     rows = []
     for m in _methods(results):
         by_family: dict[str, list[dict]] = {}
@@ -87,14 +87,14 @@ def progress_lines(results: dict) -> list[str]:
                 by_family.setdefault(e["family"], []).append(e)
         for family, episodes in by_family.items():
             done = [e["subgoals_done"] for e in episodes]
-            lost = [e.get("blocks_lost") for e in episodes]
+            lost = [e.get("blocks_stranded") for e in episodes]
             lost_cell = "–" if None in lost else f"{sum(n > 0 for n in lost)} of {len(episodes)}"
             failed_lost = "–" if None in lost else str(sum(n > 0 and not e["success"] for n, e in zip(lost, episodes)))
             rows.append(f"| {method_label(m, results)} | {family} | {sum(done) / len(done):.1f} of "
                         f"{episodes[0]['subgoals']} | {lost_cell} | {failed_lost} |")
     if not rows:
         return []
-    return ["", "| model | family | sub-goals held at the end (mean) | episodes with a block beyond reach "
+    return ["", "| model | family | sub-goals held at the end (mean) | episodes with a needed block beyond reach "
             "| failures with one |", "|---|---|---|---|---|"] + rows
 
 

@@ -3,11 +3,17 @@ from __future__ import annotations
 
 import numpy as np
 
+from sim_bridge import constants as C
 from sim_bridge.env_types import SceneState, TaskInfo
 
 
 class BoardRejected(Exception):
     """The sampled board cannot host this task (already solved, no valid goal): resample it."""
+
+
+def reachable(xy, slack: float = 0.015) -> bool:
+    """A block this close to the board (or on it) still has a side the effector can push from."""
+    return (C.X_MIN - slack < xy[0] < C.X_MAX + slack) and (C.Y_MIN - slack < xy[1] < C.Y_MAX + slack)
 
 
 def referring_names(name: str, all_names) -> list[str]:
@@ -69,6 +75,11 @@ class Task:
         """How many of the task's sub-goals hold on this board: what a failed episode got done
         (single-step families: 1 on success, else 0)."""
         return int(self.success(state))
+
+    def stranded_blocks(self, state: SceneState) -> list[str]:
+        """Blocks beyond the effector's reach (it is confined to the board) that the task may still
+        need: once one is, the episode cannot be solved. Here every block beyond reach counts."""
+        return [n for n in state.blocks if not reachable(state.xy(n))]
 
     def low_level_instruction(self, index: int) -> str:
         subgoals = self.info.low_level_instructions

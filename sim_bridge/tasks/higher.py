@@ -19,7 +19,7 @@ import numpy as np
 
 from sim_bridge import constants as C
 from sim_bridge.env_types import SceneState, TaskInfo
-from sim_bridge.tasks.base import BoardRejected, Task, dist
+from sim_bridge.tasks.base import BoardRejected, Task, dist, reachable
 
 ATTRIBUTES = ("color", "shape")
 SORT_CORNER_NAMES = tuple(C.CORNERS)  # "top left corner", ...
@@ -138,6 +138,13 @@ class Sort(Task):
         """Blocks in their colour's corner, under the accepted map that places most (a planner may
         use another map than the task's sub-goals for a request that names no corners)."""
         return max(sum(self._in_place(state, a)) for a in self._assignments())
+
+    def stranded_blocks(self, state) -> list[str]:
+        """Blocks beyond reach and out of their corner under the map that places most. A corner
+        region reaches past the board edge, so a placed block may lie beyond reach and still count."""
+        best = max(self._assignments(), key=lambda a: sum(self._in_place(state, a)))
+        return [n for n in state.blocks if n.split()[0] in best and not reachable(state.xy(n))
+                and not self.block_in_corner(state, n, best[n.split()[0]])]
 
     def subgoal_index(self, state):
         for i, n in enumerate(self.order):
