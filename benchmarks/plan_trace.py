@@ -65,7 +65,7 @@ def summarise(episodes: list[dict]) -> dict:
     counted = [w for w in windows if w["said_in"] is not None]
     out = {"episodes": len(episodes), "solved": sum(bool(e["success"]) for e in episodes),
            "subgoals_done": [e["subgoals_done"] for e in episodes],
-           "subgoals": episodes[0]["subgoals"] if episodes else 0, "windows": len(windows),
+           "subgoals": [e["subgoals"] for e in episodes], "windows": len(windows),
            "checked_replies": len(counted),
            "said_in_matches": sum(w["said_in"] == w["held"] for w in counted),
            "said_in_over": sum(w["said_in"] > w["held"] for w in counted)}
@@ -86,12 +86,12 @@ def markdown(summary: dict, source: str) -> str:
              "|---|---|---|---|---|---|---|---|---|"]
     for method, families in summary.items():
         for family, s in families.items():
-            held = ", ".join(str(d) for d in s["subgoals_done"])
+            held = ", ".join(f"{d}/{n}" for d, n in zip(s["subgoals_done"], s["subgoals"]))
             checked = (f"{s['said_in_matches']} of {s['checked_replies']} ({s['said_in_over']})"
                        if s["checked_replies"] else "–")
             stall = str(s["stall"]) + (f" ({s['stall_same_step']} / {s['stall_named'] - s['stall_same_step']})"
                                       if s["stall_named"] else "")
-            lines.append(f"| {method} | {family} | {s['solved']} of {s['episodes']} | {held} (of {s['subgoals']}) | "
+            lines.append(f"| {method} | {family} | {s['solved']} of {s['episodes']} | {held} | "
                          f"{s['windows']} | {s['progress']} | {stall} | {s['regress']} | {checked} |")
     return "\n".join(lines)
 

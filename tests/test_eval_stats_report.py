@@ -179,16 +179,16 @@ def test_report_says_how_long_each_method_took(tmp_path):
 
 def test_report_says_how_far_long_horizon_episodes_got_and_how_many_lost_a_block(tmp_path):
     fam = lambda k, n: FamilyResult(n, k, 50.0).to_json()  # noqa: E731
-    ep = lambda seed, ok, done, lost: {"family": "sort", "seed": seed, "success": ok,  # noqa: E731
-                                       "subgoals_done": done, "subgoals": 8, "blocks_stranded": lost}
+    ep = lambda seed, ok, done, lost, of=8: {"family": "sort", "seed": seed, "success": ok,  # noqa: E731
+                                             "subgoals_done": done, "subgoals": of, "blocks_stranded": lost}
     lt = {"family": "separate", "seed": 9, "success": True, "subgoals_done": 1, "subgoals": 1, "blocks_stranded": 0}
     results = {"oracle-language": {"sort": fam(1, 3), "separate": fam(1, 1)},
                "lcb": {"sort": fam(0, 3)},
-               "episodes": {"oracle-language": [ep(1, True, 8, 0), ep(2, False, 3, 1), ep(3, False, 7, 0), lt],
+               "episodes": {"oracle-language": [ep(1, True, 4, 0, of=4), ep(2, False, 3, 1), ep(3, False, 7, 0), lt],
                             "lcb": [ep(1, False, 2, 2), ep(2, False, 1, 0), {k: v for k, v in ep(3, False, 0, 0).items()
                                                                            if k != "blocks_stranded"}]}}
     (tmp_path / "run.json").write_text(json.dumps(results))
     md = write_report(tmp_path / "run.json")[0].read_text()
-    assert "| language-conditioned policy alone (oracle instruction) | sort | 6.0 of 8 | 1 of 3 | 1 |" in md
-    assert "| LCB (z_ACT) | sort | 1.0 of 8 | – | – |" in md   # an older file without the count
+    assert "| language-conditioned policy alone (oracle instruction) | sort | 14 of 20 (0.70) | 1 of 3 | 1 |" in md
+    assert "| LCB (z_ACT) | sort | 3 of 24 (0.12) | – | – |" in md   # an older file without the count
     assert "| separate |" not in md.split("sub-goals held")[1]     # one sub-goal: not a long-horizon row

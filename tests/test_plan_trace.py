@@ -4,7 +4,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
 
-from plan_trace import episode_windows, summarise  # noqa: E402
+from plan_trace import episode_windows, markdown, summarise  # noqa: E402
 
 BLUE = "Blue blocks to the top right corner: blue cube: {cube}, blue moon: {moon}. Left: {left}. "
 
@@ -33,5 +33,6 @@ def test_windows_split_progress_stalls_and_knocked_out_blocks():
 def test_an_oracle_window_has_no_reply_to_read():
     episode = {"success": True, "subgoals_done": 2, "subgoals": 2, "planner_texts": [],
                "plan_trace": [[0, 0, -1], [40, 0, -1], [80, 1, -1]]}
-    s = summarise([episode])
-    assert (s["progress"], s["stall"], s["stall_named"], s["checked_replies"]) == (2, 1, 0, 0)
+    s = summarise([episode, dict(episode, subgoals=4, subgoals_done=4)])   # a request may name fewer colours
+    assert (s["progress"], s["stall"], s["stall_named"], s["checked_replies"]) == (4, 2, 0, 0)
+    assert "| 2/2, 4/4 |" in markdown({"oracle": {"sort": s}}, "run.json")

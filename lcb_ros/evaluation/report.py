@@ -90,11 +90,12 @@ def progress_lines(results: dict) -> list[str]:
             lost = [e.get("blocks_stranded") for e in episodes]
             lost_cell = "–" if None in lost else f"{sum(n > 0 for n in lost)} of {len(episodes)}"
             failed_lost = "–" if None in lost else str(sum(n > 0 and not e["success"] for n, e in zip(lost, episodes)))
-            rows.append(f"| {method_label(m, results)} | {family} | {sum(done) / len(done):.1f} of "
-                        f"{episodes[0]['subgoals']} | {lost_cell} | {failed_lost} |")
+            needed = sum(e["subgoals"] for e in episodes)   # a request may name fewer colours
+            rows.append(f"| {method_label(m, results)} | {family} | {sum(done)} of {needed} "
+                        f"({sum(done) / needed:.2f}) | {lost_cell} | {failed_lost} |")
     if not rows:
         return []
-    return ["", "| model | family | sub-goals held at the end (mean) | episodes with a needed block beyond reach "
+    return ["", "| model | family | sub-goals held at the end, all episodes | episodes with a needed block beyond reach "
             "| failures with one |", "|---|---|---|---|---|"] + rows
 
 
