@@ -8,6 +8,10 @@ Runs the oracle-language policy (ground-truth instruction -> text encoder -> pol
 - `policy`: the goal head's own block and goal points (what `lcb eval` measures);
 - `expert`: the scripted expert's exact points given to the policy instead (`PolicyRunner.act(...,
   goal=)`), so only the action head's control is tested.
+In the `policy` run it also measures how far the goal head's two points are from the expert's on
+the boards the policy itself reaches (median and 90th percentile over the steps where the expert
+has a goal): a family whose instructions mean another place to the policy than to its expert
+shows a large goal-point error with a small block-point error.
 If `expert` is far above `policy`, perception (image + z -> points) limits the policy; if both are
 low, control does. Saves JSON + a markdown table under benchmarks/results/.
 """
@@ -29,6 +33,7 @@ SOURCES = ("policy", "expert")
 
 def run_shard(job: tuple[str, list[tuple[str, int]]]) -> list[dict]:
     """Episodes (family, seed) with both goal sources, in one process."""
+    import numpy as np
     import torch
 
     from lcb_ros.policy import PolicyRunner
@@ -38,7 +43,8 @@ def run_shard(job: tuple[str, list[tuple[str, int]]]) -> list[dict]:
 
     policy_dir, specs = job
     torch.set_num_threads(1)
-    encoder, runner = TextEncoder.load(), PolicyRunner.from_pretrained(policy_dir, num_threads=1)
+    encoder = TextEncoder.load()
+    runner = PolicyRunner.from_pretrained(policy_dir, num_threads=1, record_goal=True)
     env = PushingEnv(PushingEnvConfig(num_blocks=8, max_steps=200))   # sort keeps its own budget
     rows = []
     try:
@@ -48,19 +54,37 @@ def run_shard(job: tuple[str, list[tuple[str, int]]]) -> list[dict]:
                 expert = make_expert(family, "named")  # the routes the policy was trained on
                 expert.reset(env)
                 runner.reset()
-                success, steps = False, 0
+                success, steps, errors_mm = False, 0, []
                 for steps in range(1, env.max_steps + 1):
-                    goal = goal_points(expert, env) if source == "expert" else None
+                    truth = goal_points(expert, env)
+                    goal = truth if source == "expert" else None
                     latent = encoder.encode_one(obs.low_level_instruction)
-                    obs, _, done, info = env.step(runner.act(obs, latent, 0.0, goal=goal).action)
+                    action = runner.act(obs, latent, 0.0, goal=goal).action
+                    if source == "policy" and runner.last_goal is not None and np.isfinite(truth).all():
+                        errors_mm.append([round(1000 * float(np.linalg.norm(runner.last_goal[k:k + 2] - truth[k:k + 2])))
+                                          for k in (0, 2)])                    # block point, goal point
+                    obs, _, done, info = env.step(action)
                     success = bool(info.get("success", False))
                     if success or done:
                         break
-                rows.append({"family": family, "seed": seed, "source": source, "success": success,
-                             "steps": steps})
+                row = {"family": family, "seed": seed, "source": source, "success": success, "steps": steps}
+                if source == "policy":
+                    row["point_errors_mm"] = errors_mm
+                rows.append(row)
     finally:
         env.close()
     return rows
+
+
+def point_error_summary(rows: list[dict]) -> dict:
+    """{"block"|"goal": {"median", "p90"} in cm} over every step of the rows, or {} without steps."""
+    import numpy as np
+
+    errors = np.array([e for r in rows for e in r.get("point_errors_mm", [])], float).reshape(-1, 2) / 10.0
+    if not len(errors):
+        return {}
+    return {k: {"median": round(float(np.median(errors[:, i])), 2), "p90": round(float(np.percentile(errors[:, i], 90)), 2),
+                "steps": len(errors)} for i, k in enumerate(("block", "goal"))}
 
 
 def main(argv=None) -> int:
@@ -93,12 +117,18 @@ def main(argv=None) -> int:
         results[source] = {f: per_family[f].to_json() for f in cfg.families}
         results[source]["mean"] = round(mean_rate(per_family, cfg.families), 4)
 
-    table = ["| family | policy's own goal | expert's goal |", "|---|---|---|"]
+    results["point_errors_cm"] = {f: point_error_summary([r for r in rows if r["family"] == f and r["source"] == "policy"])
+                                  for f in cfg.families}
+
+    table = ["| family | policy's own goal | expert's goal | goal head's error: block point | goal point |",
+             "|---|---|---|---|---|"]
     for f in cfg.families:
         cells = [f"{results[s][f]['success_rate']:.2f} [{results[s][f]['ci95'][0]:.2f}, {results[s][f]['ci95'][1]:.2f}]"
                  for s in SOURCES]
+        err = results["point_errors_cm"][f]
+        cells += [f"{err[k]['median']:.1f} cm (p90 {err[k]['p90']:.1f})" if err else "–" for k in ("block", "goal")]
         table.append(f"| {f} | " + " | ".join(cells) + " |")
-    table.append("| **mean** | " + " | ".join(f"**{results[s]['mean']:.2f}**" for s in SOURCES) + " |")
+    table.append("| **mean** | " + " | ".join(f"**{results[s]['mean']:.2f}**" for s in SOURCES) + " | | |")
     ckpt = Path(args.checkpoint).resolve()
     shown = ckpt.relative_to(ROOT) if ckpt.is_relative_to(ROOT) else ckpt
     fams = "" if cfg.families == tuple(C.LT5) else f" --families {','.join(cfg.families)}"
@@ -106,7 +136,9 @@ def main(argv=None) -> int:
           f" --workers {args.workers}`; oracle-language instructions, 8 blocks, <= 200 steps (sort: its budget), the `lcb eval` "
           f"seeds; {wall / 60:.1f} min.\n\n" + "\n".join(table) +
           "\n\nSuccess rate [Wilson 95 %]. \"expert's goal\": the scripted expert's block and goal points "
-          "replace the goal head's, so the column measures the action head's control alone.\n")
+          "replace the goal head's, so the column measures the action head's control alone. The errors: "
+          "distance from the goal head's points to the expert's, median (90th percentile) over the steps of "
+          "the \"own goal\" run where the expert has a goal.\n")
     print(md)
     paths = save(args.name, {"checkpoint": str(shown), "families": list(cfg.families), "episodes_per_family": args.episodes,
                              "wall_s": round(wall, 1), "results": results, "episodes": rows}, md)

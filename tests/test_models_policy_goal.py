@@ -81,6 +81,27 @@ def test_runner_keeps_the_memory_for_one_instruction_and_retakes_it_for_another(
         PolicyConfig.tiny(aux_dim=0, num_block_slots=0)  # goal memory needs the goal head
 
 
+def test_a_runner_recording_goals_acts_the_same_and_keeps_the_points_it_acted_on():
+    torch.manual_seed(0)
+    cfg = PolicyConfig.tiny(action_head_input="goal", goal_memory=False)
+    model = PolicyModel(cfg)
+    plain, recording = (PolicyRunner(model, PolicyRunnerConfig(num_threads=0, record_goal=r)) for r in (False, True))
+    z = np.ones(cfg.latent_dim, np.float32)
+    for value in (40, 200):
+        a, b = plain.act(obs(cfg, value), z), recording.act(obs(cfg, value), z)
+        assert np.allclose(a.action, b.action, atol=1e-6) and plain.last_goal is None
+    expected = model.predict_goal({"rgb": torch.from_numpy(obs(cfg, 200)["rgb"])[None],
+                                   "effector_xy": torch.tensor([[0.3, 0.0]]), "effector_target_xy": torch.tensor([[0.3, 0.0]]),
+                                   "effector_history": torch.tensor([[[0.3, 0.0]] * cfg.history_length]),
+                                   "latent": torch.from_numpy(z)[None]})[0].numpy()
+    assert np.allclose(recording.last_goal, expected, atol=1e-6)
+    given = np.array([0.3, 0.1, 0.4, -0.2], np.float32)          # a given goal is what the head acts on
+    recording.act(obs(cfg, 200), z, goal=given)
+    assert np.allclose(recording.last_goal, given)
+    recording.reset()
+    assert recording.last_goal is None
+
+
 def test_anchor_rows_are_the_first_step_of_each_instruction_run():
     def episode(instructions):
         t = len(instructions)

@@ -36,3 +36,4 @@ def test_an_oracle_window_has_no_reply_to_read():
     s = summarise([episode, dict(episode, subgoals=4, subgoals_done=4)])   # a request may name fewer colours
     assert (s["progress"], s["stall"], s["stall_named"], s["checked_replies"]) == (4, 2, 0, 0)
     assert "| 2/2, 4/4 |" in markdown({"oracle": {"sort": s}}, "run.json")
+

@@ -45,6 +45,10 @@ class PolicyRunnerConfig:
     # moment (a model trained further needs a new runner). TorchScript is deprecated in torch
     # 2.13: if tracing fails, the runner warns once and runs eager.
     trace: bool = False
+    # Keep the block and goal points the action head acted on in `last_goal` at each acting step
+    # (the goal head's, or act's `goal` when given); benchmarks compare them with the expert's.
+    # Off in the node, where nothing reads them.
+    record_goal: bool = False
 
     def __post_init__(self):
         if not (self.latent_timeout > 0 and math.isfinite(self.latent_timeout)):
@@ -168,6 +172,7 @@ class PolicyRunner(LatentRunner):
         # policy's, so what the network computes from z alone is computed once per latent.
         self._code: dict | None = None
         self._code_latent: np.ndarray | None = None
+        self.last_goal: np.ndarray | None = None  # (4,) m, with config.record_goal: see act()
 
     def reset(self) -> None:
         """Forget the effector history, the goal memory and the cached latent code (call at every
@@ -175,6 +180,7 @@ class PolicyRunner(LatentRunner):
         self._history.clear()
         self._memory = self._memory_latent = None
         self._code = self._code_latent = None
+        self.last_goal = None
 
     @property
     def goal_memory(self) -> np.ndarray | None:
@@ -242,12 +248,18 @@ class PolicyRunner(LatentRunner):
             batch["goal_override"] = torch.from_numpy(g)[None].to(self.config.device)  # (1, 4)
         code = self._latent_code(z, latent)
         if not self.policy_config.goal_memory:
-            action = self._network(batch, code, False)[0].cpu().numpy().astype(np.float32)
-            return ActResult(action, False, "ok")
+            if not (self.config.record_goal and self.policy_config.aux_dim):
+                action = self._network(batch, code, False)[0].cpu().numpy().astype(np.float32)
+                return ActResult(action, False, "ok")
+            actions, predicted = self._network(batch, code, True)
+            self.last_goal = predicted[0].cpu().numpy().astype(np.float32)
+            return ActResult(actions[0].cpu().numpy().astype(np.float32), False, "ok")
         same_instruction = self._same_instruction(latent)
         if same_instruction:
             batch["goal_memory"] = self._memory
         actions, predicted = self._network(batch, code, True)
+        if self.config.record_goal:
+            self.last_goal = predicted[0].cpu().numpy().astype(np.float32)
         if not same_instruction:  # a new instruction: this frame is its first
             self._memory = predicted
             self._memory_latent = self.model.standardize_latent(latent)[0]
