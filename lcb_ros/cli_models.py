@@ -67,6 +67,14 @@ def cmd_train_controller(args) -> int:
     return 0
 
 
+def cmd_configure_policy(args) -> int:
+    from lcb_ros.policy.configure import configure_policy
+
+    out = configure_policy(args.policy, args.out, _overrides(args.set))
+    print(f"wrote {out} ({', '.join(args.set)})")
+    return 0
+
+
 def cmd_adapt_policy(args) -> int:
     from lcb_ros.training.adapt_policy import AdaptPolicyConfig, adapt_policy
 
@@ -152,6 +160,15 @@ def register(top, groups) -> None:
     c.add_argument("--eval-episodes", type=int, default=0, help="episodes per family after the fit (0 = none)")
     c.add_argument("--eval-seed", type=int, default=1_000_000)
     c.set_defaults(func=cmd_train_controller)
+
+    g = train.add_parser("configure-policy", help="copy a trained policy with PolicyConfig fields changed and "
+                         "its weights untouched, e.g. goal_box (lcb_ros/policy/configure.py)",
+                         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    g.add_argument("--policy", required=True, help="trained policy directory")
+    g.add_argument("--out", required=True, help="output policy directory")
+    g.add_argument("--set", nargs="+", required=True, metavar="KEY=VALUE",
+                   help="PolicyConfig fields (JSON values), e.g. 'goal_box=[[0.2,0.55],[-0.2548,0.2548]]'")
+    g.set_defaults(func=cmd_configure_policy)
 
     a = train.add_parser("adapt-policy", help="teach a policy to read a frozen planner's z_ACT: the policy's half "
                          "of LCB's joint phase (lcb_ros/training/adapt_policy.py)",

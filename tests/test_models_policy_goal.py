@@ -171,3 +171,41 @@ def test_block_slots_are_supervised_and_the_moved_block_choice_is_scored():
     assert {"slot_mse", "slot_err_cm", "select_acc", "select_ce"} <= set(logs)
     with pytest.raises(ValueError, match=r"\(4, 7, 2\)"):
         model(dict(batch, blocks_target=torch.zeros(4, 7, 2)))
+
+
+def test_goal_box_clamps_the_goal_point_the_head_reads_and_is_set_by_a_command(tmp_path):
+    from lcb_ros.cli import main as lcb_main
+
+    torch.manual_seed(0)
+    cfg = PolicyConfig.tiny(action_head_input="goal", goal_memory=False)
+    model = PolicyModel(cfg).eval()
+    model.save_pretrained(tmp_path / "policy")
+    box = [[0.2, 0.55], [-0.25, 0.25]]
+    assert lcb_main(["train", "configure-policy", "--policy", str(tmp_path / "policy"), "--out", str(tmp_path / "boxed"),
+                     "--set", f"goal_box={json.dumps(box)}"]) == 0
+    boxed = PolicyModel.from_pretrained(tmp_path / "boxed")
+    assert boxed.config.goal_box == box and boxed.config.notes["configured"]["set"] == {"goal_box": box}
+    assert all(torch.equal(a, b) for a, b in zip(model.state_dict().values(), boxed.state_dict().values()))
+    batch = make_batch(cfg, b=3)
+    head = lambda m, goal: m._heads(dict(batch, goal_override=torch.tensor([goal] * 3)))[0]  # noqa: E731 (unclipped)
+    inside, beyond, box_corner = [0.3, 0.1, 0.4, -0.2], [0.3, 0.1, 0.1, -0.3], [0.3, 0.1, 0.2, -0.25]
+    with torch.no_grad():
+        assert torch.allclose(head(model, inside), head(boxed, inside))              # inside: untouched
+        assert not torch.allclose(head(model, beyond), head(boxed, beyond))          # past the corner: clamped
+        assert torch.allclose(head(boxed, beyond), head(model, box_corner), atol=1e-6)  # ... onto the box
+
+
+@pytest.mark.parametrize("changes, named", [
+    ({"goal_box": [[0.5, 0.2], [-0.25, 0.25]]}, r"min < max, got \[\[0.5, 0.2\]"),
+    ({"goal_box": "top"}, "'top'"),
+    ({"hidden_dim": 64}, "change the network's shape"),
+    ({"no_such_field": 1}, "no_such_field"),
+])
+def test_configure_policy_refuses_what_it_cannot_keep_and_names_it(tmp_path, changes, named):
+    from lcb_ros.policy.configure import configure_policy
+
+    PolicyModel(PolicyConfig.tiny(action_head_input="goal", goal_memory=False)).save_pretrained(tmp_path / "policy")
+    with pytest.raises(ValueError, match=named):
+        configure_policy(tmp_path / "policy", tmp_path / "out", changes)
+    with pytest.raises(ValueError, match="action_head_input='goal'"):
+        PolicyConfig.tiny(goal_box=[[0.2, 0.55], [-0.25, 0.25]])

@@ -7,6 +7,15 @@ from dataclasses import dataclass, field
 from lcb_ros.policy.checkpoint_io import ConfigFile
 
 
+def _is_box(value) -> bool:
+    """[[x_min, x_max], [y_min, y_max]] of finite numbers (any sequences)."""
+    try:
+        return len(value) == 2 and all(len(row) == 2 and all(isinstance(v, (int, float)) and math.isfinite(v)
+                                                              for v in row) for row in value)
+    except TypeError:
+        return False
+
+
 @dataclass
 class PolicyConfig(ConfigFile):
     """Sizes and input layout of `PolicyModel`. Saved as config.json next to the weights."""
@@ -80,6 +89,12 @@ class PolicyConfig(ConfigFile):
     shift_augment_px: int = 4
     # Valid action range after un-normalising: actions are clipped to [-action_clip, action_clip].
     action_clip: float = 0.1
+    # "goal" head: [[x_min, x_max], [y_min, y_max]] (metres), or None. The goal point the action
+    # head reads (not the block point) is clamped into this box, at run time and in training. Why:
+    # an instruction naming a board edge or corner ("... to the top left corner") has its target
+    # on the edge, and a policy pushing a block along the edge towards it pushed it off the board,
+    # beyond reach (docs/results.md, "Sort"). A box inside the edges keeps the push on the board.
+    goal_box: list | None = None
     # Dropout on the latent before FiLM, so the policy tolerates z_ACT that is not an exact embedding.
     latent_dropout: float = 0.0
     # Gaussian noise (std, in unit-norm latent space) added to z during training, same reason.
@@ -137,6 +152,13 @@ class PolicyConfig(ConfigFile):
             raise ValueError(f"aux_weight must be >= 0, got {self.aux_weight!r}")
         if self.shift_augment_px < 0:
             raise ValueError(f"shift_augment_px must be >= 0, got {self.shift_augment_px}")
+        if self.goal_box is not None:
+            if not (_is_box(self.goal_box) and all(lo < hi for lo, hi in self.goal_box)):
+                raise ValueError(f"goal_box must be [[x_min, x_max], [y_min, y_max]] with min < max, "
+                                 f"got {self.goal_box!r}")
+            if self.action_head_input != "goal":
+                raise ValueError(f"goal_box needs action_head_input='goal', got {self.action_head_input!r}")
+            self.goal_box = [[float(lo), float(hi)] for lo, hi in self.goal_box]
         if not self.action_clip > 0:
             raise ValueError(f"action_clip must be > 0, got {self.action_clip}")
         if not 0.0 <= self.latent_dropout < 1.0:

@@ -222,6 +222,7 @@ class PolicyModel(SafetensorsCheckpoint, nn.Module):
         Training with goal_teacher_forcing > 0: rows with a known expert goal get that goal (plus
         goal_input_noise_m of Gaussian noise) in place of the prediction, so the head learns the
         expert's control law from exact points rather than around the goal head's early errors.
+        With config.goal_box the goal point is then clamped into that box.
         """
         c = self.config
         goal_n = aux                                                       # (B, 4) normalised
@@ -234,6 +235,11 @@ class PolicyModel(SafetensorsCheckpoint, nn.Module):
                 target_n = target_n + c.goal_input_noise_m * torch.randn_like(target_n) / self.aux_std
             goal_n = torch.where(forced[:, None], target_n, aux)           # (B, 4)
         goal_m = goal_n * self.aux_std + self.aux_mean                     # (B, 4): block xy, goal xy
+        if c.goal_box is not None:   # the goal point only: the block is where it is
+            (x_min, x_max), (y_min, y_max) = c.goal_box
+            goal_m = torch.cat([goal_m[:, :2], goal_m[:, 2:3].clamp(x_min, x_max),
+                                goal_m[:, 3:4].clamp(y_min, y_max)], dim=1)  # (B, 4)
+            goal_n = (goal_m - self.aux_mean) / self.aux_std               # (B, 4)
         ee = batch["effector_xy"].float()                                  # (B, 2)
         lead = batch["effector_target_xy"].float() - ee                    # (B, 2)
         proprio = self._proprioception(batch) if proprio is None else proprio

@@ -46,7 +46,8 @@ class PolicyRunnerConfig:
     # 2.13: if tracing fails, the runner warns once and runs eager.
     trace: bool = False
     # Keep the block and goal points the action head acted on in `last_goal` at each acting step
-    # (the goal head's, or act's `goal` when given); benchmarks compare them with the expert's.
+    # (the goal head's, or act's `goal` when given; before the policy's goal_box clamp, if any);
+    # benchmarks compare them with the expert's.
     # Off in the node, where nothing reads them.
     record_goal: bool = False
 
