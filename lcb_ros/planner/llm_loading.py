@@ -35,11 +35,30 @@ def packaged_gguf_path() -> Path:
     return path
 
 
+def _converted(out: Path) -> bool:
+    return (out / "config.json").is_file() and any(out.glob("*.safetensors"))
+
+
 def ensure_default_llm_dir() -> Path:
-    """Convert the packaged GGUF into `cache_root()/smollm2-135m-instruct` once; return the dir."""
+    """Convert the packaged GGUF into `cache_root()/smollm2-135m-instruct` once; return the dir.
+
+    Processes that start at once on a fresh machine (`lcb eval --workers 2`, `lcb launch`) take
+    a lock, so one converts and the others wait and then load its copy (unlocked, they wrote into
+    the same temporary directory and one failed)."""
+    import fcntl
+
     out = cache_root() / DEFAULT_LLM
-    if (out / "config.json").is_file() and any(out.glob("*.safetensors")):
+    if _converted(out):
         return out
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with open(out.with_name(out.name + ".lock"), "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)   # released when the file closes, even if this process dies
+        if not _converted(out):
+            _convert_default_llm(out)
+    return out
+
+
+def _convert_default_llm(out: Path) -> None:
     import torch
     from transformers import AutoModelForCausalLM, AutoTokenizer
 
@@ -49,15 +68,16 @@ def ensure_default_llm_dir() -> Path:
     quantizer = getattr(model, "hf_quantizer", None)
     if quantizer is not None:
         quantizer.remove_quantization_config(model)
-    tmp = out.with_name(out.name + ".tmp")
+    import shutil
+
+    tmp = out.with_name(out.name + f".tmp{os.getpid()}")
+    shutil.rmtree(tmp, ignore_errors=True)
     model.to(torch.bfloat16).save_pretrained(str(tmp), safe_serialization=True)
     tokenizer.save_pretrained(str(tmp))
     (tmp / "lcb_source.json").write_text(json.dumps({"gguf": str(gguf)}, indent=1))
     if out.exists():  # a half-written earlier attempt
-        import shutil
         shutil.rmtree(out)
     tmp.rename(out)
-    return out
 
 
 def default_tokenizer_dir() -> Path:
