@@ -9,8 +9,8 @@ Runs the oracle-language policy (ground-truth instruction -> text encoder -> pol
 - `expert`: the scripted expert's exact points given to the policy instead (`PolicyRunner.act(...,
   goal=)`), so only the action head's control is tested.
 In the `policy` run it also measures how far the goal head's two points are from the expert's on
-the boards the policy itself reaches (median and 90th percentile over the steps where the expert
-has a goal): a family whose instructions mean another place to the policy than to its expert
+the boards the policy itself reaches (each episode's median over the steps where the expert has a
+goal, then the median and 90th percentile over the episodes): a family whose instructions mean another place to the policy than to its expert
 shows a large goal-point error with a small block-point error.
 If `expert` is far above `policy`, perception (image + z -> points) limits the policy; if both are
 low, control does. Saves JSON + a markdown table under benchmarks/results/.
@@ -77,14 +77,18 @@ def run_shard(job: tuple[str, list[tuple[str, int]]]) -> list[dict]:
 
 
 def point_error_summary(rows: list[dict]) -> dict:
-    """{"block"|"goal": {"median", "p90"} in cm} over every step of the rows, or {} without steps."""
+    """{"block"|"goal": {"median", "p90"} in cm, over the episodes, of each episode's median error},
+    or {} without steps. Per episode first: a failed sort episode runs 960 steps, and once one of
+    its blocks is stranded the expert moves on to another block while the instruction still names
+    that one, so pooled steps would measure that disagreement rather than the goal head."""
     import numpy as np
 
-    errors = np.array([e for r in rows for e in r.get("point_errors_mm", [])], float).reshape(-1, 2) / 10.0
-    if not len(errors):
+    medians = np.array([np.median(np.asarray(r["point_errors_mm"], float), axis=0) / 10.0
+                        for r in rows if r.get("point_errors_mm")]).reshape(-1, 2)   # (episodes, 2) cm
+    if not len(medians):
         return {}
-    return {k: {"median": round(float(np.median(errors[:, i])), 2), "p90": round(float(np.percentile(errors[:, i], 90)), 2),
-                "steps": len(errors)} for i, k in enumerate(("block", "goal"))}
+    return {k: {"median": round(float(np.median(medians[:, i])), 2), "p90": round(float(np.percentile(medians[:, i], 90)), 2),
+                "episodes": len(medians)} for i, k in enumerate(("block", "goal"))}
 
 
 def main(argv=None) -> int:
@@ -137,8 +141,8 @@ def main(argv=None) -> int:
           f"seeds; {wall / 60:.1f} min.\n\n" + "\n".join(table) +
           "\n\nSuccess rate [Wilson 95 %]. \"expert's goal\": the scripted expert's block and goal points "
           "replace the goal head's, so the column measures the action head's control alone. The errors: "
-          "distance from the goal head's points to the expert's, median (90th percentile) over the steps of "
-          "the \"own goal\" run where the expert has a goal.\n")
+          "distance from the goal head's points to the expert's: each episode's median over its steps where the "
+          "expert has a goal (\"own goal\" run), then the median (90th percentile) over the episodes.\n")
     print(md)
     paths = save(args.name, {"checkpoint": str(shown), "families": list(cfg.families), "episodes_per_family": args.episodes,
                              "wall_s": round(wall, 1), "results": results, "episodes": rows}, md)
