@@ -59,6 +59,8 @@ def ensure_default_llm_dir() -> Path:
 
 
 def _convert_default_llm(out: Path) -> None:
+    import shutil
+
     import torch
     from transformers import AutoModelForCausalLM, AutoTokenizer
 
@@ -68,8 +70,6 @@ def _convert_default_llm(out: Path) -> None:
     quantizer = getattr(model, "hf_quantizer", None)
     if quantizer is not None:
         quantizer.remove_quantization_config(model)
-    import shutil
-
     tmp = out.with_name(out.name + f".tmp{os.getpid()}")
     shutil.rmtree(tmp, ignore_errors=True)
     model.to(torch.bfloat16).save_pretrained(str(tmp), safe_serialization=True)

@@ -134,15 +134,19 @@ class Sort(Task):
     def success(self, state):
         return any(all(self._in_place(state, a)) for a in self._assignments())
 
+    def _best_assignment(self, state) -> dict[str, str]:
+        """The accepted map that places most blocks (a planner may use another map than the task's
+        sub-goals for a request that names no corners)."""
+        return max(self._assignments(), key=lambda a: sum(self._in_place(state, a)))
+
     def subgoals_done(self, state) -> int:
-        """Blocks in their colour's corner, under the accepted map that places most (a planner may
-        use another map than the task's sub-goals for a request that names no corners)."""
-        return max(sum(self._in_place(state, a)) for a in self._assignments())
+        """Blocks in their colour's corner, under the accepted map that places most."""
+        return sum(self._in_place(state, self._best_assignment(state)))
 
     def stranded_blocks(self, state) -> list[str]:
         """Blocks beyond reach and out of their corner under the map that places most. A corner
         region reaches past the board edge, so a placed block may lie beyond reach and still count."""
-        best = max(self._assignments(), key=lambda a: sum(self._in_place(state, a)))
+        best = self._best_assignment(state)
         return [n for n in state.blocks if n.split()[0] in best and not reachable(state.xy(n))
                 and not self.block_in_corner(state, n, best[n.split()[0]])]
 
