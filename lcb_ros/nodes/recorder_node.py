@@ -202,26 +202,11 @@ def make_node(node_name: str = "recorder"):
 
 
 def main(args: list[str] | None = None) -> int:
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
+    # The shared Jazzy main: it closes the bags (node.close writes metadata.yaml) on every exit
+    # path, and treats a signal that lands while the executor builds its wait set as a clean stop.
+    from lcb_ros.nodes import common
 
-    rclpy.init(args=args)  # installs SIGINT and SIGTERM handlers that shut the context down
-    node = None
-    try:
-        node = make_node()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ValueError as exc:  # bad parameters: say which and exit non-zero
-        print(f"recorder_node: {exc}", file=sys.stderr)
-        return 2
-    finally:
-        if node is not None:
-            node.close()  # writes metadata.yaml: must run on every exit path
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return 0
+    return common.run_node(make_node, args=args)
 
 
 if __name__ == "__main__":
