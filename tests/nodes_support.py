@@ -70,13 +70,14 @@ class Graph:
         rclpy.try_shutdown(context=self.context)
 
 
-def tiny_runner(latent_timeout: float = 10.0):
+def tiny_runner(latent_timeout: float = 10.0, **policy_overrides):
     import torch
 
     from lcb_ros.policy import PolicyConfig, PolicyModel, PolicyRunner, PolicyRunnerConfig
 
     torch.manual_seed(0)
-    return PolicyRunner(PolicyModel(PolicyConfig.tiny()), PolicyRunnerConfig(latent_timeout=latent_timeout))
+    return PolicyRunner(PolicyModel(PolicyConfig.tiny(**policy_overrides)),
+                        PolicyRunnerConfig(latent_timeout=latent_timeout))
 
 
 def tiny_planner(tmp_dir):

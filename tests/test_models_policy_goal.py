@@ -209,3 +209,33 @@ def test_configure_policy_refuses_what_it_cannot_keep_and_names_it(tmp_path, cha
         configure_policy(tmp_path / "policy", tmp_path / "out", changes)
     with pytest.raises(ValueError, match="action_head_input='goal'"):
         PolicyConfig.tiny(goal_box=[[0.2, 0.55], [-0.25, 0.25]])
+
+
+def test_runner_holds_while_the_block_point_is_within_the_hold_radius_of_the_boxed_goal():
+    torch.manual_seed(0)
+    box = [[0.2, 0.55], [-0.25, 0.25]]
+    cfg = PolicyConfig.tiny(action_head_input="goal", goal_memory=False, goal_box=box, goal_hold_radius=0.02)
+    runner = PolicyRunner(PolicyModel(cfg), PolicyRunnerConfig(num_threads=0))
+    z = np.ones(cfg.latent_dim, np.float32)
+    near, far = [0.40, 0.10, 0.41, 0.10], [0.30, 0.10, 0.40, 0.10]
+    # the goal point is beyond the box; the block waits at the box corner the controller aims at
+    past_edge = [0.545, -0.245, 0.60, -0.30]
+    for goal, held in ((near, True), (far, False), (past_edge, True)):
+        result = runner.act(obs(cfg, 100), z, goal=goal)
+        assert (result.held, result.reason) == ((True, "goal_reached") if held else (False, "ok")), goal
+        assert not held or not result.action.any()
+    assert not runner.goal_reached(np.array([0.545, -0.245, 0.60, -0.30], np.float32) + [0, 0.03, 0, 0])
+    # off (the default): the same point acts
+    plain = PolicyRunner(PolicyModel(PolicyConfig.tiny(action_head_input="goal", goal_memory=False)),
+                         PolicyRunnerConfig(num_threads=0))
+    assert not plain.act(obs(cfg, 100), z, goal=near).held
+
+
+@pytest.mark.parametrize("overrides, named", [
+    ({"goal_hold_radius": -0.01}, "-0.01"),
+    ({"goal_hold_radius": float("nan")}, "nan"),
+    ({"goal_hold_radius": 0.02, "aux_dim": 0, "goal_memory": False}, "aux_dim=0"),
+])
+def test_goal_hold_radius_refuses_bad_values_naming_them(overrides, named):
+    with pytest.raises(ValueError, match=named):
+        PolicyConfig.tiny(**overrides)

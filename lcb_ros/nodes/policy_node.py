@@ -29,7 +29,7 @@ from lcb_msgs_py import codecs, latent, qos, status, topics
 from lcb_ros.nodes import common
 
 # why an action was a hold: the runner's reasons plus the node's own "other_instruction"
-HOLD_REASONS = ("no_latent", "stale_latent", "other_instruction", "non_finite_latent")
+HOLD_REASONS = ("no_latent", "stale_latent", "other_instruction", "non_finite_latent", "goal_reached")
 
 
 @dataclass
@@ -224,6 +224,8 @@ class PolicyNode(Node):
             return "ok", "acting on the planner's latent", values
         if self.last_reason == "sync_wait":
             return "ok", "sync: waiting for a fresh latent", values
+        if self.last_reason == "goal_reached":  # the policy's own choice, not a fault
+            return "ok", "holding: the goal head sees its block at the goal", values
         return "warn", f"holding: {self.last_reason}", values
 
 

@@ -5,6 +5,8 @@ the pieces of state a single forward pass cannot: the effector history, the goal
 head's prediction on the first frame of the current instruction, for policies trained with it),
 and the decision to *hold* (zero motion) when the latent is missing, stale, or not finite. Holding instead of acting on an old
 goal is the safety rule of the two-rate design: the planner may be slow, the policy never guesses.
+A policy with `goal_hold_radius` also holds while its goal head sees the block at the goal: the
+push is done, and the next plan says what comes after it.
 """
 from __future__ import annotations
 
@@ -67,7 +69,7 @@ class ActResult:
 
     action: np.ndarray
     held: bool
-    reason: str  # "ok" | "no_latent" | "stale_latent" | "non_finite_latent"
+    reason: str  # "ok" | "no_latent" | "stale_latent" | "non_finite_latent" | "goal_reached"
 
 
 def _get(obs, key):
@@ -248,23 +250,38 @@ class PolicyRunner(LatentRunner):
                 raise ValueError(f"goal must be 4 values (block xy, goal xy), got shape {np.asarray(goal).shape}")
             batch["goal_override"] = torch.from_numpy(g)[None].to(self.config.device)  # (1, 4)
         code = self._latent_code(z, latent)
+        wants_goal = bool(self.policy_config.aux_dim) and (self.config.record_goal
+                                                           or self.policy_config.goal_hold_radius > 0)
         if not self.policy_config.goal_memory:
-            if not (self.config.record_goal and self.policy_config.aux_dim):
+            if not wants_goal:
                 action = self._network(batch, code, False)[0].cpu().numpy().astype(np.float32)
                 return ActResult(action, False, "ok")
             actions, predicted = self._network(batch, code, True)
-            self.last_goal = predicted[0].cpu().numpy().astype(np.float32)
-            return ActResult(actions[0].cpu().numpy().astype(np.float32), False, "ok")
-        same_instruction = self._same_instruction(latent)
-        if same_instruction:
-            batch["goal_memory"] = self._memory
-        actions, predicted = self._network(batch, code, True)
+        else:
+            same_instruction = self._same_instruction(latent)
+            if same_instruction:
+                batch["goal_memory"] = self._memory
+            actions, predicted = self._network(batch, code, True)
+            if not same_instruction:  # a new instruction: this frame is its first
+                self._memory = predicted
+                self._memory_latent = self.model.standardize_latent(latent)[0]
+        points = predicted[0].cpu().numpy().astype(np.float32)            # (4,) block xy, goal xy (m)
         if self.config.record_goal:
-            self.last_goal = predicted[0].cpu().numpy().astype(np.float32)
-        if not same_instruction:  # a new instruction: this frame is its first
-            self._memory = predicted
-            self._memory_latent = self.model.standardize_latent(latent)[0]
+            self.last_goal = points
+        if self.goal_reached(points):
+            return self._hold("goal_reached")
         return ActResult(actions[0].cpu().numpy().astype(np.float32), False, "ok")
+
+    def goal_reached(self, points: np.ndarray) -> bool:
+        """Is the block point of `points` (4,) (block xy, goal xy, metres) within the policy's
+        goal_hold_radius of its goal point, clamped into goal_box as the controller reads it?"""
+        c = self.policy_config
+        if not c.goal_hold_radius:
+            return False
+        goal = points[2:4]
+        if c.goal_box is not None:
+            goal = np.clip(goal, [lo for lo, _ in c.goal_box], [hi for _, hi in c.goal_box])
+        return bool(np.hypot(*(points[:2] - goal)) < c.goal_hold_radius)
 
     def _latent_code(self, z: np.ndarray, latent: torch.Tensor) -> dict:
         """model.latent_code(latent), reused while z is the same array of values."""
