@@ -192,3 +192,27 @@ def test_report_says_how_far_long_horizon_episodes_got_and_how_many_lost_a_block
     assert "| language-conditioned policy alone (oracle instruction) | sort | 14 of 20 (0.70) | 1 of 3 | 1 |" in md
     assert "| LCB (z_ACT) | sort | 3 of 24 (0.12) | – | – |" in md   # an older file without the count
     assert "| separate |" not in md.split("sub-goals held")[1]     # one sub-goal: not a long-horizon row
+
+
+def test_a_result_names_its_commit_and_says_when_the_code_it_ran_was_uncommitted(tmp_path):
+    import subprocess
+
+    from lcb_ros.evaluation.evaluate import git_commit
+
+    def git(*args):
+        subprocess.run(["git", "-c", "user.name=t", "-c", "user.email=t@t", *args], cwd=tmp_path, check=True,
+                       capture_output=True)
+
+    (tmp_path / "lcb_ros").mkdir()
+    (tmp_path / "lcb_ros" / "runner.py").write_text("radius = 0.0\n")
+    (tmp_path / "notes.md").write_text("draft\n")
+    git("init", "-q")
+    git("add", "-A")
+    git("commit", "-qm", "first")
+    sha = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=tmp_path, capture_output=True,
+                         text=True).stdout.strip()
+    assert git_commit(tmp_path / "lcb_ros") == sha
+    (tmp_path / "notes.md").write_text("edited\n")       # not code an episode runs
+    assert git_commit(tmp_path / "lcb_ros") == sha
+    (tmp_path / "lcb_ros" / "runner.py").write_text("radius = 0.04\n")
+    assert git_commit(tmp_path / "lcb_ros") == sha + "+dirty"

@@ -104,10 +104,19 @@ def _run_workers(cfg: EvalConfig, method: str, checkpoint: Path, specs,
     return [EpisodeOutcome(**r) for r in rows]
 
 
-def git_commit() -> str:
+def git_commit(here: Path | None = None) -> str:
+    """HEAD of the checkout at `here` (default: this file's), with "+dirty" when the code an
+    episode runs (lcb_ros, lcb_msgs_py, sim_bridge) has uncommitted changes: a result must not
+    claim a commit it did not run."""
     try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                              cwd=Path(__file__).parent, check=True).stdout.strip()
+        here = here or Path(__file__).parent
+        sha = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                             cwd=here, check=True).stdout.strip()
+        top = subprocess.run(["git", "rev-parse", "--show-toplevel"], capture_output=True, text=True,
+                             cwd=here, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "diff", "--quiet", "HEAD", "--", "lcb_ros", "lcb_msgs_py", "sim_bridge"],
+                               cwd=top).returncode
+        return sha + ("+dirty" if dirty else "")
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
 
