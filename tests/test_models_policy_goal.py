@@ -175,6 +175,7 @@ def test_block_slots_are_supervised_and_the_moved_block_choice_is_scored():
 
 def test_goal_box_clamps_the_goal_point_the_head_reads_and_is_set_by_a_command(tmp_path):
     from lcb_ros.cli import main as lcb_main
+    from lcb_ros.policy.configure import configure_policy
 
     torch.manual_seed(0)
     cfg = PolicyConfig.tiny(action_head_input="goal", goal_memory=False)
@@ -184,7 +185,8 @@ def test_goal_box_clamps_the_goal_point_the_head_reads_and_is_set_by_a_command(t
     assert lcb_main(["train", "configure-policy", "--policy", str(tmp_path / "policy"), "--out", str(tmp_path / "boxed"),
                      "--set", f"goal_box={json.dumps(box)}"]) == 0
     boxed = PolicyModel.from_pretrained(tmp_path / "boxed")
-    assert boxed.config.goal_box == box and boxed.config.notes["configured"]["set"] == {"goal_box": box}
+    assert boxed.config.goal_box == box and boxed.config.notes["configured"] == [
+        {"from": str(tmp_path / "policy"), "set": {"goal_box": box}}]
     assert all(torch.equal(a, b) for a, b in zip(model.state_dict().values(), boxed.state_dict().values()))
     batch = make_batch(cfg, b=3)
     head = lambda m, goal: m._heads(dict(batch, goal_override=torch.tensor([goal] * 3)))[0]  # noqa: E731 (unclipped)
@@ -193,6 +195,11 @@ def test_goal_box_clamps_the_goal_point_the_head_reads_and_is_set_by_a_command(t
         assert torch.allclose(head(model, inside), head(boxed, inside))              # inside: untouched
         assert not torch.allclose(head(model, beyond), head(boxed, beyond))          # past the corner: clamped
         assert torch.allclose(head(boxed, beyond), head(model, box_corner), atol=1e-6)  # ... onto the box
+    # configured again: both changes are on record, in order
+    configure_policy(tmp_path / "boxed", tmp_path / "held", {"goal_hold_radius": 0.04})
+    held = PolicyModel.from_pretrained(tmp_path / "held").config
+    assert held.goal_box == box and held.goal_hold_radius == 0.04
+    assert [r["set"] for r in held.notes["configured"]] == [{"goal_box": box}, {"goal_hold_radius": 0.04}]
 
 
 @pytest.mark.parametrize("changes, named", [

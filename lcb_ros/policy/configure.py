@@ -3,7 +3,8 @@
 For the fields that change what the network computes from the same weights (goal_box,
 action_clip): an ablation or a shipped setting is then a checkpoint a command made, not a
 hand-edited config.json. A field that changes the network's shape is refused (the weights would
-not load), and so is one the config does not have; the change is recorded in the config's notes.
+not load), and so is one the config does not have; each change is appended to the config's
+notes ("configured"), so the record of how a shipped policy came to be stays whole.
 """
 from __future__ import annotations
 
@@ -24,7 +25,10 @@ def configure_policy(source: str | Path, out: str | Path, changes: dict) -> Path
         raise ValueError("notes are written by the commands that make a checkpoint; they cannot be set")
     model = PolicyModel.from_pretrained(source)
     settings = dict(model.config.to_dict(), **changes)
-    settings["notes"] = dict(model.config.notes, configured={"from": str(source), "set": changes})
+    # every configuration in order: a shipped policy configured twice keeps both records
+    earlier = model.config.notes.get("configured", [])
+    earlier = [earlier] if isinstance(earlier, dict) else list(earlier)
+    settings["notes"] = dict(model.config.notes, configured=earlier + [{"from": str(source), "set": changes}])
     changed = PolicyModel(PolicyConfig.from_dict(settings))
     try:
         changed.load_state_dict(model.state_dict(), strict=True)
