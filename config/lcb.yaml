@@ -36,6 +36,7 @@
     prompt_template: "Can you {instruction}?"
     mode: short                 # short | full (explain, then <ACT>)
     replan_every: 40            # environment steps (the paper's Language-Table setting)
+    replan_on_goal: false       # true = also re-plan when policy/goal_reached names the newest latent
     latent_deadline: 10.0
     image_width: 320
     image_height: 180

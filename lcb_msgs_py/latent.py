@@ -96,3 +96,30 @@ def latent_from_msg(msg: Float32MultiArray, expected_dim: int | None = None) -> 
     if not np.all(np.isfinite(z)):
         raise MalformedMessage("latent_not_finite", f"{int((~np.isfinite(z)).sum())} of {n} values are NaN/Inf")
     return Latent(z=z.copy(), stamp_ns=stamp_ns, instruction_id=meta["instruction"], episode=episode, seq=seq)
+
+
+# -- the policy's answer: "the goal of this latent is reached" ------------------------------
+GOAL_REACHED_LABEL = "latent_seq"
+
+
+def goal_reached_to_msg(stamp_ns: int, latent_seq: int):
+    """std_msgs/Header: stamp = the observation on which the policy's goal head first saw its block
+    at the goal; frame_id = "latent_seq=N", the latent it was acting on (so a planner that has
+    planned again since can tell the event is about an older plan)."""
+    from std_msgs.msg import Header
+
+    from lcb_msgs_py.codecs import ns_to_stamp
+
+    if latent_seq < 0:
+        raise ValueError(f"latent_seq must be >= 0, got {latent_seq!r}")
+    return Header(stamp=ns_to_stamp(stamp_ns), frame_id=f"{GOAL_REACHED_LABEL}={int(latent_seq)}")
+
+
+def goal_reached_from_msg(msg) -> tuple[int, int]:
+    """Header -> (stamp_ns, latent_seq), or MalformedMessage naming the defect."""
+    from lcb_msgs_py.codecs import stamp_to_ns
+
+    key, sep, value = msg.frame_id.partition("=")
+    if key != GOAL_REACHED_LABEL or not sep or not value.isdigit():
+        raise MalformedMessage("goal_reached_label", f"frame_id must be '{GOAL_REACHED_LABEL}=N', got {msg.frame_id!r}")
+    return stamp_to_ns(msg.stamp), int(value)

@@ -51,13 +51,17 @@ ACTION = Topic("action", "geometry_msgs/msg/Vector3Stamped", "STATE", "policy_no
 LATENT = Topic("planner/act_latent", "std_msgs/msg/Float32MultiArray", "LATENT", "planner_node",
                "policy_node, recorder", "every 40 steps",
                "z_ACT; layout labels carry its stamp, instruction id, episode and sequence number")
+GOAL_REACHED = Topic("policy/goal_reached", "std_msgs/msg/Header", "COMMAND", "policy_node",
+                     "planner_node (replan_on_goal), recorder", "on each arrival",
+                     "the policy's goal head first sees its block at the goal; stamp = that observation, "
+                     "frame_id = 'latent_seq=N' of the latent it acted on (codec: lcb_msgs_py.latent)")
 REPLY = Topic("planner/reply", "std_msgs/msg/String", "LATCHED", "planner_node", "recorder, people",
               "every plan", "the planner's reply text (what it is thinking)")
 DIAGNOSTICS = Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", "STATE", "every node",
                     "tools", "1 Hz", "rates, inference latency, latent age, dropped-message counters")
 
 ALL = (CLOCK, IMAGE, CAMERA_INFO, EE_POSE, EE_TARGET, TASK_STATUS, TASK_START, INSTRUCTION, ACTION,
-       LATENT, REPLY, DIAGNOSTICS)
+       LATENT, GOAL_REACHED, REPLY, DIAGNOSTICS)
 # What an episode bag holds: everything an episode is made of (diagnostics are about the runtime).
 RECORDED = tuple(t for t in ALL if t is not DIAGNOSTICS)
 GRIPPER_IMAGE = Topic("gripper_camera/image_raw", "sensor_msgs/msg/Image", "SENSOR", "sim_bridge_node (panda)",

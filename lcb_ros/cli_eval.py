@@ -80,7 +80,7 @@ def cmd_eval(args) -> int:
                      num_blocks=args.blocks, max_steps=args.max_steps or 200, replan_every=args.replan_every,
                      sync=args.sync, planner_delay_steps=args.planner_delay_steps, workers=args.workers,
                      instructions=args.instructions, planner_mode=args.planner_mode,
-                     oracle_rate=args.oracle_rate)
+                     oracle_rate=args.oracle_rate, replan_on_goal=args.replan_on_goal)
     results = runner(cfg, args.methods, Path(args.checkpoint or DEFAULT_CHECKPOINT))
     results["command"] = "lcb eval " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["eval"] else None
     if args.json:
@@ -129,6 +129,9 @@ def register(top, groups) -> None:
     p.add_argument("--oracle-rate", choices=("step", "replan"), default="step",
                    help="oracle-language: read the true sub-goal every step (the paper's LangTable) or every "
                         "--replan-every steps with the planner's delay (a perfect planner's ceiling)")
+    p.add_argument("--replan-on-goal", action="store_true",
+                   help="also ask the planner when the policy's goal head first sees its block at the goal "
+                        "(needs a policy with goal_reached_radius; lcb train configure-policy sets it)")
     p.add_argument("--ros", action="store_true",
                    help="run the episodes through the three ROS nodes in sim time (method lcb)")
     p.add_argument("--checkpoint", default=None, help=f"checkpoint directory with policy/ (and planner/); "

@@ -137,6 +137,37 @@ def test_replan_period_and_latent_delay(sync):
     assert [out.planner_texts[i] for _, _, i in out.plan_trace] == ["plan 1", "plan 2", "plan 3"]
 
 
+class _GoalReachedRunner(_RecordingRunner):
+    """Acts; its goal head 'sees the block at the goal' at the listed steps."""
+
+    def __init__(self, reached_at):
+        super().__init__()
+        self.reached_at = set(reached_at)
+
+    def act(self, obs, latent, age):
+        from lcb_ros.policy.runner import ActResult
+        t = len(self.seen)
+        self.seen.append(latent)
+        return ActResult(np.zeros(2, np.float32), False, "ok", t in self.reached_at)
+
+
+@pytest.mark.parametrize("replan_on_goal", [False, True])
+def test_a_goal_reached_asks_the_planner_on_the_next_step_once_per_arrival(replan_on_goal):
+    from sim_bridge.pushing_env import PushingEnv, PushingEnvConfig
+
+    env = PushingEnv(PushingEnvConfig(num_blocks=4, max_steps=30, render=False))
+    try:
+        cond = _CountingConditioner()
+        # reached from step 3 to 6 (one arrival, however long it stays), again at 14
+        runner = _GoalReachedRunner([3, 4, 5, 6, 14])
+        cfg = EvalConfig(families=("block_to_block",), episodes=1, max_steps=30, replan_every=10,
+                         replan_on_goal=replan_on_goal)
+        run_episode(env, cond, runner, "block_to_block", 7, cfg)
+    finally:
+        env.close()
+    assert cond.calls == ([0, 4, 10, 15, 20] if replan_on_goal else [0, 10, 20])
+
+
 class _CountingEncoder:
     def __init__(self):
         self.texts = []
@@ -325,3 +356,10 @@ def test_a_failing_worker_stops_the_method_with_an_error_naming_it(tmp_path):
     with pytest.raises(RuntimeError, match="evaluation for 'oracle-language': worker . exited with 1"):
         _run_workers(cfg, "oracle-language", tmp_path / "no_checkpoint", episode_specs(cfg),
                      ProgressReport("oracle-language", 4, lambda _: None))
+
+
+def test_replan_on_goal_with_a_policy_that_never_says_it_is_refused_naming_the_field(tiny_checkpoint):
+    from lcb_ros.evaluation.evaluate import run_specs
+
+    with pytest.raises(ValueError, match="goal_reached_radius"):
+        run_specs(_short(replan_on_goal=True), "oracle-language", tiny_checkpoint, [("separate", 1)])

@@ -196,10 +196,10 @@ def test_goal_box_clamps_the_goal_point_the_head_reads_and_is_set_by_a_command(t
         assert not torch.allclose(head(model, beyond), head(boxed, beyond))          # past the corner: clamped
         assert torch.allclose(head(boxed, beyond), head(model, box_corner), atol=1e-6)  # ... onto the box
     # configured again: both changes are on record, in order
-    configure_policy(tmp_path / "boxed", tmp_path / "held", {"goal_hold_radius": 0.04})
-    held = PolicyModel.from_pretrained(tmp_path / "held").config
-    assert held.goal_box == box and held.goal_hold_radius == 0.04
-    assert [r["set"] for r in held.notes["configured"]] == [{"goal_box": box}, {"goal_hold_radius": 0.04}]
+    configure_policy(tmp_path / "boxed", tmp_path / "again", {"goal_reached_radius": 0.04})
+    again = PolicyModel.from_pretrained(tmp_path / "again").config
+    assert again.goal_box == box and again.goal_reached_radius == 0.04
+    assert [r["set"] for r in again.notes["configured"]] == [{"goal_box": box}, {"goal_reached_radius": 0.04}]
 
 
 @pytest.mark.parametrize("changes, named", [
@@ -218,31 +218,31 @@ def test_configure_policy_refuses_what_it_cannot_keep_and_names_it(tmp_path, cha
         PolicyConfig.tiny(goal_box=[[0.2, 0.55], [-0.25, 0.25]])
 
 
-def test_runner_holds_while_the_block_point_is_within_the_hold_radius_of_the_boxed_goal():
+def test_runner_says_when_the_block_point_is_within_the_radius_of_the_boxed_goal_and_keeps_acting():
     torch.manual_seed(0)
     box = [[0.2, 0.55], [-0.25, 0.25]]
-    cfg = PolicyConfig.tiny(action_head_input="goal", goal_memory=False, goal_box=box, goal_hold_radius=0.02)
+    cfg = PolicyConfig.tiny(action_head_input="goal", goal_memory=False, goal_box=box, goal_reached_radius=0.02)
     runner = PolicyRunner(PolicyModel(cfg), PolicyRunnerConfig(num_threads=0))
+    plain = PolicyRunner(PolicyModel(PolicyConfig.tiny(action_head_input="goal", goal_memory=False, goal_box=box)),
+                         PolicyRunnerConfig(num_threads=0))
+    plain.model.load_state_dict(runner.model.state_dict())
     z = np.ones(cfg.latent_dim, np.float32)
     near, far = [0.40, 0.10, 0.41, 0.10], [0.30, 0.10, 0.40, 0.10]
     # the goal point is beyond the box; the block waits at the box corner the controller aims at
     past_edge = [0.545, -0.245, 0.60, -0.30]
-    for goal, held in ((near, True), (far, False), (past_edge, True)):
-        result = runner.act(obs(cfg, 100), z, goal=goal)
-        assert (result.held, result.reason) == ((True, "goal_reached") if held else (False, "ok")), goal
-        assert not held or not result.action.any()
-    assert not runner.goal_reached(np.array([0.545, -0.245, 0.60, -0.30], np.float32) + [0, 0.03, 0, 0])
-    # off (the default): the same point acts
-    plain = PolicyRunner(PolicyModel(PolicyConfig.tiny(action_head_input="goal", goal_memory=False)),
-                         PolicyRunnerConfig(num_threads=0))
-    assert not plain.act(obs(cfg, 100), z, goal=near).held
+    for goal, reached in ((near, True), (far, False), (past_edge, True)):
+        result, same = runner.act(obs(cfg, 100), z, goal=goal), plain.act(obs(cfg, 100), z, goal=goal)
+        assert (result.goal_reached, result.held, result.reason) == (reached, False, "ok"), goal
+        assert np.array_equal(result.action, same.action) and not same.goal_reached   # off: never
+    assert not runner.goal_reached(np.array(past_edge, np.float32) + [0, 0.03, 0, 0])
+    assert not runner.act(obs(cfg, 100), None, goal=near).goal_reached               # held: no goal seen
 
 
 @pytest.mark.parametrize("overrides, named", [
-    ({"goal_hold_radius": -0.01}, "-0.01"),
-    ({"goal_hold_radius": float("nan")}, "nan"),
-    ({"goal_hold_radius": 0.02, "aux_dim": 0, "goal_memory": False}, "aux_dim=0"),
+    ({"goal_reached_radius": -0.01}, "-0.01"),
+    ({"goal_reached_radius": float("nan")}, "nan"),
+    ({"goal_reached_radius": 0.02, "aux_dim": 0, "goal_memory": False}, "aux_dim=0"),
 ])
-def test_goal_hold_radius_refuses_bad_values_naming_them(overrides, named):
+def test_goal_reached_radius_refuses_bad_values_naming_them(overrides, named):
     with pytest.raises(ValueError, match=named):
         PolicyConfig.tiny(**overrides)

@@ -70,6 +70,17 @@ def test_latent_carries_stamp_instruction_episode_and_seq():
     assert (out.stamp_ns, out.instruction_id, out.episode, out.seq) == (12_300_000_000, iid, 4, 17)
 
 
+def test_goal_reached_names_the_observation_and_the_latent_and_rejects_other_labels():
+    msg = latent.goal_reached_to_msg(4_500_000_000, 17)
+    assert msg.frame_id == "latent_seq=17" and latent.goal_reached_from_msg(msg) == (4_500_000_000, 17)
+    for bad in ("seq=17", "latent_seq=", "latent_seq=-1", "latent_seq=x", ""):
+        msg.frame_id = bad
+        with pytest.raises(codecs.MalformedMessage, match="goal_reached_label"):
+            latent.goal_reached_from_msg(msg)
+    with pytest.raises(ValueError, match="-2"):
+        latent.goal_reached_to_msg(0, -2)
+
+
 def test_latent_accepts_torch_tensors():
     torch = pytest.importorskip("torch")
     msg = latent.latent_to_msg(torch.ones(8), 0, "abc", 0, 0)

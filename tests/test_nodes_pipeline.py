@@ -146,3 +146,26 @@ def test_bad_parameters_name_the_value(graph):
         graph.add(PolicyNode, ns.tiny_runner(), overrides=ns.params(latent_timeout="fast"))
     with pytest.raises(ValueError, match="'juggle'"):
         graph.add(SimBridgeNode, overrides=ns.params(family="juggle"))
+
+
+@pytest.mark.parametrize("replan_on_goal", [True, False])
+def test_a_goal_reached_is_sent_once_per_arrival_and_the_planner_plans_again_on_it(graph, planner, replan_on_goal):
+    rec = Recorder(graph)
+    events = []
+    rec.probe.create_subscription(topics.GOAL_REACHED.msg_class(), topics.GOAL_REACHED.name,
+                                  lambda m: events.append(latent.goal_reached_from_msg(m)),
+                                  topics.qos_for(topics.GOAL_REACHED))
+    # a radius wider than the board: the goal head sees its block at the goal from its first action on
+    policy = graph.add(PolicyNode, ns.tiny_runner(action_head_input="goal", goal_memory=False, goal_reached_radius=10.0),
+                       overrides=sim_time())
+    planner_node = graph.add(PlannerNode, planner, overrides=sim_time(replan_every=200, replan_on_goal=replan_on_goal))
+    graph.add(SimBridgeNode, overrides=sim_time(num_blocks=4, real_time_factor=2.0, max_steps=200))
+    assert graph.spin_until(lambda: rec.step() >= 40, timeout=60)
+    graph.spin_for(0.3)
+    # the policy stays "at the goal" under every latent: one arrival, one event, naming the first latent
+    assert len(events) == 1 and events[0][1] == 0 and policy.counts["goal_reached"] == 1
+    if replan_on_goal:   # ... which the planner answers from a later frame, once
+        assert [lat.seq for lat in rec.latents] == [0, 1] and planner_node.counts["goal_replans"] == 1
+        assert rec.latents[1].stamp_ns > events[0][0]
+    else:
+        assert [lat.seq for lat in rec.latents] == [0] and planner_node.counts["goal_replans"] == 0

@@ -70,28 +70,3 @@ def test_latent_age_counts_from_the_frame_when_the_clock_lags_it(graph):
     assert graph.spin_until(lambda: node.obs.latest[0] == 3_000_000_000, timeout=5)
     node.try_act()
     assert node.last_reason == "stale_latent" and node.latent_age_s == pytest.approx(2.0)
-
-
-def test_a_hold_at_the_goal_publishes_zero_motion_counts_it_and_is_not_a_warning(graph):
-    from lcb_msgs_py import latent
-
-    # a hold radius wider than the board: the goal head always sees its block at the goal
-    runner = ns.tiny_runner(action_head_input="goal", goal_memory=False, goal_hold_radius=10.0)
-    node = graph.add(PolicyNode, runner, overrides=ns.params(rate_hz=0.01, use_sim_time=True, **ns.SMALL_CAMERA))
-    probe = graph.probe()
-    actions = []
-    probe.create_subscription(topics.ACTION.msg_class(), topics.ACTION.name,
-                              lambda m: actions.append(codecs.action_from_msg(m)), topics.qos_for(topics.ACTION))
-    pubs = [probe.create_publisher(t.msg_class(), t.name, topics.qos_for(t))
-            for t in (topics.IMAGE, topics.EE_POSE, topics.EE_TARGET)]
-    pub_latent = probe.create_publisher(topics.LATENT.msg_class(), topics.LATENT.name, topics.qos_for(topics.LATENT))
-    assert graph.spin_until(lambda: all(p.get_subscription_count() for p in pubs + [pub_latent]), timeout=5)
-    pub_latent.publish(latent.latent_to_msg(np.ones(node.runner.latent_dim, np.float32), 1_000_000_000, "abc", 0, 0))
-    assert graph.spin_until(lambda: node.latent is not None, timeout=5)
-    publish_frame(pubs, 1_000_000_000)
-    assert graph.spin_until(lambda: node.obs.latest is not None, timeout=5)
-    node.try_act()
-    assert graph.spin_until(lambda: len(actions) == 1, timeout=5)
-    assert not np.any(actions[0]) and node.holds["goal_reached"] == 1
-    level, message, values = node.report()
-    assert level == "ok" and "goal" in message and values["holds[goal_reached]"] == 1

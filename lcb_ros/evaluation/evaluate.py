@@ -57,6 +57,14 @@ def build_conditioner(method: str, checkpoint: Path, encoder, planner_mode: str 
     return M.TextPlannerConditioner(method, FewShotInstructionWriter(), encoder)
 
 
+def check_replan_on_goal(cfg: EvalConfig, policy_config, where: Path) -> None:
+    """replan_on_goal with a policy that never says its goal is reached would run the plain
+    schedule under another name: refuse it, naming the policy."""
+    if cfg.replan_on_goal and not getattr(policy_config, "goal_reached_radius", 0.0):
+        raise ValueError(f"replan_on_goal needs a policy with goal_reached_radius > 0 "
+                         f"(lcb train configure-policy --set goal_reached_radius=R); {where} has none")
+
+
 def run_specs(cfg: EvalConfig, method: str, checkpoint: Path, specs, num_threads: int = 0,
               on_outcome=None):
     """Run (family, seed) episodes in this process; returns EpisodeOutcome list in spec order.
@@ -72,6 +80,7 @@ def run_specs(cfg: EvalConfig, method: str, checkpoint: Path, specs, num_threads
     encoder = TextEncoder.load()
     conditioner = build_conditioner(method, checkpoint, encoder, cfg.planner_mode, cfg.oracle_rate)
     runner = PolicyRunner.from_pretrained(Path(checkpoint) / "policy", num_threads=num_threads)
+    check_replan_on_goal(cfg, runner.policy_config, Path(checkpoint) / "policy")
     env = PushingEnv(PushingEnvConfig(num_blocks=cfg.num_blocks, max_steps=cfg.max_steps))
     outcomes = []
     try:

@@ -1,7 +1,7 @@
 """The evaluation loop: one episode = env + a conditioner (the method) + the policy, in sim time.
 
 Two rates in-process, deterministically: the conditioner is asked for a new latent every
-`replan_every` environment steps. In the default asynchronous mode the policy keeps acting on the
+`replan_every` environment steps (and, with `replan_on_goal`, when the policy says its goal is reached). In the default asynchronous mode the policy keeps acting on the
 previous latent while the planner "thinks", and the new latent reaches it `planner_delay_steps`
 steps after the observation it was planned from (a fixed, reproducible stand-in for the planner's
 latency; the ROS runtime measures the real one). With `sync=True` the policy waits: the new latent
@@ -46,6 +46,10 @@ class EvalConfig:
     # LangTable) or "replan" (at the planner's rate and delay: what a perfect planner would give the
     # policy, so the gap to lcb is the planner's and the gap to "step" is the update period's).
     oracle_rate: str = "step"
+    # Also ask the planner on the step after the policy's goal head first sees its block at the
+    # goal (ActResult.goal_reached turning true; the policy's goal_reached_radius must be set), so
+    # a finished step is followed by the next one without waiting for the period.
+    replan_on_goal: bool = False
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self):
@@ -110,8 +114,9 @@ def run_episode(env, conditioner, runner, family: str, seed: int, cfg: EvalConfi
     texts: list[str] = []
     trace: list[list[int]] = []
     success, steps, info = False, 0, {}
+    reached = ask = False   # the policy's goal_reached at the last step; ask the planner now
     for t in range(env.max_steps):
-        if conditioner.every_step or t % cfg.replan_every == 0:
+        if conditioner.every_step or t % cfg.replan_every == 0 or ask:
             plan = conditioner.plan(obs, request)
             plans += 1
             if plan.text and (not texts or texts[-1] != plan.text):
@@ -125,6 +130,8 @@ def run_episode(env, conditioner, runner, family: str, seed: int, cfg: EvalConfi
         age = (t - latent_step) * control_dt if latent is not None else None
         result = runner.act(obs, latent, age)
         held += int(result.held)
+        ask = cfg.replan_on_goal and result.goal_reached and not reached   # its rising edge only
+        reached = result.goal_reached
         obs, _, done, info = env.step(result.action)
         steps += 1
         success = bool(info.get("success", False))

@@ -23,7 +23,7 @@ def evaluate_ros(cfg: EvalConfig, methods, checkpoint: Path, progress=print,
                  real_time_factor: float = 2.0, out_dir: str = "runs/eval_ros",
                  extra_params: dict[str, list[str]] | None = None, domain_id: int | None = None) -> dict:
     """extra_params: executable -> ['NAME:=VALUE', ...] on top of the shipped YAML files."""
-    from lcb_ros.evaluation.evaluate import check_checkpoint, git_commit, host
+    from lcb_ros.evaluation.evaluate import check_checkpoint, check_replan_on_goal, git_commit, host
     from lcb_ros.runtime.demo import DemoConfig, run_demo
     from sim_bridge import constants as C
 
@@ -34,8 +34,12 @@ def evaluate_ros(cfg: EvalConfig, methods, checkpoint: Path, progress=print,
     if cfg.instructions != "templated":
         raise ValueError(f"--ros uses the simulator's own instructions; got instructions={cfg.instructions!r}")
     check_checkpoint("lcb", checkpoint)
+    if cfg.replan_on_goal:
+        from lcb_ros.policy import PolicyConfig
+        check_replan_on_goal(cfg, PolicyConfig.load(Path(checkpoint) / "policy"), Path(checkpoint) / "policy")
     specs = episode_specs(cfg)
-    params = {"planner_node": [f"replan_every:={cfg.replan_every}", f"mode:={cfg.planner_mode}"]}
+    params = {"planner_node": [f"replan_every:={cfg.replan_every}", f"mode:={cfg.planner_mode}",
+                               f"replan_on_goal:={str(cfg.replan_on_goal).lower()}"]}
     if cfg.sync:
         params["policy_node"] = [f"sync_every:={cfg.replan_every}"]
     for exe, values in (extra_params or {}).items():

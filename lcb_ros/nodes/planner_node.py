@@ -4,7 +4,8 @@ The LLM runs in a worker thread; the executor thread only stores the newest imag
 instruction and files a re-plan request, so subscriptions keep flowing during a plan of any length
 and a request made while planning replaces the older one (the newest wins).
 A re-plan is requested when the episode changes, when the instruction changes, and each time the
-task-status step crosses a multiple of `replan_every` (40 environment steps in the paper). Each
+task-status step crosses a multiple of `replan_every` (40 environment steps in the paper), and,
+with `replan_on_goal`, when the policy says the goal of the newest latent is reached. Each
 request names the observation stamp it wants; the worker plans from the first image at least that
 new, so in lockstep/sync mode the latent for step k is computed from the image of step k.
 The latent is stamped with that image's time (see lcb_msgs_py.latent) and published
@@ -33,6 +34,8 @@ class PlannerNodeConfig:
         "doc": "user turn sent to the planner; {instruction} is replaced"})
     mode: str = field(default="short", metadata={"doc": "planner reply mode: short | full"})
     replan_every: int = field(default=40, metadata={"doc": "re-plan every N environment steps"})
+    replan_on_goal: bool = field(default=False, metadata={
+        "doc": "also re-plan on the frame after policy/goal_reached names the newest latent"})
     image_width: int = field(default=320, metadata={"doc": "expected camera width (others are dropped)"})
     image_height: int = field(default=180, metadata={"doc": "expected camera height"})
     latent_deadline: float = field(default=qos.DEFAULT_LATENT_DEADLINE_S, metadata={
@@ -75,7 +78,7 @@ class PlannerNode(Node):
         self.busy = False
         # worker-side state and counters
         self.seq = 0
-        self.counts = {"plans": 0, "not_actionable": 0, "plan_errors": 0}
+        self.counts = {"plans": 0, "not_actionable": 0, "plan_errors": 0, "goal_replans": 0}
         self.latency = common.LatencyMeter(window=20)
         self.rate = common.RateMeter(window=10)
         self.last_reply = ""
@@ -90,6 +93,9 @@ class PlannerNode(Node):
                                  self.on_instruction, topics.qos_for(topics.INSTRUCTION))
         self.create_subscription(topics.TASK_STATUS.msg_class(), topics.TASK_STATUS.name,
                                  self.on_status, topics.qos_for(topics.TASK_STATUS))
+        if c.replan_on_goal:
+            self.create_subscription(topics.GOAL_REACHED.msg_class(), topics.GOAL_REACHED.name,
+                                     self.on_goal_reached, topics.qos_for(topics.GOAL_REACHED))
         self.diagnostics = common.DiagnosticsReporter(self, self.report, c.diagnostics_period)
         self.worker = threading.Thread(target=self.work, name="planner_worker", daemon=True)
         self.worker.start()
@@ -136,6 +142,19 @@ class PlannerNode(Node):
             if self.planned_step is None or st.step // n > self.planned_step // n:
                 self.planned_step = st.step
                 self._request(stamp)
+
+    def on_goal_reached(self, msg) -> None:
+        try:
+            stamp, seq = latent.goal_reached_from_msg(msg)
+        except ValueError as exc:
+            self.drops.drop(topics.GOAL_REACHED.name, exc)
+            return
+        with self.cv:
+            # about an older plan (this node has planned since, or the worker is publishing one): ignore
+            if seq != self.seq - 1 or self.busy:
+                return
+            self.counts["goal_replans"] += 1
+            self._request(stamp + 1)   # from the frame after the one the policy saw it on
 
     def _request(self, stamp_ns: int) -> None:
         self.request_ns = stamp_ns

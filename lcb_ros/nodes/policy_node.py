@@ -8,6 +8,8 @@ otherwise drop that frame's action. No latent, a latent older than `latent_timeo
 (ROS time since the image it was planned from) or one planned for another instruction gives a
 safe hold (zero motion), reported on /diagnostics. The latent topic is transient-local, so a
 restarted planner's (or a restarted policy's) newest latent is picked up at once.
+With a policy whose goal_reached_radius is set, the step its goal head first sees the block at the
+goal is sent on policy/goal_reached (a planner with replan_on_goal plans again then).
 
 Sync mode (`sync_every` = k > 0, with the sim bridge in lockstep): the policy acts on each new
 observation as it arrives; at every k-th step it waits until a latent planned from that very
@@ -29,7 +31,7 @@ from lcb_msgs_py import codecs, latent, qos, status, topics
 from lcb_ros.nodes import common
 
 # why an action was a hold: the runner's reasons plus the node's own "other_instruction"
-HOLD_REASONS = ("no_latent", "stale_latent", "other_instruction", "non_finite_latent", "goal_reached")
+HOLD_REASONS = ("no_latent", "stale_latent", "other_instruction", "non_finite_latent")
 
 
 @dataclass
@@ -100,7 +102,8 @@ class PolicyNode(Node):
         self.tick_due = False         # async: a timer tick found nothing new to answer
         self.holds = dict.fromkeys(HOLD_REASONS, 0)
         self.last_reason = "starting"
-        self.counts = {"actions": 0, "sync_waits": 0, "deadline_missed": 0, "errors": 0}
+        self.counts = {"actions": 0, "sync_waits": 0, "deadline_missed": 0, "errors": 0, "goal_reached": 0}
+        self.goal_was_reached = False  # the runner's goal_reached at the last action (its rising edge is sent)
         self.rate = common.RateMeter()
         self.latency = common.LatencyMeter()
         self.latent_age_s = float("nan")
@@ -108,6 +111,8 @@ class PolicyNode(Node):
         action_topic = topics.ARM_ACTION if self.panda else topics.ACTION
         self.pub_action = self.create_publisher(action_topic.msg_class(), action_topic.name,
                                                 topics.qos_for(action_topic))
+        self.pub_goal_reached = self.create_publisher(topics.GOAL_REACHED.msg_class(), topics.GOAL_REACHED.name,
+                                                      topics.qos_for(topics.GOAL_REACHED))
         on_obs = self.try_act if c.sync_every else self.on_observation
         if self.panda:
             panda_observation.subscribe(self, self.obs, self.drops, on_complete=on_obs)
@@ -149,6 +154,7 @@ class PolicyNode(Node):
         if st.episode != self.episode:  # new episode: forget the effector history
             self.episode = st.episode
             self.runner.reset()
+            self.goal_was_reached = False
         if self.config.sync_every and self.obs.add(stamp, "step", st.step):
             self.try_act()
 
@@ -189,6 +195,10 @@ class PolicyNode(Node):
             self.pub_action.publish(arm_action_to_msg(result.action, stamp))
         else:
             self.pub_action.publish(codecs.action_to_msg(result.action, stamp))
+        if result.goal_reached and not self.goal_was_reached and self.latent is not None:
+            self.pub_goal_reached.publish(latent.goal_reached_to_msg(stamp, self.latent.seq))
+            self.counts["goal_reached"] += 1
+        self.goal_was_reached = result.goal_reached
         self.last_acted_ns = stamp
         self.counts["actions"] += 1
         self.rate.tick(common.now_ns(self))
@@ -224,8 +234,6 @@ class PolicyNode(Node):
             return "ok", "acting on the planner's latent", values
         if self.last_reason == "sync_wait":
             return "ok", "sync: waiting for a fresh latent", values
-        if self.last_reason == "goal_reached":  # the policy's own choice, not a fault
-            return "ok", "holding: the goal head sees its block at the goal", values
         return "warn", f"holding: {self.last_reason}", values
 
 

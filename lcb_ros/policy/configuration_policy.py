@@ -95,12 +95,12 @@ class PolicyConfig(ConfigFile):
     # on the edge, and a policy pushing a block along the edge towards it pushed it off the board,
     # beyond reach (docs/results.md, "Sort"). A box inside the edges keeps the push on the board.
     goal_box: list | None = None
-    # Run time only, policies with a goal head: the runner holds (zero action, reason
-    # "goal_reached") while the goal head's block point is within this distance (metres) of its
-    # goal point (after goal_box); 0 = off. Why: demonstrations end when the task succeeds, so the
-    # policy never saw a finished push, and between two plans it went on pushing a placed block
-    # (docs/results.md, "Sort").
-    goal_hold_radius: float = 0.0
+    # Run time only, policies with a goal head: the runner reports `goal_reached` while the goal
+    # head's block point is within this distance (metres) of its goal point (after goal_box); 0 =
+    # never. The policy keeps acting: a runtime may re-plan on it (EvalConfig.replan_on_goal). Why:
+    # demonstrations end when the task succeeds, so between two plans the policy went on pushing a
+    # block a sort step had already placed (docs/results.md, "Sort").
+    goal_reached_radius: float = 0.0
     # Dropout on the latent before FiLM, so the policy tolerates z_ACT that is not an exact embedding.
     latent_dropout: float = 0.0
     # Gaussian noise (std, in unit-norm latent space) added to z during training, same reason.
@@ -165,11 +165,12 @@ class PolicyConfig(ConfigFile):
             if self.action_head_input != "goal":
                 raise ValueError(f"goal_box needs action_head_input='goal', got {self.action_head_input!r}")
             self.goal_box = [[float(lo), float(hi)] for lo, hi in self.goal_box]
-        if not (math.isfinite(self.goal_hold_radius) and self.goal_hold_radius >= 0):
-            raise ValueError(f"goal_hold_radius must be a finite distance >= 0 (metres), got {self.goal_hold_radius!r}")
-        if self.goal_hold_radius and self.aux_dim != 4:
-            raise ValueError(f"goal_hold_radius needs the goal head (aux_dim=4), got aux_dim={self.aux_dim!r}")
-        self.goal_hold_radius = float(self.goal_hold_radius)
+        if not (math.isfinite(self.goal_reached_radius) and self.goal_reached_radius >= 0):
+            raise ValueError(f"goal_reached_radius must be a finite distance >= 0 (metres), "
+                             f"got {self.goal_reached_radius!r}")
+        if self.goal_reached_radius and self.aux_dim != 4:
+            raise ValueError(f"goal_reached_radius needs the goal head (aux_dim=4), got aux_dim={self.aux_dim!r}")
+        self.goal_reached_radius = float(self.goal_reached_radius)
         if not self.action_clip > 0:
             raise ValueError(f"action_clip must be > 0, got {self.action_clip}")
         if not 0.0 <= self.latent_dropout < 1.0:

@@ -5,8 +5,8 @@ the pieces of state a single forward pass cannot: the effector history, the goal
 head's prediction on the first frame of the current instruction, for policies trained with it),
 and the decision to *hold* (zero motion) when the latent is missing, stale, or not finite. Holding instead of acting on an old
 goal is the safety rule of the two-rate design: the planner may be slow, the policy never guesses.
-A policy with `goal_hold_radius` also holds while its goal head sees the block at the goal: the
-push is done, and the next plan says what comes after it.
+A policy with `goal_reached_radius` also says when its goal head sees the block at the goal, so a
+runtime can ask the planner for the next step then rather than at its fixed period.
 """
 from __future__ import annotations
 
@@ -69,7 +69,9 @@ class ActResult:
 
     action: np.ndarray
     held: bool
-    reason: str  # "ok" | "no_latent" | "stale_latent" | "non_finite_latent" | "goal_reached"
+    reason: str  # "ok" | "no_latent" | "stale_latent" | "non_finite_latent"
+    # the goal head sees its block at the goal (policies with goal_reached_radius; never when held)
+    goal_reached: bool = False
 
 
 def _get(obs, key):
@@ -251,7 +253,7 @@ class PolicyRunner(LatentRunner):
             batch["goal_override"] = torch.from_numpy(g)[None].to(self.config.device)  # (1, 4)
         code = self._latent_code(z, latent)
         wants_goal = bool(self.policy_config.aux_dim) and (self.config.record_goal
-                                                           or self.policy_config.goal_hold_radius > 0)
+                                                           or self.policy_config.goal_reached_radius > 0)
         if not self.policy_config.goal_memory:
             if not wants_goal:
                 action = self._network(batch, code, False)[0].cpu().numpy().astype(np.float32)
@@ -268,20 +270,18 @@ class PolicyRunner(LatentRunner):
         points = predicted[0].cpu().numpy().astype(np.float32)            # (4,) block xy, goal xy (m)
         if self.config.record_goal:
             self.last_goal = points
-        if self.goal_reached(points):
-            return self._hold("goal_reached")
-        return ActResult(actions[0].cpu().numpy().astype(np.float32), False, "ok")
+        return ActResult(actions[0].cpu().numpy().astype(np.float32), False, "ok", self.goal_reached(points))
 
     def goal_reached(self, points: np.ndarray) -> bool:
         """Is the block point of `points` (4,) (block xy, goal xy, metres) within the policy's
-        goal_hold_radius of its goal point, clamped into goal_box as the controller reads it?"""
+        goal_reached_radius of its goal point, clamped into goal_box as the controller reads it?"""
         c = self.policy_config
-        if not c.goal_hold_radius:
+        if not c.goal_reached_radius:
             return False
         goal = points[2:4]
         if c.goal_box is not None:
             goal = np.clip(goal, [lo for lo, _ in c.goal_box], [hi for _, hi in c.goal_box])
-        return bool(np.hypot(*(points[:2] - goal)) < c.goal_hold_radius)
+        return bool(np.hypot(*(points[:2] - goal)) < c.goal_reached_radius)
 
     def _latent_code(self, z: np.ndarray, latent: torch.Tensor) -> dict:
         """model.latent_code(latent), reused while z is the same array of values."""
