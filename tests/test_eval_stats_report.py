@@ -216,3 +216,14 @@ def test_a_result_names_its_commit_and_says_when_the_code_it_ran_was_uncommitted
     assert git_commit(tmp_path / "lcb_ros") == sha
     (tmp_path / "lcb_ros" / "runner.py").write_text("radius = 0.04\n")
     assert git_commit(tmp_path / "lcb_ros") == sha + "+dirty"
+
+
+def test_an_oracle_read_at_the_planner_rate_says_when_it_was_also_read_on_arrival_at_a_goal():
+    from lcb_ros.evaluation.report import method_label
+
+    config = {"oracle_rate": "replan", "replan_every": 40}
+    assert method_label("oracle-language", {"config": config}).endswith("(oracle instruction every 40 steps)")
+    assert method_label("oracle-language", {"config": dict(config, replan_on_goal=True)}).endswith(
+        "(oracle instruction every 40 steps and when the policy reaches its goal)")
+    assert method_label("oracle-language", {"config": {"oracle_rate": "step"}}) != method_label(
+        "oracle-language", {"config": config})

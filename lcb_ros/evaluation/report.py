@@ -25,7 +25,8 @@ def method_label(method: str, results: dict) -> str:
     """The method's row name; an oracle read at the planner's rate says so (it is another ceiling)."""
     config = results.get("config") or {}
     if method == "oracle-language" and config.get("oracle_rate") == "replan":
-        return f"language-conditioned policy alone (oracle instruction every {config['replan_every']} steps)"
+        on_goal = " and when the policy reaches its goal" if config.get("replan_on_goal") else ""
+        return f"language-conditioned policy alone (oracle instruction every {config['replan_every']} steps{on_goal})"
     return METHOD_LABELS.get(method, method)
 
 
