@@ -1,7 +1,8 @@
 """The evaluation loop: one episode = env + a conditioner (the method) + the policy, in sim time.
 
 Two rates in-process, deterministically: the conditioner is asked for a new latent every
-`replan_every` environment steps (and, with `replan_on_goal`, when the policy says its goal is reached). In the default asynchronous mode the policy keeps acting on the
+`replan_every` environment steps (and, with `replan_on_goal`, when the policy says its goal is
+reached). In the default asynchronous mode the policy keeps acting on the
 previous latent while the planner "thinks", and the new latent reaches it `planner_delay_steps`
 steps after the observation it was planned from (a fixed, reproducible stand-in for the planner's
 latency; the ROS runtime measures the real one). With `sync=True` the policy waits: the new latent
