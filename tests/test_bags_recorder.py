@@ -156,3 +156,22 @@ def test_unknown_type_and_missing_bag_are_clear_errors(tmp_path):
     (tmp_path / "half").mkdir()
     with pytest.raises(ValueError, match="half"):
         bags.read_bag_info(tmp_path / "half")
+
+
+def test_demo_report_counts_the_policy_goal_events_of_each_episode_bag(tmp_path):
+    from lcb_ros.runtime.demo_report import bag_measurements
+
+    rec = EpisodeRecorder(tmp_path, reorder_window_s=0.0)
+    act, hdr = "geometry_msgs/msg/Vector3Stamped", "std_msgs/msg/Header"
+    for step in range(6):
+        t = (step + 10) * 10**6
+        cdr = action_cdr(t, 0.01)
+        rec.on_status(info(0, steps=step, done=step == 5), t, step * 0.1)
+        rec.on_message("action", act, t, bags.header_stamp_ns(cdr), cdr, wall_s=step * 0.1)
+        if step in (2, 4):   # the policy's goal head arrived twice
+            goal = STORE.serialize_cdr(T[hdr](stamp=stamp(t), frame_id=f"latent_seq={step}"), hdr)
+            rec.on_message("policy/goal_reached", hdr, t, t, goal, wall_s=step * 0.1)
+    rec.close()
+    (path,) = rec.stats.closed_paths
+    measured = bag_measurements(path)
+    assert measured["goal_events"] == 2 and measured["actions"] == 6

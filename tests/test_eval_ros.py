@@ -27,5 +27,7 @@ def test_ros_eval_runs_the_in_process_seeds_and_reports_them(tmp_path, tiny_chec
     for fam in cfg.families:
         assert results["lcb"][fam]["episodes"] == 1
     assert 1 <= results["episodes"]["lcb"][0]["steps"] <= 8
+    # each episode's plans and goal events, counted in its bag (this tiny policy never reaches a goal)
+    assert all(e["plans"] >= 1 and e["goal_events"] == 0 for e in results["episodes"]["lcb"])
     assert results["config"]["ros"] is True
     assert set(results["lcb"]["ros"]["rates_hz"]) == {"sim_bridge", "policy", "planner"}

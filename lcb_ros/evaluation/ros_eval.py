@@ -69,5 +69,7 @@ def evaluate_ros(cfg: EvalConfig, methods, checkpoint: Path, progress=print,
     progress("lcb (ros): " + ", ".join(f"{f} {r.success_rate:.2f}" for f, r in per_family.items()))
     return {"lcb": entry, "config": {**asdict(cfg), "ros": True, "real_time_factor": real_time_factor},
             "commit": git_commit(), "machine": host(), "checkpoint": str(checkpoint),
-            "episodes": {"lcb": [{k: r[k] for k in ("family", "seed", "success", "steps", "bag") if k in r}
+            "episodes": {"lcb": [dict({k: r[k] for k in ("family", "seed", "success", "steps", "bag") if k in r},
+                                      **({"plans": r["latents"], "goal_events": r["goal_events"]}
+                                         if "latents" in r else {}))
                                  for r in rows]}}

@@ -1,7 +1,7 @@
 """What `lcb demo` reports, measured from the recorded bags (ROS time), not from node self-reports.
 
 Per episode: success and steps (bag metadata), the policy's action rate and the planner's latent
-rate over the episode's sim-time span, and latent ages: for each action, its observation stamp
+rate over the episode's sim-time span, the policy's goal_reached events, and latent ages: for each action, its observation stamp
 minus the planning stamp of the newest latent *of this episode* the recorder had received by then
 (actions before the episode's first latent count in `actions_without_latent`).
 """
@@ -24,8 +24,12 @@ def bag_measurements(path) -> dict:
     info = bags.read_bag_info(path)
     episode = info.episode.episode_id if info.episode else None
     status_stamps, action_log, action_stamp, latents = [], [], [], []
-    for topic, _, log_ns, msg in bags.iter_messages(path, ["task/status", "action", "planner/act_latent"]):
-        if topic == "task/status":
+    goal_events = 0
+    for topic, _, log_ns, msg in bags.iter_messages(path, ["task/status", "action", "planner/act_latent",
+                                                           "policy/goal_reached"]):
+        if topic == "policy/goal_reached":
+            goal_events += 1
+        elif topic == "task/status":
             status_stamps.append(_stamp(msg))
         elif topic == "action":
             action_log.append(log_ns)
@@ -42,7 +46,7 @@ def bag_measurements(path) -> dict:
             ages.append((stamp - max(known)) * 1e-9)
     policy_hz = ((len(action_log) - 1) / ((action_log[-1] - action_log[0]) * 1e-9)
                  if len(action_log) > 1 and action_log[-1] > action_log[0] else 0.0)
-    return {"sim_s": span_s, "actions": len(action_log), "latents": len(latents),
+    return {"sim_s": span_s, "actions": len(action_log), "latents": len(latents), "goal_events": goal_events,
             "policy_hz": policy_hz, "planner_hz": len(latents) / span_s if span_s else 0.0,
             "sim_hz": (len(status_stamps) - 1) / span_s if span_s else 0.0,
             "latent_age_s_mean": float(np.mean(ages)) if ages else None,
