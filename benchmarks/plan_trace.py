@@ -11,7 +11,10 @@ the window before is the policy not finishing a step it was given twice; one tha
 step is the planner moving on (or back) without progress. With `--oracle-rate replan` in the same
 run, oracle-language's windows are what the policy does with the true step at the planner's rate.
 For checked sort replies it also compares the blocks the reply says are in their corner with the
-count that held. Writes benchmarks/results/NAME.{json,md} (default: the input's name + "_trace").
+count that held. With `--replan-on-goal` runs, plans asked off the period were asked on the
+policy's goal event; it counts them and how many came after a window of progress (the step was
+done) rather than a stall (the goal head saw its goal while the task's count did not move).
+Writes benchmarks/results/NAME.{json,md} (default: the input's name + "_trace").
 """
 from __future__ import annotations
 
@@ -36,9 +39,9 @@ def said_in(reply: str) -> int | None:
     return sum(said for _, _, group in checks for _, said in group) if checks else None
 
 
-def episode_windows(episode: dict) -> list[dict]:
+def episode_windows(episode: dict, replan_every: int = 40) -> list[dict]:
     """One row per plan: its step, the sub-goals held at its start and end, the step its reply
-    names, and which of WINDOW_KINDS it was."""
+    names, which of WINDOW_KINDS it was, and whether it was asked off the period (on a goal event)."""
     from lcb_ros.chat_data import step_from_reply
 
     trace, texts = episode["plan_trace"], episode["planner_texts"]
@@ -54,14 +57,16 @@ def episode_windows(episode: dict) -> list[dict]:
         else:
             kind = "stall"
         rows.append({"step": step, "held": held, "held_after": held_after, "named": named, "kind": kind,
+                     "on_goal": step % replan_every != 0,
                      "same_step": named is not None and named == previous,
                      "said_in": said_in(reply) if reply else None})
         previous = named
     return rows
 
 
-def summarise(episodes: list[dict]) -> dict:
-    windows = [w for e in episodes for w in episode_windows(e)]
+def summarise(episodes: list[dict], replan_every: int = 40) -> dict:
+    per_episode = [episode_windows(e, replan_every) for e in episodes]
+    windows = [w for rows in per_episode for w in rows]
     counted = [w for w in windows if w["said_in"] is not None]
     out = {"episodes": len(episodes), "solved": sum(bool(e["success"]) for e in episodes),
            "subgoals_done": [e["subgoals_done"] for e in episodes],
@@ -71,10 +76,14 @@ def summarise(episodes: list[dict]) -> dict:
            "said_in_over": sum(w["said_in"] > w["held"] for w in counted)}
     out.update({k: sum(w["kind"] == k for w in windows) for k in WINDOW_KINDS})
     out["stall_same_step"] = sum(w["kind"] == "stall" and w["same_step"] for w in windows)
+    # plans asked on a goal event, and whether the window that led to them made progress
+    after = [(before, w) for rows in per_episode for before, w in zip(rows, rows[1:]) if w["on_goal"]]
+    out["goal_plans"] = len(after)
+    out["goal_plans_after_progress"] = sum(before["kind"] == "progress" for before, _ in after)
     out["stall_named"] = sum(w["kind"] == "stall" and w["named"] is not None for w in windows)
     # the step of each episode's last progress: where it stopped moving
-    out["last_progress_step"] = [max((w["step"] for w in episode_windows(e) if w["kind"] == "progress"),
-                                     default=None) for e in episodes]
+    out["last_progress_step"] = [max((w["step"] for w in rows if w["kind"] == "progress"), default=None)
+                                 for rows in per_episode]
     return out
 
 
@@ -82,8 +91,9 @@ def markdown(summary: dict, source: str) -> str:
     lines = [f"From `{source}`. A window runs from one plan to the next; \"held\" counts the sub-goals",
              "holding (sort: blocks in their corners).", "",
              "| method | family | solved | sub-goals held at the end | windows | progress | stall (same step as "
-             "before / another step) | regress | checked replies whose count of blocks in = held (over) |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "before / another step) | regress | checked replies whose count of blocks in = held (over) "
+             "| plans on a goal event (after progress) |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for method, families in summary.items():
         for family, s in families.items():
             held = ", ".join(f"{d}/{n}" for d, n in zip(s["subgoals_done"], s["subgoals"]))
@@ -91,8 +101,9 @@ def markdown(summary: dict, source: str) -> str:
                        if s["checked_replies"] else "–")
             stall = str(s["stall"]) + (f" ({s['stall_same_step']} / {s['stall_named'] - s['stall_same_step']})"
                                       if s["stall_named"] else "")
+            goal = f"{s['goal_plans']} ({s['goal_plans_after_progress']})" if s["goal_plans"] else "–"
             lines.append(f"| {method} | {family} | {s['solved']} of {s['episodes']} | {held} | "
-                         f"{s['windows']} | {s['progress']} | {stall} | {s['regress']} | {checked} |")
+                         f"{s['windows']} | {s['progress']} | {stall} | {s['regress']} | {checked} | {goal} |")
     return "\n".join(lines)
 
 
@@ -104,11 +115,13 @@ def main() -> int:
     args = ap.parse_args()
     results = json.loads(Path(args.results).read_text())
     summary: dict = {}
+    replan_every = (results.get("config") or {}).get("replan_every", 40)
     for method, episodes in results.get("episodes", {}).items():
         traced = [e for e in episodes if e.get("plan_trace")]
         for family in sorted({e["family"] for e in traced}):
             if args.family in (None, family):
-                summary.setdefault(method, {})[family] = summarise([e for e in traced if e["family"] == family])
+                summary.setdefault(method, {})[family] = summarise([e for e in traced if e["family"] == family],
+                                                                   replan_every)
     if not summary:
         raise SystemExit(f"{args.results} has no traced episodes"
                          + (f" of family {args.family!r}" if args.family else "")

@@ -37,3 +37,15 @@ def test_an_oracle_window_has_no_reply_to_read():
     assert (s["progress"], s["stall"], s["stall_named"], s["checked_replies"]) == (4, 2, 0, 0)
     assert "| 2/2, 4/4 |" in markdown({"oracle": {"sort": s}}, "run.json")
 
+
+
+def test_plans_off_the_period_are_counted_as_goal_events_with_what_led_to_them():
+    # period 40; plans at 17 (after progress: the step was done) and 63 (after a stall)
+    episode = {"success": False, "subgoals_done": 1, "subgoals": 3, "planner_texts": [],
+               "plan_trace": [[0, 0, -1], [17, 1, -1], [40, 1, -1], [63, 1, -1], [80, 1, -1]]}
+    assert [w["on_goal"] for w in episode_windows(episode, replan_every=40)] == [False, True, False, True, False]
+    s = summarise([episode], replan_every=40)
+    assert (s["goal_plans"], s["goal_plans_after_progress"]) == (2, 1)
+    assert "| 2 (1) |" in markdown({"oracle": {"sort": s}}, "run.json")
+    # at period 10, 17 and 63 are still off it; 40 and 80 are not
+    assert summarise([episode], replan_every=10)["goal_plans"] == 2
