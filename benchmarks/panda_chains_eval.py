@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -28,13 +27,9 @@ OWN_PATHS = ["lcb_ros/evaluation/chains.py", "lcb_ros/policy", "sim_bridge/panda
 
 
 def git_commit() -> str:
-    root = Path(__file__).resolve().parent.parent
-    try:
-        sha = subprocess.check_output(["git", "rev-parse", "HEAD"], cwd=root, text=True).strip()
-        dirty = subprocess.run(["git", "diff", "--quiet", "HEAD", "--", *OWN_PATHS], cwd=root).returncode
-        return sha + ("+dirty" if dirty else "")
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
+    from lcb_ros.host_info import git_commit as commit_of
+
+    return commit_of(OWN_PATHS, Path(__file__).resolve().parent)
 
 
 def expert_chains(seeds) -> dict:
@@ -95,7 +90,7 @@ def main() -> int:
     summary = Path(args.checkpoint) / "policy" / "summary.json"
     if summary.is_file():
         ckpt_notes = json.loads(summary.read_text())
-    # results' own "commit" (evaluate.git_commit) does not mark a dirty tree: this one does, and wins
+    # results' own "commit" watches all of lcb_ros; this one only the files the chains run, and wins
     payload = {**results, "benchmark": args.name, "commit": git_commit(), "machine": machine_info(),
                "load_average_before": [round(x, 2) for x in load_before],
                "load_average_after": [round(x, 2) for x in os.getloadavg()],

@@ -17,7 +17,6 @@ import argparse
 import json
 import os
 import platform
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -33,12 +32,9 @@ REQUESTS = ["Can you push the red moon to the blue cube?", "Please move the gree
 
 def git_commit(paths=("lcb_ros/planner", "benchmarks/planner_latency.py")) -> str:
     """HEAD, with "+dirty" when the files the measurement depends on (`paths`) have changes."""
-    try:
-        sha = subprocess.check_output(["git", "rev-parse", "HEAD"], cwd=ROOT, text=True).strip()
-        dirty = subprocess.run(["git", "diff", "--quiet", "HEAD", "--", *paths], cwd=ROOT).returncode
-        return sha + ("+dirty" if dirty else "")
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
+    from lcb_ros.host_info import git_commit as commit_of
+
+    return commit_of(paths, ROOT)
 
 
 def machine_info(threads: int) -> dict:

@@ -4,7 +4,6 @@ from __future__ import annotations
 import json
 import os
 import platform
-import subprocess
 from pathlib import Path
 
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -20,16 +19,11 @@ def machine_info() -> dict:
 
 
 def git_commit() -> str:
-    root = Path(__file__).resolve().parent.parent
-    try:
-        sha = subprocess.check_output(["git", "rev-parse", "HEAD"], cwd=root, text=True).strip()
-        # only the pushing simulator's own files count (sim_bridge/panda and node.py are others')
-        paths = ["sim_bridge", ":!sim_bridge/panda", ":!sim_bridge/node.py", "benchmarks/sim_oracle.py",
-                 "benchmarks/sim_speed.py"]
-        dirty = subprocess.run(["git", "diff", "--quiet", "HEAD", "--", *paths], cwd=root).returncode
-        return sha + ("+dirty" if dirty else "")
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
+    # only the pushing simulator's own files count (sim_bridge/panda and node.py are others')
+    from lcb_ros.host_info import git_commit as commit_of
+
+    return commit_of(["sim_bridge", ":!sim_bridge/panda", ":!sim_bridge/node.py", "benchmarks/sim_oracle.py",
+                      "benchmarks/sim_speed.py"], Path(__file__).resolve().parent)
 
 
 def save(name: str, payload: dict, markdown: str) -> tuple[Path, Path]:

@@ -31,3 +31,22 @@ def cpu_model() -> str:
 def cpu_flags() -> set[str]:
     """The CPU's instruction-set flags (avx2, avx512f, ...); empty where /proc/cpuinfo has none."""
     return set(_first_processor().get("flags", "").split())
+
+
+def git_commit(paths: tuple[str, ...] | list[str], cwd: str | Path | None = None, short: bool = False) -> str:
+    """HEAD of the checkout holding `cwd` (default: this package's), with "+dirty" when any of
+    `paths` (relative to the checkout's top) has uncommitted changes: a result must not claim a
+    commit it did not run. "unknown" outside a git checkout."""
+    import subprocess
+
+    here = Path(cwd) if cwd is not None else Path(__file__).resolve().parent
+    try:
+        def git(*args):
+            return subprocess.run(["git", *args], capture_output=True, text=True, cwd=here, check=True).stdout.strip()
+
+        sha = git("rev-parse", *(["--short"] if short else []), "HEAD")
+        top = git("rev-parse", "--show-toplevel")
+        dirty = subprocess.run(["git", "diff", "--quiet", "HEAD", "--", *paths], cwd=top).returncode
+        return sha + ("+dirty" if dirty else "")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"

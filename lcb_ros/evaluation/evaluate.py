@@ -8,7 +8,6 @@ alone and the merged outcomes are sorted, so the results do not depend on the nu
 from __future__ import annotations
 
 import os
-import subprocess
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -114,20 +113,11 @@ def _run_workers(cfg: EvalConfig, method: str, checkpoint: Path, specs,
 
 
 def git_commit(here: Path | None = None) -> str:
-    """HEAD of the checkout at `here` (default: this file's), with "+dirty" when the code an
-    episode runs (lcb_ros, lcb_msgs_py, sim_bridge) has uncommitted changes: a result must not
-    claim a commit it did not run."""
-    try:
-        here = here or Path(__file__).parent
-        sha = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                             cwd=here, check=True).stdout.strip()
-        top = subprocess.run(["git", "rev-parse", "--show-toplevel"], capture_output=True, text=True,
-                             cwd=here, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "diff", "--quiet", "HEAD", "--", "lcb_ros", "lcb_msgs_py", "sim_bridge"],
-                               cwd=top).returncode
-        return sha + ("+dirty" if dirty else "")
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
+    """Short HEAD, "+dirty" when the code an episode runs (lcb_ros, lcb_msgs_py, sim_bridge) has
+    uncommitted changes; `here` = a directory of the checkout (default: this package's)."""
+    from lcb_ros.host_info import git_commit as commit_of
+
+    return commit_of(("lcb_ros", "lcb_msgs_py", "sim_bridge"), here, short=True)
 
 
 def host() -> str:

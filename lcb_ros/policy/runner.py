@@ -280,8 +280,9 @@ class PolicyRunner(LatentRunner):
             return False
         goal = points[2:4]
         if c.goal_box is not None:
-            goal = np.clip(goal, [lo for lo, _ in c.goal_box], [hi for _, hi in c.goal_box])
-        return bool(np.hypot(*(points[:2] - goal)) < c.goal_reached_radius)
+            (x_min, x_max), (y_min, y_max) = c.goal_box
+            goal = (min(max(goal[0], x_min), x_max), min(max(goal[1], y_min), y_max))
+        return math.hypot(points[0] - goal[0], points[1] - goal[1]) < c.goal_reached_radius
 
     def _latent_code(self, z: np.ndarray, latent: torch.Tensor) -> dict:
         """model.latent_code(latent), reused while z is the same array of values."""
