@@ -80,7 +80,7 @@ def test_report_against_another_run_shows_each_difference_and_episode_agreement(
     assert "oracle" not in table                     # only methods both runs have
     assert "`instructions`: 'paraphrase' vs 'templated'" in table and "workers" not in table
     assert "2 of 4 shared episodes" in table and "b4se" in table
-    assert "solved on them: 2 in para, 2 in templ" in table
+    assert "solved on them: 2 in para, 2 in templ; 1 solved only in para, 1 only in templ, exact McNemar p = 1" in table
     (tmp_path / "other.json").write_text(json.dumps({"oracle-language": {"separate": fam(1, 2)}}))
     with pytest.raises(ValueError, match="no method in both"):
         write_report(tmp_path / "para.json", against=tmp_path / "other.json")

@@ -150,7 +150,9 @@ def _episode_outcomes(results: dict, method: str) -> dict:
 def comparison(results: dict, baseline: dict, names: tuple[str, str] = ("this run", "baseline")) -> str:
     """Markdown: per method and family in both, success here, in `baseline`, and the difference in
     points; the config keys that differ; and, where both stored their episodes, how many of the
-    shared (family, seed) episodes ended the same way."""
+    shared (family, seed) episodes ended the same way, with the exact McNemar test of the split."""
+    from lcb_ros.evaluation.stats import mcnemar_exact
+
     methods = [m for m in _methods(results) if m in _methods(baseline)]
     if not methods:
         raise ValueError(f"no method in both results (here: {_methods(results)}, baseline: {_methods(baseline)})")
@@ -171,9 +173,13 @@ def comparison(results: dict, baseline: dict, names: tuple[str, str] = ("this ru
         shared = sorted(set(here) & set(there))
         if shared:
             same = sum(here[k] == there[k] for k in shared)
+            only_here = sum(here[k] and not there[k] for k in shared)
+            only_there = sum(there[k] and not here[k] for k in shared)
             lines.append(f"- {METHOD_LABELS.get(m, m)}: {same} of {len(shared)} shared episodes "
                          f"(same family and seed) ended the same way; solved on them: "
-                         f"{sum(here[k] for k in shared)} in {names[0]}, {sum(there[k] for k in shared)} in {names[1]}")
+                         f"{sum(here[k] for k in shared)} in {names[0]}, {sum(there[k] for k in shared)} in {names[1]}; "
+                         f"{only_here} solved only in {names[0]}, {only_there} only in {names[1]}, exact McNemar "
+                         f"p = {mcnemar_exact(only_here, only_there):.2g}")
     lines += provenance(baseline, f"{names[1]} ", ("commit", "machine", "command"))
     return "\n".join(lines) + "\n"
 
