@@ -71,22 +71,31 @@ def cmd_eval(args) -> int:
         return cmd_eval_panda(args)
     if args.chains:
         raise SystemExit(f"--chains {args.chains} needs --robot panda (the pushing benchmark has no chains)")
-    if args.ros:
-        from lcb_ros.evaluation.ros_eval import evaluate_ros
-        runner = evaluate_ros
-    else:
-        runner = evaluate
+    if args.resume and not args.json:
+        raise SystemExit("--resume continues the run whose episodes were kept beside its --json PATH: give --json")
+    if args.resume and args.ros:
+        raise SystemExit("--resume is for in-process runs; --ros runs keep each episode's bag instead")
     cfg = EvalConfig(families=args.families, episodes=args.episodes, seed=args.seed,
                      num_blocks=args.blocks, max_steps=args.max_steps or 200, replan_every=args.replan_every,
                      sync=args.sync, planner_delay_steps=args.planner_delay_steps, workers=args.workers,
                      instructions=args.instructions, planner_mode=args.planner_mode,
                      oracle_rate=args.oracle_rate, replan_on_goal=args.replan_on_goal)
-    results = runner(cfg, args.methods, Path(args.checkpoint or DEFAULT_CHECKPOINT))
+    checkpoint = Path(args.checkpoint or DEFAULT_CHECKPOINT)
+    journal = None
+    if args.ros:
+        from lcb_ros.evaluation.ros_eval import evaluate_ros
+        results = evaluate_ros(cfg, args.methods, checkpoint)
+    else:
+        from lcb_ros.evaluation.journal import journal_path
+        journal = journal_path(Path(args.json)) if args.json else None
+        results = evaluate(cfg, args.methods, checkpoint, journal_at=journal, resume=args.resume)
     results["command"] = "lcb eval " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["eval"] else None
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(results, indent=1))
         print(f"wrote {args.json}")
+        if journal is not None:
+            journal.unlink(missing_ok=True)   # the results JSON now holds every episode it kept
     from lcb_ros.evaluation.report import markdown
     print(markdown(results))
     return 0
@@ -136,7 +145,11 @@ def register(top, groups) -> None:
                    help="run the episodes through the three ROS nodes in sim time (method lcb)")
     p.add_argument("--checkpoint", default=None, help=f"checkpoint directory with policy/ (and planner/); "
                    f"default {DEFAULT_CHECKPOINT} (pushing) or lcb_ros/checkpoints/panda (panda)")
-    p.add_argument("--json", help="write the results JSON here")
+    p.add_argument("--json", help="write the results JSON here; until it is written, each finished episode "
+                   "is kept in JSON.episodes.jsonl beside it")
+    p.add_argument("--resume", action="store_true",
+                   help="continue a stopped run with the same --json and settings: the episodes kept in "
+                        "JSON.episodes.jsonl are not run again")
     p.set_defaults(func=cmd_eval)
     sub = p.add_subparsers(dest="subcommand", metavar="SUBCOMMAND")
     r = sub.add_parser("report", help="markdown table (paper's Table I layout; for panda chains the CALVIN "

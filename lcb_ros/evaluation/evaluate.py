@@ -13,6 +13,7 @@ from dataclasses import asdict
 from pathlib import Path
 
 from lcb_ros.evaluation.conditioners import METHODS
+from lcb_ros.evaluation.journal import EpisodeJournal
 from lcb_ros.evaluation.loop import EpisodeOutcome, EvalConfig, episode_specs, run_episode
 from lcb_ros.evaluation.stats import mean_rate, summarise
 from lcb_ros.evaluation.workers import ProgressReport, run_workers
@@ -100,15 +101,15 @@ def _solved(rows) -> str:
     return f"{sum(bool(r['success']) for r in rows)} solved"
 
 
-def _run_workers(cfg: EvalConfig, method: str, checkpoint: Path, specs,
-                 report: ProgressReport) -> list[EpisodeOutcome]:
+def _run_workers(cfg: EvalConfig, method: str, checkpoint: Path, specs, report: ProgressReport,
+                 on_outcome=None) -> list[EpisodeOutcome]:
+    """`on_outcome(row)` is called with each episode's outcome row as the workers write it."""
     jobs = [{"config": asdict(cfg), "method": method, "checkpoint": str(checkpoint),
              "specs": specs[i::cfg.workers]} for i in range(cfg.workers)]
-    rows = run_workers("lcb_ros.evaluation.worker", jobs, f"evaluation for {method!r}:", report, _solved)
+    rows = run_workers("lcb_ros.evaluation.worker", jobs, f"evaluation for {method!r}:", report, _solved,
+                       on_row=on_outcome)
     if len(rows) != len(specs):
         raise RuntimeError(f"the workers for {method!r} returned {len(rows)} of {len(specs)} episodes")
-    order = {tuple(s): k for k, s in enumerate(specs)}
-    rows.sort(key=lambda r: order[(r["family"], r["seed"])])
     return [EpisodeOutcome(**r) for r in rows]
 
 
@@ -132,37 +133,55 @@ def host() -> str:
     return f"{cpu_model()}, {os.cpu_count()} cores, {' '.join(isa) or 'no AVX2'}, torch {torch.__version__}"
 
 
-def evaluate(cfg: EvalConfig, methods, checkpoint: Path = DEFAULT_CHECKPOINT, progress=print) -> dict:
-    """Run every method on the same episodes; returns the results dict (see `lcb eval --help`)."""
+def evaluate(cfg: EvalConfig, methods, checkpoint: Path = DEFAULT_CHECKPOINT, progress=print,
+             journal_at: Path | None = None, resume: bool = False) -> dict:
+    """Run every method on the same episodes; returns the results dict (see `lcb eval --help`).
+    With `journal_at`, each finished episode is kept there as it ends (`journal.py`); with
+    `resume`, the episodes a stopped run kept there are not run again."""
     from sim_bridge import constants as C
 
     for m in methods:
         check_checkpoint(m, checkpoint)
     specs = episode_specs(cfg)
     commit = git_commit()   # at the start: the code that runs, even if a commit lands mid-run
+    journal = None if journal_at is None else EpisodeJournal.open(journal_at, asdict(cfg), checkpoint,
+                                                                   commit, resume)
     results: dict = {}
     all_episodes = {}
     for m in methods:
         t0 = time.perf_counter()
-        report = ProgressReport(m, len(specs), progress)
-        if cfg.workers == 1:
+        kept = journal.done(m) if journal else {}
+        todo = [s for s in specs if tuple(s) not in kept]
+        report = ProgressReport(m, len(todo), progress)
+        if kept:
+            progress(f"{m}: {len(kept)} of {len(specs)} episodes kept from the stopped run, {len(todo)} to run")
+        record = (lambda row, m=m: journal.append(m, row)) if journal else None
+        if not todo:
+            new = []
+        elif cfg.workers == 1:
             done: list[dict] = []
 
             def on_outcome(outcome, done=done, report=report) -> None:
                 done.append({"success": outcome.success})
                 report.update(len(done), _solved(done))
+                if record:
+                    record(outcome.to_json())
 
-            outcomes = run_specs(cfg, m, checkpoint, specs, on_outcome=on_outcome)
+            new = run_specs(cfg, m, checkpoint, todo, on_outcome=on_outcome)
         else:
-            outcomes = _run_workers(cfg, m, checkpoint, specs, report)
-        wall = time.perf_counter() - t0
+            new = _run_workers(cfg, m, checkpoint, todo, report, on_outcome=record)
+        wall = max(time.perf_counter() - t0, 1e-6)
+        by_spec = {(o.family, o.seed): o for o in new}
+        by_spec.update({key: EpisodeOutcome(**row) for key, row in kept.items()})
+        outcomes = [by_spec[tuple(s)] for s in specs]
         per_family = summarise([(o.family, o.success, o.steps) for o in outcomes])
         entry = {f: r.to_json() for f, r in per_family.items()}
         entry["mean_lt5"] = mean_rate(per_family, C.LT5)
-        sim_seconds = sum(o.steps for o in outcomes) / C.CONTROL_HZ
-        entry["throughput"] = {"episodes_per_minute": round(60 * len(outcomes) / wall, 2),
+        # Over the episodes this process ran: a resumed run's earlier wall time is not known.
+        sim_seconds = sum(o.steps for o in new) / C.CONTROL_HZ
+        entry["throughput"] = {"episodes_per_minute": round(60 * len(new) / wall, 2),
                                "sim_time_over_wall_time": round(sim_seconds / wall, 2),
-                               "wall_seconds": round(wall, 1)}
+                               "wall_seconds": round(wall, 1), "episodes_kept_from_a_stopped_run": len(kept)}
         results[m] = entry
         all_episodes[m] = [o.to_json() for o in outcomes]
         progress(f"{m}: " + ", ".join(f"{f} {r.success_rate:.2f}" for f, r in per_family.items())

@@ -49,26 +49,44 @@ def line_writer(out):
     return write
 
 
-def run_workers(module: str, jobs: list[dict], label: str, report: ProgressReport, note) -> list[dict]:
-    """Run one worker per job; `note(rows)` is the progress line's summary of the rows so far.
-    Returns every worker's rows; a worker that fails stops the others and raises, naming it."""
+def run_workers(module: str, jobs: list[dict], label: str, report: ProgressReport, note,
+                on_row=None) -> list[dict]:
+    """Run one worker per job; `note(rows)` is the progress line's summary of the rows so far, and
+    `on_row(row)` is called once per row as it is read, also when the run stops on an error or
+    Ctrl-C (so a caller can keep them). Returns every worker's rows; a worker that fails stops the
+    others and raises, naming it."""
     with tempfile.TemporaryDirectory(prefix="lcb_eval_") as tmp:
         procs, outs = [], [Path(tmp) / f"out_{i}.jsonl" for i in range(len(jobs))]
-        for i, job in enumerate(jobs):
-            job_path = Path(tmp) / f"job_{i}.json"
-            job_path.write_text(json.dumps(job))
-            procs.append(subprocess.Popen([sys.executable, "-m", module, str(job_path), str(outs[i])],
-                                          env=os.environ.copy()))
-        while True:
-            running = [p for p in procs if p.poll() is None]
-            rows = [r for out in outs for r in read_lines(out)]
-            report.update(len(rows), note(rows))
-            failed = [i for i, p in enumerate(procs) if p.returncode not in (None, 0)]
-            if failed:
-                for p in running:
+        rows: list[dict] = []
+        seen = [0] * len(jobs)
+
+        def collect() -> None:
+            for i, out in enumerate(outs):
+                new = read_lines(out)[seen[i]:]
+                seen[i] += len(new)
+                rows.extend(new)
+                for row in new if on_row is not None else ():
+                    on_row(row)
+
+        try:
+            for i, job in enumerate(jobs):
+                job_path = Path(tmp) / f"job_{i}.json"
+                job_path.write_text(json.dumps(job))
+                procs.append(subprocess.Popen([sys.executable, "-m", module, str(job_path), str(outs[i])],
+                                              env=os.environ.copy()))
+            while True:
+                running = [p for p in procs if p.poll() is None]
+                collect()
+                report.update(len(rows), note(rows))
+                failed = [i for i, p in enumerate(procs) if p.returncode not in (None, 0)]
+                if failed:
+                    raise RuntimeError(f"{label} worker {failed[0]} exited with {procs[failed[0]].returncode}")
+                if not running:   # every worker had exited before the read above: its lines are all in
+                    return rows
+                time.sleep(2.0)
+        finally:
+            for p in procs:
+                if p.poll() is None:
                     p.kill()
                     p.wait()
-                raise RuntimeError(f"{label} worker {failed[0]} exited with {procs[failed[0]].returncode}")
-            if not running:
-                return rows
-            time.sleep(2.0)
+            collect()
