@@ -1,50 +1,9 @@
-"""`lcb eval` keeps each finished episode as it ends, and `--resume` runs only the rest."""
-import json
-
+"""`lcb eval`'s kept episodes (`journal.py`): never overwritten, never mixed with other settings, and
+kept also when a worker fails. A stopped run resumed end to end is in test_eval_loop.py."""
 import pytest
-import torch
 
-from lcb_ros.evaluation.evaluate import evaluate
-from lcb_ros.evaluation.journal import EpisodeJournal, journal_path
-from lcb_ros.evaluation.loop import EvalConfig
+from lcb_ros.evaluation.journal import EpisodeJournal
 from lcb_ros.evaluation.workers import ProgressReport, run_workers
-from lcb_ros.policy.configuration_policy import PolicyConfig
-from lcb_ros.policy.modeling_policy import PolicyModel
-
-
-@pytest.fixture(scope="module")
-def tiny_checkpoint(tmp_path_factory):
-    root = tmp_path_factory.mktemp("ckpt")
-    torch.manual_seed(0)
-    PolicyModel(PolicyConfig.tiny(latent_dim=384)).save_pretrained(root / "policy")
-    return root
-
-
-def _short(**kw):
-    base = dict(families=("block_to_block", "separate"), episodes=2, max_steps=6, workers=1)
-    base.update(kw)
-    return EvalConfig(**base)
-
-
-def test_a_stopped_run_resumed_gives_the_results_of_one_that_was_not(tiny_checkpoint, tmp_path):
-    at = journal_path(tmp_path / "results.json")
-    assert at.name == "results.json.episodes.jsonl"
-    whole = evaluate(_short(), ["oracle-language"], tiny_checkpoint, progress=lambda _: None, journal_at=at)
-    lines = at.read_text().splitlines()
-    assert json.loads(lines[0])["config"]["max_steps"] == 6 and len(lines) == 1 + 4
-    # the stop: two episodes finished, the third cut off while its line was being written
-    at.write_text("\n".join(lines[:3]) + "\n" + lines[3][:25])
-    said = []
-    resumed = evaluate(_short(workers=2), ["oracle-language"], tiny_checkpoint, progress=said.append,
-                       journal_at=at, resume=True)
-    assert resumed["episodes"] == whole["episodes"]
-    assert resumed["oracle-language"]["block_to_block"] == whole["oracle-language"]["block_to_block"]
-    assert resumed["oracle-language"]["throughput"]["episodes_kept_from_a_stopped_run"] == 2
-    assert "oracle-language: 2 of 4 episodes kept from the stopped run, 2 to run" in said
-    assert [m for m in said if " episodes, " in m][-1].startswith("oracle-language: 2/2 episodes")
-    rows = [json.loads(x) for x in at.read_text().splitlines()[1:]]   # the workers' rows were kept too
-    assert sorted((r["family"], r["seed"]) for r in rows) == sorted(
-        (e["family"], e["seed"]) for e in whole["episodes"]["oracle-language"])
 
 
 def test_a_kept_run_is_never_overwritten_or_mixed_with_other_settings(tmp_path):

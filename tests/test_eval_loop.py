@@ -9,6 +9,7 @@ import torch
 
 from lcb_ros.evaluation.conditioners import Plan
 from lcb_ros.evaluation.evaluate import check_checkpoint, evaluate
+from lcb_ros.evaluation.journal import journal_path
 from lcb_ros.evaluation.loop import EvalConfig, episode_specs, run_episode
 from lcb_ros.evaluation.paraphrase import PARAPHRASE_FILE, paraphrase_request, paraphrase_templates
 from lcb_ros.policy.configuration_policy import PolicyConfig
@@ -363,3 +364,24 @@ def test_replan_on_goal_with_a_policy_that_never_says_it_is_refused_naming_the_f
 
     with pytest.raises(ValueError, match="goal_reached_radius"):
         run_specs(_short(replan_on_goal=True), "oracle-language", tiny_checkpoint, [("separate", 1)])
+
+
+def test_a_stopped_run_resumed_gives_the_results_of_one_that_was_not(tiny_checkpoint, tmp_path):
+    at = journal_path(tmp_path / "results.json")
+    assert at.name == "results.json.episodes.jsonl"
+    whole = evaluate(_short(), ["oracle-language"], tiny_checkpoint, progress=lambda _: None, journal_at=at)
+    lines = at.read_text().splitlines()
+    assert json.loads(lines[0])["config"]["max_steps"] == 6 and len(lines) == 1 + 4
+    # the stop: two episodes finished, the third cut off while its line was being written
+    at.write_text("\n".join(lines[:3]) + "\n" + lines[3][:25])
+    said = []
+    resumed = evaluate(_short(workers=2), ["oracle-language"], tiny_checkpoint, progress=said.append,
+                       journal_at=at, resume=True)
+    assert resumed["episodes"] == whole["episodes"]
+    assert resumed["oracle-language"]["block_to_block"] == whole["oracle-language"]["block_to_block"]
+    assert resumed["oracle-language"]["throughput"]["episodes_kept_from_a_stopped_run"] == 2
+    assert "oracle-language: 2 of 4 episodes kept from the stopped run, 2 to run" in said
+    assert [m for m in said if " episodes, " in m][-1].startswith("oracle-language: 2/2 episodes")
+    rows = [json.loads(x) for x in at.read_text().splitlines()[1:]]   # the workers' rows were kept too
+    assert sorted((r["family"], r["seed"]) for r in rows) == sorted(
+        (e["family"], e["seed"]) for e in whole["episodes"]["oracle-language"])
