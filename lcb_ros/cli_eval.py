@@ -63,6 +63,17 @@ def cmd_eval_panda(args) -> int:
     return 0
 
 
+def _stop_cleanly_on_sigterm(journal: Path) -> None:
+    """A closed session or `kill` sends SIGTERM, which would end the process before the workers'
+    last rows reach the journal; as an exception it unwinds like Ctrl-C does."""
+    import signal
+
+    def stop(signum, frame):
+        raise SystemExit(f"lcb eval stopped by signal {signum}; the finished episodes are kept in {journal} "
+                         f"(the same command with --resume goes on from there)")
+    signal.signal(signal.SIGTERM, stop)
+
+
 def cmd_eval(args) -> int:
     from lcb_ros.evaluation.evaluate import DEFAULT_CHECKPOINT, evaluate
     from lcb_ros.evaluation.loop import EvalConfig
@@ -88,6 +99,8 @@ def cmd_eval(args) -> int:
     else:
         from lcb_ros.evaluation.journal import journal_path
         journal = journal_path(Path(args.json)) if args.json else None
+        if journal is not None:
+            _stop_cleanly_on_sigterm(journal)
         results = evaluate(cfg, args.methods, checkpoint, journal_at=journal, resume=args.resume)
     results["command"] = "lcb eval " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["eval"] else None
     if args.json:

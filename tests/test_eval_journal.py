@@ -47,3 +47,18 @@ def test_resume_without_the_results_path_is_refused():
 
     with pytest.raises(SystemExit, match="give --json"):
         main(["eval", "--resume"])
+
+
+def test_sigterm_unwinds_like_ctrl_c_so_the_last_rows_are_kept(tmp_path):
+    import os
+    import signal
+
+    from lcb_ros.cli_eval import _stop_cleanly_on_sigterm
+
+    before = signal.getsignal(signal.SIGTERM)
+    try:
+        _stop_cleanly_on_sigterm(tmp_path / "r.json.episodes.jsonl")
+        with pytest.raises(SystemExit, match="kept in .*r.json.episodes.jsonl"):
+            os.kill(os.getpid(), signal.SIGTERM)   # the handler runs here, in the main thread
+    finally:
+        signal.signal(signal.SIGTERM, before)
