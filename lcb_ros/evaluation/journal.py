@@ -83,7 +83,8 @@ class EpisodeJournal:
         return journal
 
     def _remember(self, row: dict) -> None:
-        self._done.setdefault(row["method"], {})[(row["family"], int(row["seed"]))] = row
+        outcome = {k: v for k, v in row.items() if k != "method"}
+        self._done.setdefault(row["method"], {})[(row["family"], int(row["seed"]))] = outcome
 
     def _rewrite(self, rows: list[dict]) -> None:
         kept = [json.dumps(self.header)] + [json.dumps(r) for r in rows]
@@ -91,8 +92,7 @@ class EpisodeJournal:
 
     def done(self, method: str) -> dict[tuple[str, int], dict]:
         """(family, seed) → the outcome row of each episode of `method` already finished."""
-        return {key: {k: v for k, v in row.items() if k != "method"}
-                for key, row in self._done.get(method, {}).items()}
+        return dict(self._done.get(method, {}))
 
     def append(self, method: str, outcome: dict) -> None:
         row = {"method": method, **outcome}
