@@ -51,7 +51,7 @@ setup(
     description="Latent Codes as Bridges (LCB) on ROS 2 Jazzy: LLM planner + fast policy + pybullet bridge",
     packages=find_packages(include=["lcb_ros", "lcb_ros.*", "lcb_msgs_py", "lcb_msgs_py.*",
                                     "sim_bridge", "sim_bridge.*"]),
-    package_data={"lcb_ros": ["checkpoints/**/*", "data/*"], "sim_bridge": ["assets/*"]},
+    package_data={"lcb_ros": ["checkpoints/**/*", "data/*", "recipes/*.json"], "sim_bridge": ["assets/*"]},
     include_package_data=True,
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),

@@ -215,5 +215,6 @@ def register(top, groups) -> None:
         return
     planner_cli.register_commands(train)
     importlib.import_module("lcb_ros.training.refit_act_head").register_commands(train)
+    importlib.import_module("lcb_ros.training.recipe").register_commands(train)   # `lcb train recipe`
     # The 7-DoF arm's policy: `lcb train panda-policy`.
     importlib.import_module("lcb_ros.training.train_panda_policy").register_commands(train)

@@ -1,0 +1,189 @@
+"""`lcb train recipe FILE --out DIR`: a chain of `lcb` commands that outlives a session.
+
+Some planners are the end of several training runs, each from the last one's checkpoint (the sort
+planner R27 was six, about 700 steps, and its files were lost with the machine that ran them).
+A recipe writes that chain down once, as JSON, so it can be rerun from nothing and picked up where
+it stopped:
+
+    {"about": "what the chain makes and where its numbers are",
+     "stages": [{"name": "data_sort", "command": ["data", "generate", ..., "--out", "{out}/data/sort"]},
+                {"name": "R22", "command": ["train", "lcb", ..., "--steps", "100", "--out", "{out}/R22"]},
+                {"name": "R23", "command": ["train", "lcb", "--init", "{out}/R22/planner", ...]}]}
+
+In a command, `{out}` is the recipe's output directory and `{checkpoints}` the package's shipped
+checkpoints. Run the same command again after a stop (Ctrl-C, SIGTERM, a closed session):
+- a `train lcb` / `train language-planner` stage whose `train_state` has reached its `--steps` is
+  skipped, and one stopped part way goes on with `--resume` from its last `--save-every` checkpoint;
+- a `data generate` stage runs again, and it resumes by itself (finished episodes are kept).
+Each stage's resolved command is kept in `DIR/recipe_state.json`. A rerun whose command for a stage
+differs is refused, naming the stage, since its outputs came from the other command. Stages run as
+child processes of this interpreter, one at a time, so each one's memory is returned before the next.
+"""
+from __future__ import annotations
+
+import difflib
+import json
+import re
+import shlex
+import signal
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+TRAINING = (("train", "lcb"), ("train", "language-planner"))
+SELF_RESUMING = (("data", "generate"),)
+PLACEHOLDER = re.compile(r"\{([a-z_]+)\}")
+RECIPES = Path(__file__).resolve().parent.parent / "recipes"   # the shipped ones, by name
+
+
+@dataclass
+class Stage:
+    """One `lcb` command of a recipe, resolved."""
+
+    name: str
+    """Unique within the recipe; names its record in recipe_state.json."""
+    command: list[str]
+    """The `lcb` arguments, placeholders filled."""
+
+    @property
+    def kind(self) -> tuple[str, str]:
+        return tuple(self.command[:2])
+
+    def option(self, flag: str) -> str | None:
+        """The value after `flag` in the command (its last occurrence), or None."""
+        hits = [i for i, a in enumerate(self.command[:-1]) if a == flag]
+        return self.command[hits[-1] + 1] if hits else None
+
+
+def load_recipe(path: str | Path, out: str | Path, checkpoints: str | Path | None = None) -> list[Stage]:
+    """The recipe's stages with `{out}` and `{checkpoints}` filled; errors name the bad stage."""
+    if checkpoints is None:
+        from lcb_ros.policy import DEFAULT_CHECKPOINT
+
+        checkpoints = DEFAULT_CHECKPOINT.parent.parent
+    values = {"out": str(Path(out)), "checkpoints": str(Path(checkpoints))}
+    if not Path(path).suffix and (RECIPES / f"{path}.json").is_file():
+        path = RECIPES / f"{path}.json"
+    try:
+        recipe = json.loads(Path(path).read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ValueError(f"recipe {str(path)!r} cannot be read as JSON: {exc}") from None
+    raw = recipe.get("stages") if isinstance(recipe, dict) else None
+    if not isinstance(raw, list) or not raw:
+        raise ValueError(f"recipe {str(path)!r} needs a non-empty list under 'stages'")
+    stages, names = [], set()
+    for i, entry in enumerate(raw):
+        name = entry.get("name") if isinstance(entry, dict) else None
+        command = entry.get("command") if isinstance(entry, dict) else None
+        if not isinstance(name, str) or not name or name in names:
+            raise ValueError(f"stage {i} of {str(path)!r} needs a unique non-empty 'name', got {name!r}")
+        if not (isinstance(command, list) and command and all(isinstance(a, str) for a in command)):
+            raise ValueError(f"stage {name!r} needs 'command' as a list of strings, got {command!r}")
+        unknown = sorted({m for a in command for m in PLACEHOLDER.findall(a)} - set(values))
+        if unknown:
+            raise ValueError(f"stage {name!r} uses unknown placeholders {unknown}; known: {sorted(values)}")
+        stage = Stage(name, [PLACEHOLDER.sub(lambda m: values[m.group(1)], a) for a in command])
+        if stage.kind not in TRAINING + SELF_RESUMING:
+            raise ValueError(f"stage {name!r}: {' '.join(command[:2])!r} cannot be resumed by a recipe; "
+                             f"stages are {', '.join(' '.join(k) for k in TRAINING + SELF_RESUMING)}")
+        if stage.kind in TRAINING and (stage.option("--out") is None or stage.option("--steps") is None):
+            raise ValueError(f"stage {name!r} must give --out and --steps, so a rerun can tell how far it got")
+        names.add(name)
+        stages.append(stage)
+    return stages
+
+
+def steps_done(stage: Stage) -> int:
+    """Optimiser steps a training stage has saved (0 when it has not saved yet)."""
+    state = Path(stage.option("--out")) / "train_state" / "state.json"
+    return int(json.loads(state.read_text())["step"]) if state.is_file() else 0
+
+
+def plan(stages: list[Stage]) -> list[tuple[Stage, str, list[str]]]:
+    """(stage, what a run does with it, the arguments it would run) for each stage, in order."""
+    out = []
+    for stage in stages:
+        if stage.kind in SELF_RESUMING:
+            out.append((stage, "run (resumes its own episodes)", stage.command))
+            continue
+        done, total = steps_done(stage), int(stage.option("--steps"))
+        if done >= total:
+            out.append((stage, f"done ({done} of {total} steps)", []))
+        elif done:
+            out.append((stage, f"resume at step {done} of {total}", [*stage.command, "--resume"]))
+        else:
+            out.append((stage, f"run {total} steps", stage.command))
+    return out
+
+
+def _changes(old: list[str], new: list[str]) -> str:
+    ops = difflib.SequenceMatcher(a=old, b=new, autojunk=False).get_opcodes()
+    return ", ".join(f"{shlex.join(old[i1:i2]) or '(nothing)'} -> {shlex.join(new[j1:j2]) or '(nothing)'}"
+                     for tag, i1, i2, j1, j2 in ops if tag != "equal")
+
+
+def check_state(stages: list[Stage], state_path: Path) -> dict:
+    """The kept commands, after refusing any stage whose command changed since it was first run."""
+    kept = json.loads(state_path.read_text()) if state_path.is_file() else {}
+    changed = {s.name: _changes(kept[s.name], s.command) for s in stages if s.name in kept and kept[s.name] != s.command}
+    if changed:
+        detail = "; ".join(f"{name}: {what}" for name, what in changed.items())
+        raise ValueError(f"{state_path}: the recipe changed for stages {list(changed)} since they ran ({detail}). "
+                         f"Use another --out, or remove those stages' outputs and their records.")
+    return kept
+
+
+def run_child(args: list[str]) -> int:
+    """`python -m lcb_ros.cli ARGS` in the foreground; SIGTERM here is passed on, so a stopped
+    recipe does not leave its training running."""
+    child = subprocess.Popen([sys.executable, "-m", "lcb_ros.cli", *args])
+    previous = signal.signal(signal.SIGTERM, lambda *_: child.terminate())
+    try:
+        return child.wait()
+    except KeyboardInterrupt:   # the child got the same Ctrl-C: let it finish stopping
+        return child.wait()
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def run_recipe(stages: list[Stage], out: str | Path, run=run_child, say=print) -> int:
+    """Run what is left of the recipe; 0 when every stage is done, else the failed stage's code."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    state_path = out / "recipe_state.json"
+    kept = check_state(stages, state_path)
+    for stage, action, args in plan(stages):
+        say(f"[recipe] {stage.name}: {action}")
+        if not args:
+            continue
+        kept[stage.name] = stage.command
+        state_path.write_text(json.dumps(kept, indent=1) + "\n")
+        say(f"[recipe] lcb {shlex.join(args)}")
+        code = run(args)
+        if code != 0:
+            say(f"[recipe] {stage.name} stopped with exit code {code}; run the same command to go on")
+            return code
+    say(f"[recipe] all {len(stages)} stages done in {out}")
+    return 0
+
+
+def cmd_recipe(args) -> int:
+    stages = load_recipe(args.recipe, args.out)
+    if args.dry_run:
+        check_state(stages, Path(args.out) / "recipe_state.json")
+        for stage, action, cmd in plan(stages):
+            print(f"{stage.name}: {action}" + (f"\n  lcb {shlex.join(cmd)}" if cmd else ""))
+        return 0
+    return run_recipe(stages, args.out)
+
+
+def register_commands(train) -> None:
+    p = train.add_parser("recipe", help="run a JSON chain of lcb commands (data, training runs), resumable "
+                                        "across sessions: rerun the same command to go on",
+                         description=__doc__.split("\n\n")[0])
+    shipped = ", ".join(sorted(f.stem for f in RECIPES.glob("*.json")))
+    p.add_argument("recipe", help=f"a recipe JSON file, or the name of a shipped one ({shipped})")
+    p.add_argument("--out", required=True, help="directory for every stage's outputs ({out} in the recipe)")
+    p.add_argument("--dry-run", action="store_true", help="print each stage's state and command; run nothing")
+    p.set_defaults(func=cmd_recipe)

@@ -1,0 +1,89 @@
+"""`lcb train recipe`: a chain of commands picked up where it stopped, and refused when it changed."""
+import json
+
+import pytest
+
+from lcb_ros.training.recipe import load_recipe, plan, run_recipe
+
+
+def write_recipe(tmp_path, stages, name="r.json"):
+    path = tmp_path / name
+    path.write_text(json.dumps({"about": "test", "stages": stages}))
+    return path
+
+
+def train(name, steps, init="{checkpoints}/x/planner"):
+    return {"name": name, "command": ["train", "lcb", "--data", "{out}/data", "--init", init,
+                                      "--steps", str(steps), "--out", "{out}/" + name]}
+
+
+DATA = {"name": "data", "command": ["data", "generate", "--family", "sort", "--out", "{out}/data"]}
+
+
+def save_steps(out, name, step):
+    state = out / name / "train_state"
+    state.mkdir(parents=True, exist_ok=True)
+    (state / "state.json").write_text(json.dumps({"step": step}))
+
+
+def test_a_stopped_chain_runs_only_what_is_left(tmp_path):
+    out = tmp_path / "out"
+    stages = load_recipe(write_recipe(tmp_path, [DATA, train("A", 10), train("B", 8, "{out}/A/planner")]),
+                         out, checkpoints="/ck")
+    assert stages[1].command[5] == "/ck/x/planner" and stages[2].command[5] == f"{out}/A/planner"
+    ran = []
+
+    def fake_run(args):   # stage A finishes, stage B is stopped after saving 4 of its 8 steps
+        ran.append(args)
+        name = args[args.index("--out") + 1].rsplit("/", 1)[-1]
+        if name == "A":
+            save_steps(out, "A", 10)
+            return 0
+        if name == "B":
+            save_steps(out, "B", 4)
+            return 130
+        return 0
+
+    assert run_recipe(stages, out, run=fake_run, say=lambda _: None) == 130
+    assert [a[:2] for a in ran] == [["data", "generate"], ["train", "lcb"], ["train", "lcb"]]
+    assert "--resume" not in ran[2]
+
+    ran.clear()
+    assert run_recipe(stages, out, run=lambda a: ran.append(a) or 0, say=lambda _: None) == 0
+    # the data stage resumes by itself, A is done, B goes on from its checkpoint
+    assert [a[:2] for a in ran] == [["data", "generate"], ["train", "lcb"]]
+    assert ran[1][-1] == "--resume" and ran[1][ran[1].index("--out") + 1] == f"{out}/B"
+    assert [action for _, action, _ in plan(stages)][1:] == ["done (10 of 10 steps)", "resume at step 4 of 8"]
+
+
+def test_a_changed_stage_is_refused_naming_it_and_the_change(tmp_path):
+    out = tmp_path / "out"
+    first = load_recipe(write_recipe(tmp_path, [train("A", 10)]), out, checkpoints="/ck")
+    assert run_recipe(first, out, run=lambda a: 1, say=lambda _: None) == 1   # recorded, then failed
+    changed = load_recipe(write_recipe(tmp_path, [train("A", 12)]), out, checkpoints="/ck")
+    with pytest.raises(ValueError, match=r"\['A'\].*10 -> 12"):
+        run_recipe(changed, out, run=lambda a: 0, say=lambda _: None)
+
+
+@pytest.mark.parametrize("stages, message", [
+    ([{"name": "x", "command": ["eval", "--methods", "lcb"]}], "'eval --methods' cannot be resumed"),
+    ([{"name": "x", "command": ["train", "lcb", "--out", "{out}/x"]}], "must give --out and --steps"),
+    ([{"name": "x", "command": ["data", "generate", "--out", "{outdir}"]}], r"unknown placeholders \['outdir'\]"),
+    ([DATA, DATA], "unique non-empty 'name', got 'data'"),
+    ([], "non-empty list under 'stages'"),
+])
+def test_bad_recipes_are_refused_naming_the_value(tmp_path, stages, message):
+    with pytest.raises(ValueError, match=message):
+        load_recipe(write_recipe(tmp_path, stages), tmp_path / "out", checkpoints="/ck")
+
+
+def test_the_shipped_recipe_loads_by_name_and_chains_each_run_from_the_last(tmp_path):
+    stages = load_recipe("sort_planner_r27", tmp_path)
+    runs = [s for s in stages if s.kind == ("train", "lcb")]
+    assert [s.name for s in runs] == ["R22", "R23", "R24", "R25", "R26", "R27"]
+    for before, after in zip(runs, runs[1:]):
+        assert after.option("--init") == f"{tmp_path}/{before.name}/planner"
+    from pathlib import Path
+    assert Path(runs[0].option("--init"), "config.json").is_file()   # the reasoning candidate, shipped
+    assert Path(runs[0].option("--policy"), "config.json").is_file()
+    assert json.loads(runs[-1].option("--planner"))["sort_previous_step"] is False
