@@ -56,6 +56,10 @@ def test_wheel_ships_launch_and_config(wheel):
     assert _data(wheel, ".yaml"), "no YAML parameter files under share/lcb_ros/config"
 
 
+def test_wheel_ships_the_recipes_lcb_train_recipe_finds_by_name(wheel):
+    assert "lcb_ros/recipes/sort_planner_r27.json" in wheel
+
+
 @pytest.mark.parametrize("exe", NODE_EXECUTABLES)
 def test_launcher_runs_a_real_main(wheel_path, exe):
     """Each launcher imports `main` from a module that exists and defines it."""

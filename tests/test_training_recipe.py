@@ -87,3 +87,24 @@ def test_the_shipped_recipe_loads_by_name_and_chains_each_run_from_the_last(tmp_
     assert Path(runs[0].option("--init"), "config.json").is_file()   # the reasoning candidate, shipped
     assert Path(runs[0].option("--policy"), "config.json").is_file()
     assert json.loads(runs[-1].option("--planner"))["sort_previous_step"] is False
+
+
+def test_sigterm_to_the_recipe_stops_the_stage_it_is_running(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    pid_file = tmp_path / "stage.pid"
+    stage = f"import os, time; open({str(pid_file)!r}, 'w').write(str(os.getpid())); time.sleep(120)"
+    recipe = subprocess.Popen([sys.executable, "-c", "import sys; from lcb_ros.training.recipe import run_child; "
+                               f"sys.exit(run_child(['-c', {stage!r}], program=(sys.executable,)))"])
+    deadline = time.monotonic() + 60
+    while not (pid_file.is_file() and pid_file.read_text()) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    stage_pid = int(pid_file.read_text())
+    recipe.send_signal(signal.SIGTERM)
+    assert recipe.wait(timeout=30) == 128 + signal.SIGTERM   # the stage's end, as a shell reports it
+    with pytest.raises(ProcessLookupError):
+        os.kill(stage_pid, 0)

@@ -134,17 +134,18 @@ def check_state(stages: list[Stage], state_path: Path) -> dict:
     return kept
 
 
-def run_child(args: list[str]) -> int:
-    """`python -m lcb_ros.cli ARGS` in the foreground; SIGTERM here is passed on, so a stopped
-    recipe does not leave its training running."""
-    child = subprocess.Popen([sys.executable, "-m", "lcb_ros.cli", *args])
+def run_child(args: list[str], program: tuple[str, ...] = (sys.executable, "-m", "lcb_ros.cli")) -> int:
+    """`lcb ARGS` (PROGRAM ARGS) in the foreground; SIGTERM here is passed on, so a stopped recipe
+    does not leave its training running."""
+    child = subprocess.Popen([*program, *args])
     previous = signal.signal(signal.SIGTERM, lambda *_: child.terminate())
     try:
-        return child.wait()
+        code = child.wait()
     except KeyboardInterrupt:   # the child got the same Ctrl-C: let it finish stopping
-        return child.wait()
+        code = child.wait()
     finally:
         signal.signal(signal.SIGTERM, previous)
+    return 128 - code if code < 0 else code   # killed by signal N: the shell's 128 + N
 
 
 def run_recipe(stages: list[Stage], out: str | Path, run=run_child, say=print) -> int:
