@@ -71,10 +71,12 @@ def test_a_changed_stage_is_refused_naming_it_and_the_change(tmp_path):
     ([{"name": "x", "command": ["data", "generate", "--out", "{outdir}"]}], r"unknown placeholders \['outdir'\]"),
     ([DATA, DATA], "unique non-empty 'name', got 'data'"),
     ([], "non-empty list under 'stages'"),
+    (None, r"neither a file nor a shipped recipe's name \['sort_planner_r27'\]"),
 ])
 def test_bad_recipes_are_refused_naming_the_value(tmp_path, stages, message):
     with pytest.raises(ValueError, match=message):
-        load_recipe(write_recipe(tmp_path, stages), tmp_path / "out", checkpoints="/ck")
+        path = tmp_path / "missing.json" if stages is None else write_recipe(tmp_path, stages)
+        load_recipe(path, tmp_path / "out", checkpoints="/ck")
 
 
 def test_the_shipped_recipe_loads_by_name_and_chains_each_run_from_the_last(tmp_path):

@@ -65,6 +65,9 @@ def load_recipe(path: str | Path, out: str | Path, checkpoints: str | Path | Non
     values = {"out": str(Path(out)), "checkpoints": str(Path(checkpoints))}
     if not Path(path).suffix and (RECIPES / f"{path}.json").is_file():
         path = RECIPES / f"{path}.json"
+    if not Path(path).is_file():
+        shipped = sorted(f.stem for f in RECIPES.glob("*.json"))
+        raise ValueError(f"recipe {str(path)!r} is neither a file nor a shipped recipe's name {shipped}")
     try:
         recipe = json.loads(Path(path).read_text())
     except (OSError, json.JSONDecodeError) as exc:
@@ -170,13 +173,17 @@ def run_recipe(stages: list[Stage], out: str | Path, run=run_child, say=print) -
 
 
 def cmd_recipe(args) -> int:
-    stages = load_recipe(args.recipe, args.out)
-    if args.dry_run:
-        check_state(stages, Path(args.out) / "recipe_state.json")
-        for stage, action, cmd in plan(stages):
-            print(f"{stage.name}: {action}" + (f"\n  lcb {shlex.join(cmd)}" if cmd else ""))
-        return 0
-    return run_recipe(stages, args.out)
+    try:
+        stages = load_recipe(args.recipe, args.out)
+        if args.dry_run:
+            check_state(stages, Path(args.out) / "recipe_state.json")
+            for stage, action, cmd in plan(stages):
+                print(f"{stage.name}: {action}" + (f"\n  lcb {shlex.join(cmd)}" if cmd else ""))
+            return 0
+        return run_recipe(stages, args.out)
+    except ValueError as exc:   # a bad recipe, or one changed since it ran
+        print(f"lcb train recipe: {exc}", file=sys.stderr)
+        return 2
 
 
 def register_commands(train) -> None:
