@@ -150,6 +150,41 @@ def test_train_lcb_end_to_end_resume_and_load(workdir, tmp_path):
     assert isinstance(r.text, str) and (r.z_act is None or r.z_act.shape == (384,))
 
 
+def test_sigterm_saves_the_step_in_flight_and_resume_finishes_the_run(workdir, tmp_path):
+    """A closed session (SIGTERM) or Ctrl-C stops after the current step with it saved, whatever
+    --save-every says; the run is not finished (no closing refit), and --resume completes it."""
+    import signal
+    import time
+    from dataclasses import asdict
+
+    from lcb_ros.training.train_lcb import train_lcb
+
+    out = tmp_path / "stopped"
+    fields = asdict(_config(workdir, out, steps=100000, save_every=100000))
+    script = ("import json, sys; from lcb_ros.training.train_lcb import TrainLCBConfig, train_lcb; "
+              "print('METRICS', json.dumps(train_lcb(TrainLCBConfig(**json.loads(sys.argv[1])))))")
+    child = subprocess.Popen([sys.executable, "-c", script, json.dumps(fields)], stdout=subprocess.PIPE, text=True,
+                             env={**os.environ, "LCB_CACHE": str(workdir["root"] / "cache")})
+    log = out / "log.jsonl"
+    deadline = time.monotonic() + 240
+    while time.monotonic() < deadline and child.poll() is None:
+        if log.is_file() and any(json.loads(line)["step"] >= 2 for line in log.read_text().splitlines()):
+            break
+        time.sleep(0.2)
+    child.send_signal(signal.SIGTERM)
+    stdout, _ = child.communicate(timeout=120)
+    assert child.returncode == 0, stdout
+    metrics = json.loads(stdout.split("METRICS", 1)[1])
+    stopped = metrics["stopped_at_step"]
+    assert metrics["stopped_by"] == "SIGTERM" and 2 <= stopped < 100000
+    state = json.loads((out / "train_state" / "state.json").read_text())
+    assert state["step"] == stopped
+    assert not any("head_refit" in json.loads(line) for line in log.read_text().splitlines())
+    done = train_lcb(_config(workdir, out, steps=stopped + 1, resume=True))
+    assert "stopped_by" not in done and "head_refit_error" in done
+    assert json.loads((out / "train_state" / "state.json").read_text())["step"] == stopped + 1
+
+
 def test_joint_phase_unfreezes_the_policy(workdir, tmp_path):
     from lcb_ros.policy import PolicyModel
     from lcb_ros.training.train_lcb import train_lcb

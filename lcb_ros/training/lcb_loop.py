@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import json
 import os
+import signal
+import threading
 import time
 from contextlib import nullcontext
 from dataclasses import asdict, replace
@@ -49,6 +51,31 @@ def _elapsed(t_start: float, before: float, world: int, device: torch.device) ->
         torch.distributed.all_reduce(t, op=torch.distributed.ReduceOp.MAX)
         seconds = float(t)
     return seconds
+
+
+class StopRequest:
+    """SIGINT / SIGTERM (Ctrl-C, a closed session) ask the loop to stop after the step in flight and
+    save it, so `--resume` loses nothing; a second signal stops at once. Only in a single-process run
+    on the main thread: DDP ranks must stop at the same step, and they keep the default behaviour."""
+
+    def __init__(self, active: bool):
+        self.active = active and threading.current_thread() is threading.main_thread()
+        self.signal: str | None = None
+        self._previous = {}
+
+    def _handle(self, signum, frame):
+        if self.signal is not None:
+            raise KeyboardInterrupt
+        self.signal = signal.Signals(signum).name
+
+    def __enter__(self):
+        if self.active:
+            self._previous = {s: signal.signal(s, self._handle) for s in (signal.SIGINT, signal.SIGTERM)}
+        return self
+
+    def __exit__(self, *exc):
+        for s, handler in self._previous.items():
+            signal.signal(s, handler)
 
 
 # The optimiser's parameter groups, in the order they are built (+ the policy in the joint phase).
@@ -291,61 +318,69 @@ def run(cfg: TrainLCBConfig) -> dict:
             policy.save_pretrained(out / "policy")
         save_optimizer(opt, out / "train_state", step, {"seed": cfg.seed, "seconds": seconds})
 
-    step = start
-    for step in bar:
-        if step == cfg.steps and cfg.joint_steps and policy_model is policy and not policy.training:
-            enter_joint()
-        for g in opt.param_groups:
-            g["lr"] = g["base_lr"] * _lr_factor(step, total, cfg.warmup_steps, time_used)
-        t0 = time.time()
-        first_drop = not sampler.too_long
-        batch = sampler.sample(step, cfg.batch_size)
-        if first_drop and sampler.too_long and rank == 0:
-            bar.write(f"step {step + 1}: dropped a {sampler.too_long[0]}-token row (max_prompt_tokens="
-                      f"{planner.config.max_prompt_tokens}); later drops are counted in log.jsonl (too_long_rows)")
-        ids, mask, labels = (batch[k].to(device) for k in ("input_ids", "attention_mask", "labels"))
-        acts = batch["acts"].to(device)
-        pb = {k: v[batch["acts"]].to(device) for k, v in batch["policy"].items() if k in layout.policy_keys}
-        if policy is not None:
-            pb = layout.policy_inputs(pb, policy)
-        zero = torch.zeros((), device=device)
-        with autocast():
-            result = model(ids, mask, batch["images"].to(device), labels, need_logits=False)
-            z = result["z_act"][acts]                                         # (A, latent)
-            lm = result["lm_loss"]
-            clip = clip_loss(z, pb["latent"], batch["target_ids"].to(device)[acts], cfg.clip_temperature) \
-                if cfg.lambda_clip and len(z) >= 2 else zero
-            pol = policy_loss(policy_model, pb, z)[0] if cfg.lambda_policy and len(z) else zero
-            align = alignment_loss(z, pb["latent"], latent_scale) if cfg.lambda_align and len(z) else zero
-            loss = cfg.lambda_policy * pol + cfg.lambda_lm * lm + cfg.lambda_clip * clip + cfg.lambda_align * align
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        logging = (step + 1) % cfg.log_every == 0 or step + 1 == total
-        group_norms = _group_grad_norms(opt) if logging else {}
-        grad_norm = torch.nn.utils.clip_grad_norm_([p for g in opt.param_groups for p in g["params"]], cfg.grad_clip)
-        opt.step()
-        if logging:
-            top1 = retrieval_top1(z.detach(), pb["latent"], batch["target_ids"].to(device)[acts]) if len(z) else float("nan")
-            metrics = {"step": step + 1, "loss": float(loss.detach()), "lm": float(lm.detach()), "clip": float(clip.detach()),
-                       "align": float(align.detach()),
-                       "policy": float(pol.detach()), "z_top1": top1, "act_rows": int(acts.sum()),
-                       "too_long_rows": len(sampler.too_long),
-                       "grad_norm": float(grad_norm), "grad_norm_groups": group_norms,
-                       "lr": opt.param_groups[0]["lr"], "s_per_step": time.time() - t0,
-                       **reply_exact_by_form(result["reply_exact"], _exact_forms(batch), EXACT_FORMS)}
-            if rank == 0:
-                with log_path.open("a") as f:
-                    f.write(json.dumps(metrics) + "\n")
-                bar.set_postfix({k: round(v, 3) for k, v in metrics.items() if k in ("lm", "clip", "align", "policy", "z_top1")})
-        # every run records its time (a resumed run may be given max_minutes); ranks agree only when it counts
-        seconds = _elapsed(t_start, seconds_before, world if cfg.max_minutes else 1, device)
-        if cfg.max_minutes:
-            time_used = seconds / (60 * cfg.max_minutes)
-        if (step + 1) % cfg.save_every == 0:
-            save(step + 1)
-        if time_used >= 1:
-            bar.write(f"stopping at step {step + 1}: max_minutes={cfg.max_minutes} reached")
-            break
+    step, stop = start, StopRequest(active=world == 1)
+    with stop:
+        for step in bar:
+            if step == cfg.steps and cfg.joint_steps and policy_model is policy and not policy.training:
+                enter_joint()
+            for g in opt.param_groups:
+                g["lr"] = g["base_lr"] * _lr_factor(step, total, cfg.warmup_steps, time_used)
+            t0 = time.time()
+            first_drop = not sampler.too_long
+            batch = sampler.sample(step, cfg.batch_size)
+            if first_drop and sampler.too_long and rank == 0:
+                bar.write(f"step {step + 1}: dropped a {sampler.too_long[0]}-token row (max_prompt_tokens="
+                          f"{planner.config.max_prompt_tokens}); later drops are counted in log.jsonl (too_long_rows)")
+            ids, mask, labels = (batch[k].to(device) for k in ("input_ids", "attention_mask", "labels"))
+            acts = batch["acts"].to(device)
+            pb = {k: v[batch["acts"]].to(device) for k, v in batch["policy"].items() if k in layout.policy_keys}
+            if policy is not None:
+                pb = layout.policy_inputs(pb, policy)
+            zero = torch.zeros((), device=device)
+            with autocast():
+                result = model(ids, mask, batch["images"].to(device), labels, need_logits=False)
+                z = result["z_act"][acts]                                         # (A, latent)
+                lm = result["lm_loss"]
+                clip = clip_loss(z, pb["latent"], batch["target_ids"].to(device)[acts], cfg.clip_temperature) \
+                    if cfg.lambda_clip and len(z) >= 2 else zero
+                pol = policy_loss(policy_model, pb, z)[0] if cfg.lambda_policy and len(z) else zero
+                align = alignment_loss(z, pb["latent"], latent_scale) if cfg.lambda_align and len(z) else zero
+                loss = cfg.lambda_policy * pol + cfg.lambda_lm * lm + cfg.lambda_clip * clip + cfg.lambda_align * align
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            logging = (step + 1) % cfg.log_every == 0 or step + 1 == total
+            group_norms = _group_grad_norms(opt) if logging else {}
+            grad_norm = torch.nn.utils.clip_grad_norm_([p for g in opt.param_groups for p in g["params"]], cfg.grad_clip)
+            opt.step()
+            if logging:
+                top1 = retrieval_top1(z.detach(), pb["latent"], batch["target_ids"].to(device)[acts]) if len(z) else float("nan")
+                metrics = {"step": step + 1, "loss": float(loss.detach()), "lm": float(lm.detach()), "clip": float(clip.detach()),
+                           "align": float(align.detach()),
+                           "policy": float(pol.detach()), "z_top1": top1, "act_rows": int(acts.sum()),
+                           "too_long_rows": len(sampler.too_long),
+                           "grad_norm": float(grad_norm), "grad_norm_groups": group_norms,
+                           "lr": opt.param_groups[0]["lr"], "s_per_step": time.time() - t0,
+                           **reply_exact_by_form(result["reply_exact"], _exact_forms(batch), EXACT_FORMS)}
+                if rank == 0:
+                    with log_path.open("a") as f:
+                        f.write(json.dumps(metrics) + "\n")
+                    bar.set_postfix({k: round(v, 3) for k, v in metrics.items() if k in ("lm", "clip", "align", "policy", "z_top1")})
+            # every run records its time (a resumed run may be given max_minutes); ranks agree only when it counts
+            seconds = _elapsed(t_start, seconds_before, world if cfg.max_minutes else 1, device)
+            if cfg.max_minutes:
+                time_used = seconds / (60 * cfg.max_minutes)
+            if (step + 1) % cfg.save_every == 0:
+                save(step + 1)
+            if time_used >= 1:
+                bar.write(f"stopping at step {step + 1}: max_minutes={cfg.max_minutes} reached")
+                break
+            if stop.signal:
+                if (step + 1) % cfg.save_every:
+                    save(step + 1)
+                bar.write(f"stopped by {stop.signal} after step {step + 1}, saved: --resume goes on from there")
+                break
+    if stop.signal:   # not finished: no closing refit, and the caller is told
+        return {**metrics, "stopped_by": stop.signal, "stopped_at_step": step + 1}
     if cfg.interface == "act" and cfg.head_refit:
         if rank == 0:
             refit = fit_head()

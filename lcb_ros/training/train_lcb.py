@@ -11,6 +11,10 @@ Robots: `--robot pushing` (the default: PolicyModel, sim_bridge datasets) or `--
 (PandaPolicyModel, `lcb data generate --robot panda` datasets, the planner on the square static
 camera; training/lcb_batches.py's RobotLayout holds every difference).
 
+Ctrl-C or SIGTERM (a closed session) stops a single-process run after the step in flight, saved
+whatever --save-every says; the command exits with 128 + the signal's number, and the same command
+with --resume goes on from that step (a second signal stops at once, unsaved).
+
 Multi-GPU / multi-process: launch with torchrun; each rank samples its own batches and DDP averages
 the gradients (gloo on CPU, nccl on CUDA). Rank 0 logs and saves.
 
@@ -24,6 +28,7 @@ from __future__ import annotations
 
 import json
 import math
+import signal
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -247,6 +252,8 @@ def _cmd_train(args, interface: str) -> int:
         progress=not args.no_progress)
     metrics = train_lcb(cfg)
     print(json.dumps(metrics, indent=1))
+    if metrics.get("stopped_by"):   # saved, not finished: a shell (or `lcb train recipe`) sees a stop
+        return 128 + signal.Signals[metrics["stopped_by"]].value
     return 0
 
 
