@@ -60,13 +60,18 @@ def test_a_changed_stage_is_refused_naming_it_and_the_change(tmp_path):
     out = tmp_path / "out"
     first = load_recipe(write_recipe(tmp_path, [train("A", 10)]), out, checkpoints="/ck")
     assert run_recipe(first, out, run=lambda a: 1, say=lambda _: None) == 1   # recorded, then failed
+    # the same recipe from another checkout: the shipped checkpoints' path is not an edit
+    elsewhere = load_recipe(write_recipe(tmp_path, [train("A", 10)]), out, checkpoints="/other/ck")
+    assert run_recipe(elsewhere, out, run=lambda a: 0, say=lambda _: None) == 0
     changed = load_recipe(write_recipe(tmp_path, [train("A", 12)]), out, checkpoints="/ck")
     with pytest.raises(ValueError, match=r"\['A'\].*10 -> 12"):
         run_recipe(changed, out, run=lambda a: 0, say=lambda _: None)
 
 
 @pytest.mark.parametrize("stages, message", [
-    ([{"name": "x", "command": ["eval", "--methods", "lcb"]}], "'eval --methods' cannot be resumed"),
+    ([{"name": "x", "command": ["sim", "oracle", "--family", "sort"]}], "'sim oracle' cannot be resumed"),
+    ([{"name": "x", "command": ["eval", "--methods", "lcb"]}], "an eval stage needs --json"),
+    ([{"name": "x", "link": {"dir": "{out}/ck", "parts": {}}}], "'link' needs"),
     ([{"name": "x", "command": ["train", "lcb", "--out", "{out}/x"]}], "must give --out and --steps"),
     ([{"name": "x", "command": ["data", "generate", "--out", "{outdir}"]}], r"unknown placeholders \['outdir'\]"),
     ([DATA, DATA], "unique non-empty 'name', got 'data'"),
@@ -89,6 +94,10 @@ def test_the_shipped_recipe_loads_by_name_and_chains_each_run_from_the_last(tmp_
     assert Path(runs[0].option("--init"), "config.json").is_file()   # the reasoning candidate, shipped
     assert Path(runs[0].option("--policy"), "config.json").is_file()
     assert json.loads(runs[-1].option("--planner"))["sort_previous_step"] is False
+    evals = [s for s in stages if s.kind == ("eval",)]
+    assert evals and all(s.option("--checkpoint") == f"{tmp_path}/ck" for s in evals)
+    (link,) = [s for s in stages if s.kind == ("link",)]
+    assert f"planner={tmp_path}/R27/planner" in link.command
 
 
 def test_sigterm_to_the_recipe_stops_the_stage_it_is_running(tmp_path):
@@ -110,3 +119,35 @@ def test_sigterm_to_the_recipe_stops_the_stage_it_is_running(tmp_path):
     assert recipe.wait(timeout=30) == 128 + signal.SIGTERM   # the stage's end, as a shell reports it
     with pytest.raises(ProcessLookupError):
         os.kill(stage_pid, 0)
+
+
+def test_an_evaluation_is_skipped_once_written_and_resumed_from_its_journal(tmp_path):
+    out = tmp_path / "out"
+    stages = load_recipe(write_recipe(tmp_path, [
+        {"name": "ck", "link": {"dir": "{out}/ck", "parts": {"planner": "{out}/A/planner", "policy": "{checkpoints}/p"}}},
+        {"name": "sort", "command": ["eval", "--families", "sort", "--checkpoint", "{out}/ck",
+                                     "--json", "{out}/sort.json"]}]), out, checkpoints=tmp_path / "ck_shipped")
+    for target in (out / "A" / "planner", tmp_path / "ck_shipped" / "p"):
+        target.mkdir(parents=True)
+    ran = []
+    assert run_recipe(stages, out, run=lambda a: ran.append(a) or 130, say=lambda _: None) == 130
+    assert (out / "ck" / "planner").resolve() == (out / "A" / "planner").resolve()
+    assert (out / "ck" / "policy").resolve() == (tmp_path / "ck_shipped" / "p").resolve()
+    assert ran == [stages[1].command]
+    (out / "sort.json.episodes.jsonl").write_text("{}\n")   # what a stopped `lcb eval --json` leaves
+    assert plan(stages)[1][2] == [*stages[1].command, "--resume"]
+    (out / "sort.json").write_text("{}")
+    ran.clear()
+    assert run_recipe(stages, out, run=lambda a: ran.append(a) or 0, say=lambda _: None) == 0
+    assert ran == []   # links already right, results written
+
+
+def test_a_link_stage_never_replaces_what_is_there(tmp_path):
+    out = tmp_path / "out"
+    (out / "ck" / "planner").mkdir(parents=True)   # a real directory, not the recipe's link
+    (tmp_path / "A").mkdir()
+    stages = load_recipe(write_recipe(tmp_path, [
+        {"name": "ck", "link": {"dir": "{out}/ck", "parts": {"planner": str(tmp_path / "A")}}}]), out, checkpoints="/ck")
+    with pytest.raises(ValueError, match="is already there and is not a link"):
+        run_recipe(stages, out, run=lambda a: 0, say=lambda _: None)
+    assert (out / "ck" / "planner").is_dir() and not (out / "ck" / "planner").is_symlink()

@@ -11,11 +11,15 @@ it stopped:
                 {"name": "R23", "command": ["train", "lcb", "--init", "{out}/R22/planner", ...]}]}
 
 In a command, `{out}` is the recipe's output directory and `{checkpoints}` the package's shipped
-checkpoints. Run the same command again after a stop (Ctrl-C, SIGTERM, a closed session):
+checkpoints. A stage {"name": ..., "link": {"dir": D, "parts": {"planner": P, ...}}} makes D a
+checkpoint directory of symlinks (what `lcb eval --checkpoint` reads: policy/, planner/, ...).
+Run the same command again after a stop (Ctrl-C, SIGTERM, a closed session):
 - a `train lcb` / `train language-planner` stage whose `train_state` has reached its `--steps` is
-  skipped, and one stopped part way goes on with `--resume` from its last `--save-every` checkpoint;
-- a `data generate` stage runs again, and it resumes by itself (finished episodes are kept).
-Each stage's resolved command is kept in `DIR/recipe_state.json`. A rerun whose command for a stage
+  skipped, and one stopped part way goes on with `--resume`;
+- an `eval` stage whose `--json` is written is skipped, and one whose episode journal is there goes
+  on with `--resume` (which `lcb eval` refuses if the commit changed since: the results would mix two);
+- `data generate` and link stages run again: they keep what is done.
+Each stage's command as the recipe writes it is kept in `DIR/recipe_state.json`. A rerun whose command for a stage
 differs is refused, naming the stage, since its outputs came from the other command. Stages run as
 child processes of this interpreter, one at a time, so each one's memory is returned before the next.
 """
@@ -33,6 +37,9 @@ from pathlib import Path
 
 TRAINING = (("train", "lcb"), ("train", "language-planner"))
 SELF_RESUMING = (("data", "generate"),)
+EVAL = ("eval",)
+LINK = ("link",)
+KINDS = "train lcb, train language-planner, data generate, eval (with --json), link"
 PLACEHOLDER = re.compile(r"\{([a-z_]+)\}")
 RECIPES = Path(__file__).resolve().parent.parent / "recipes"   # the shipped ones, by name
 
@@ -45,9 +52,14 @@ class Stage:
     """Unique within the recipe; names its record in recipe_state.json."""
     command: list[str]
     """The `lcb` arguments, placeholders filled."""
+    template: list[str]
+    """The same as the recipe writes it, placeholders kept: what recipe_state.json records, so the
+    same recipe run from another checkout (another {checkpoints} path) is not taken for an edit."""
 
     @property
-    def kind(self) -> tuple[str, str]:
+    def kind(self) -> tuple[str, ...]:
+        if self.command[0] in ("eval", "link"):   # `lcb eval` takes options, no subcommand
+            return (self.command[0],)
         return tuple(self.command[:2])
 
     def option(self, flag: str) -> str | None:
@@ -78,23 +90,49 @@ def load_recipe(path: str | Path, out: str | Path, checkpoints: str | Path | Non
     stages, names = [], set()
     for i, entry in enumerate(raw):
         name = entry.get("name") if isinstance(entry, dict) else None
-        command = entry.get("command") if isinstance(entry, dict) else None
         if not isinstance(name, str) or not name or name in names:
             raise ValueError(f"stage {i} of {str(path)!r} needs a unique non-empty 'name', got {name!r}")
+        command = _link_command(name, entry["link"]) if "link" in entry else entry.get("command")
         if not (isinstance(command, list) and command and all(isinstance(a, str) for a in command)):
             raise ValueError(f"stage {name!r} needs 'command' as a list of strings, got {command!r}")
         unknown = sorted({m for a in command for m in PLACEHOLDER.findall(a)} - set(values))
         if unknown:
             raise ValueError(f"stage {name!r} uses unknown placeholders {unknown}; known: {sorted(values)}")
-        stage = Stage(name, [PLACEHOLDER.sub(lambda m: values[m.group(1)], a) for a in command])
-        if stage.kind not in TRAINING + SELF_RESUMING:
+        stage = Stage(name, [PLACEHOLDER.sub(lambda m: values[m.group(1)], a) for a in command], command)
+        if stage.kind not in TRAINING + SELF_RESUMING + (EVAL, LINK):
             raise ValueError(f"stage {name!r}: {' '.join(command[:2])!r} cannot be resumed by a recipe; "
-                             f"stages are {', '.join(' '.join(k) for k in TRAINING + SELF_RESUMING)}")
+                             f"stages are {KINDS}")
         if stage.kind in TRAINING and (stage.option("--out") is None or stage.option("--steps") is None):
             raise ValueError(f"stage {name!r} must give --out and --steps, so a rerun can tell how far it got")
+        if stage.kind == EVAL and (stage.option("--json") is None or "--ros" in command):
+            raise ValueError(f"stage {name!r}: an eval stage needs --json (and no --ros), so a rerun can tell "
+                             f"how far it got")
         names.add(name)
         stages.append(stage)
     return stages
+
+
+def _link_command(name: str, link) -> list[str]:
+    """A link stage as the command recipe_state.json keeps: ["link", DIR, "part=target", ...]."""
+    parts = link.get("parts") if isinstance(link, dict) else None
+    if not (isinstance(link, dict) and isinstance(link.get("dir"), str) and isinstance(parts, dict) and parts
+            and all(isinstance(k, str) and "/" not in k and isinstance(v, str) for k, v in parts.items())):
+        raise ValueError(f"stage {name!r}: 'link' needs {{'dir': str, 'parts': {{name: path}}}}, got {link!r}")
+    return ["link", link["dir"], *(f"{k}={v}" for k, v in sorted(parts.items()))]
+
+
+def make_links(command: list[str]) -> None:
+    """DIR/part -> target for each part; a part already there must be that link (nothing is replaced)."""
+    directory = Path(command[1])
+    directory.mkdir(parents=True, exist_ok=True)
+    for pair in command[2:]:
+        part, target = pair.split("=", 1)
+        link, target = directory / part, Path(target).resolve()
+        if link.is_symlink() and link.resolve() == target:
+            continue
+        if link.exists() or link.is_symlink():
+            raise ValueError(f"{link} is already there and is not a link to {target}: remove it to go on")
+        link.symlink_to(target, target_is_directory=True)
 
 
 def steps_done(stage: Stage) -> int:
@@ -109,6 +147,18 @@ def plan(stages: list[Stage]) -> list[tuple[Stage, str, list[str]]]:
     for stage in stages:
         if stage.kind in SELF_RESUMING:
             out.append((stage, "run (resumes its own episodes)", stage.command))
+            continue
+        if stage.kind == LINK:
+            out.append((stage, f"link {len(stage.command) - 2} parts into {stage.command[1]}", stage.command))
+            continue
+        if stage.kind == EVAL:
+            results = Path(stage.option("--json"))
+            if results.is_file():
+                out.append((stage, f"done ({results} written)", []))
+            elif Path(f"{results}.episodes.jsonl").is_file():
+                out.append((stage, "resume its kept episodes", [*stage.command, "--resume"]))
+            else:
+                out.append((stage, "run", stage.command))
             continue
         done, total = steps_done(stage), int(stage.option("--steps"))
         if done >= total:
@@ -129,7 +179,8 @@ def _changes(old: list[str], new: list[str]) -> str:
 def check_state(stages: list[Stage], state_path: Path) -> dict:
     """The kept commands, after refusing any stage whose command changed since it was first run."""
     kept = json.loads(state_path.read_text()) if state_path.is_file() else {}
-    changed = {s.name: _changes(kept[s.name], s.command) for s in stages if s.name in kept and kept[s.name] != s.command}
+    changed = {s.name: _changes(kept[s.name], s.template) for s in stages
+               if s.name in kept and kept[s.name] != s.template}
     if changed:
         detail = "; ".join(f"{name}: {what}" for name, what in changed.items())
         raise ValueError(f"{state_path}: the recipe changed for stages {list(changed)} since they ran ({detail}). "
@@ -161,8 +212,11 @@ def run_recipe(stages: list[Stage], out: str | Path, run=run_child, say=print) -
         say(f"[recipe] {stage.name}: {action}")
         if not args:
             continue
-        kept[stage.name] = stage.command
+        kept[stage.name] = stage.template
         state_path.write_text(json.dumps(kept, indent=1) + "\n")
+        if stage.kind == LINK:
+            make_links(args)
+            continue
         say(f"[recipe] lcb {shlex.join(args)}")
         code = run(args)
         if code != 0:
