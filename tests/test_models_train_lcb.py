@@ -427,3 +427,22 @@ def test_sampler_drops_and_counts_rows_longer_than_max_prompt_tokens(workdir):
                          sampler.chat_config, {}, 0.0, seed=0)
     with pytest.raises(ValueError, match=f"every row of the batch is longer than max_prompt_tokens={min(lengths) - 1}"):
         tiny.sample(3, 8)
+
+
+def test_a_directory_given_twice_is_loaded_once_and_still_weighted_twice(workdir, tmp_path):
+    import shutil
+    from pathlib import Path
+
+    from lcb_ros.planner import PlannerConfig
+    from lcb_ros.text_encoder import TextEncoder
+    from lcb_ros.training.lcb_batches import PlannerBatchSampler, layout_for
+    from lcb_ros.chat_data import ChatDataConfig
+
+    other = tmp_path / "other"
+    shutil.copytree(workdir["data"], other)
+    again = str(Path(workdir["data"]).parent / "." / "data")   # the same directory, spelt otherwise
+    parts = layout_for("pushing").step_datasets([workdir["data"], str(other), again], None, TextEncoder.load())
+    assert parts[0] is parts[2] and parts[1] is not parts[0]   # one copy of the frames in memory
+    sampler = PlannerBatchSampler(parts, None, PlannerConfig(**{**TINY_PLANNER, "llm": workdir["llm"]}),
+                                  ChatDataConfig(), {}, 0.0, seed=0)
+    assert list(sampler.sizes) == [len(parts[0])] * 3   # drawn by steps: the repeated one two thirds of the time

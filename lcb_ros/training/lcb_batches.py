@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import random
 from functools import partial
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -190,6 +191,18 @@ def _policy_frames(rgb: torch.Tensor, config) -> torch.Tensor:
     return torch.from_numpy(np.stack(frames)).to(rgb.device) if frames else rgb[:, :config.image_height, :config.image_width]
 
 
+def once_per_directory(dirs, load) -> list:
+    """load(d) for each directory, in order, with a directory given twice loaded once: `--data A A B`
+    weights A twice in the sampler (parts are drawn by steps) without two copies of its frames in
+    memory (preloaded frames are 43 kB a step: 1.2 GB for the 27,904 steps of the sort set R22-R27 used)."""
+    loaded = {}
+    for d in dirs:
+        key = Path(d).resolve()
+        if key not in loaded:
+            loaded[key] = load(d)
+    return [loaded[Path(d).resolve()] for d in dirs]
+
+
 class RobotLayout:
     """What `lcb train lcb` does differently per robot; planner, losses and loop are shared."""
 
@@ -213,7 +226,7 @@ class RobotLayout:
         history = 0 if policy is None else policy.config.history_length
         cfg = StepDatasetConfig(history_length=history, preload=True,
                                 anchors=bool(policy is not None and policy.config.goal_memory))
-        return [StepDataset(EpisodeDataset(d), cfg, encoder=encoder) for d in dirs]
+        return once_per_directory(dirs, lambda d: StepDataset(EpisodeDataset(d), cfg, encoder=encoder))
 
     def check(self, step_datasets, planner_config) -> None:
         """Raise when the stored frames cannot give the planner what it sees at run time."""
@@ -257,8 +270,8 @@ class PandaLayout(RobotLayout):
         from sim_bridge.panda.dataset import PandaEpisodeDataset
 
         c = policy.config if policy is not None else PandaPolicyConfig()   # no policy: its default sizes
-        return [PandaStepDataset(PandaEpisodeDataset(d), c.static_size, c.gripper_size, encoder, c.target_input,
-                                 c.waypoint_head) for d in dirs]
+        return once_per_directory(dirs, lambda d: PandaStepDataset(PandaEpisodeDataset(d), c.static_size, c.gripper_size,
+                                                                   encoder, c.target_input, c.waypoint_head))
 
     def check(self, step_datasets, planner_config) -> None:
         w, h = planner_config.image_width, planner_config.image_height
