@@ -265,3 +265,32 @@ def _copy(planner, **overrides):
         from lcb_ros.planner import PlannerConfig
         clone.config = PlannerConfig.from_dict({**clone.config.to_dict(), **overrides})
     return clone
+
+
+def test_activation_checkpointing_keeps_the_gradients_and_fewer_activations(llm_dir):
+    """TrainLCBConfig.activation_checkpointing: the same loss and gradients, with the decoder layers'
+    activations recomputed in the backward pass instead of kept from the forward."""
+    from lcb_ros.planner.modeling_planner import LCBPlanner
+
+    torch.manual_seed(0)
+    planner = LCBPlanner.build(tiny_planner_config(llm_dir)).train()
+    batch = _batch(planner, [ACTIONABLE + [{"role": "assistant", "content": REPLY}]])
+    images = torch.rand(1, 3, 18, 32)
+    weights = {p.data_ptr() for p in planner.parameters()}
+
+    def step():
+        kept = []   # tensors autograd keeps for the backward pass that are not weights
+        planner.zero_grad(set_to_none=True)
+        with torch.autograd.graph.saved_tensors_hooks(
+                lambda t: (kept.append(t.data_ptr() not in weights), t)[1], lambda t: t):
+            out = planner(batch["input_ids"], batch["attention_mask"], images, batch["labels"], need_logits=False)
+        (out["lm_loss"] + out["z_act"].square().sum()).backward()
+        return out["lm_loss"].detach(), [p.grad.clone() for p in planner.trainable_parameters()], sum(kept)
+
+    loss, grads, kept = step()
+    planner.enable_activation_checkpointing()
+    loss_ckpt, grads_ckpt, kept_ckpt = step()
+    torch.testing.assert_close(loss_ckpt, loss)
+    for g, g_ckpt in zip(grads, grads_ckpt):
+        torch.testing.assert_close(g_ckpt, g)
+    assert kept_ckpt < kept / 2, (kept_ckpt, kept)

@@ -185,6 +185,19 @@ class LCBPlanner(nn.Module):
                 result["reply_exact"] = ~wrong.any(1)               # (B,)
         return result
 
+    def enable_activation_checkpointing(self) -> None:
+        """Recompute each decoder layer's activations in the backward pass (training mode only): the
+        same gradients for far less memory (TrainLCBConfig.activation_checkpointing). Non-reentrant,
+        so the spliced image embeddings need no requires_grad trick."""
+        base = _base_model(self.llm)
+        if not getattr(base, "supports_gradient_checkpointing", False):
+            raise ValueError(f"the LLM {type(base).__name__} ({self.config.llm!r}) does not support activation "
+                             f"checkpointing")
+        if hasattr(base, "activation_checkpointing_enable"):   # the name since transformers 5.x
+            base.activation_checkpointing_enable(activation_checkpointing_kwargs={"use_reentrant": False})
+        else:
+            base.gradient_checkpointing_enable(gradient_checkpointing_kwargs={"use_reentrant": False})
+
     # ---- parameters ---------------------------------------------------------------------------
     def trainable_parameters(self):
         return [p for p in self.parameters() if p.requires_grad]

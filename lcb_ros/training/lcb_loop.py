@@ -230,6 +230,8 @@ def run(cfg: TrainLCBConfig) -> dict:
     steps_ds = layout.step_datasets(cfg.data, policy, encoder)
 
     planner = _build(cfg, encoder.dim, dtype, out, layout.planner_defaults, policy, encoder)
+    if cfg.activation_checkpointing:
+        planner.enable_activation_checkpointing()
     layout.check(steps_ds, planner.config)
     replay = _replay(cfg, planner, dtype)
     chat_cfg = ChatDataConfig(explain_first_prob=cfg.explain_first_prob, short_prob=cfg.short_prob,

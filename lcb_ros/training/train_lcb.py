@@ -136,6 +136,10 @@ class TrainLCBConfig:
     the planner's scene_partners)."""
     grad_clip: float = 1.0
     """Max global gradient norm."""
+    activation_checkpointing: bool = False
+    """Recompute each decoder layer's activations in the backward pass instead of keeping them:
+    the same gradients, far less memory, more time per step (benchmarks/planner_checkpointing.py
+    measures both on one batch)."""
     seed: int = 0
     """Seed of initialisation and batch sampling."""
     threads: int = 2
@@ -247,6 +251,7 @@ def _cmd_train(args, interface: str) -> int:
         replay_prob=args.replay_prob, replay_file=args.replay_file, explain_first_prob=args.explain_first_prob, short_prob=args.short_prob,
         scene_question_prob=args.scene_question_prob, partner_question_prob=args.partner_question_prob,
         reasoning_hops=args.reasoning_hops, shuffle_partners=args.shuffle_partners, replan_every=args.replan_every,
+        activation_checkpointing=args.activation_checkpointing,
         seed=args.seed, threads=args.threads, bf16=args.bf16, device=args.device, log_every=args.log_every,
         save_every=args.save_every, max_minutes=args.max_minutes, resume=args.resume,
         progress=not args.no_progress)
@@ -294,6 +299,8 @@ def register_commands(train_subparsers) -> None:
         p.add_argument("--shuffle-partners", action="store_true",
                        help="random partner order in the scene text (TrainLCBConfig.shuffle_partners)")
         p.add_argument("--no-head-refit", action="store_true", help="keep the gradient-trained z_ACT head at the end")
+        p.add_argument("--activation-checkpointing", action="store_true",
+                       help="recompute the LLM's activations in the backward pass: less memory, slower steps")
         p.add_argument("--resume", action="store_true", help="continue from OUT/train_state")
         p.add_argument("--no-progress", action="store_true", help="no tqdm bar")
         p.set_defaults(func=lambda args, i=interface: _cmd_train(args, i))
