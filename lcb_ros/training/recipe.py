@@ -19,9 +19,10 @@ Run the same command again after a stop (Ctrl-C, SIGTERM, a closed session):
 - an `eval` stage whose `--json` is written is skipped, and one whose episode journal is there goes
   on with `--resume` (which `lcb eval` refuses if the commit changed since: the results would mix two);
 - `data generate` and link stages run again: they keep what is done.
-Each stage's command as the recipe writes it is kept in `DIR/recipe_state.json`. A rerun whose command for a stage
-differs is refused, naming the stage, since its outputs came from the other command. Stages run as
-child processes of this interpreter, one at a time, so each one's memory is returned before the next.
+Each stage's command as the recipe writes it is kept in `DIR/recipe_state.json`. A rerun whose
+command for a stage differs is refused, naming the stage, since its outputs came from the other
+command. Stages run as child processes of this interpreter, one at a time, so each one's memory is
+returned before the next.
 """
 from __future__ import annotations
 
