@@ -18,7 +18,6 @@ kept_ratio.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
@@ -28,7 +27,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from planner_latency import RESULTS, git_commit, machine_info  # noqa: E402
-from planner_train_step import batch  # noqa: E402
+from planner_train_step import batch, parse_step_args, training_planner  # noqa: E402
 
 
 def step(planner, b: dict) -> tuple[float, float, int]:
@@ -62,29 +61,8 @@ def set_checkpointing(planner, on: bool) -> None:
 
 
 def main(argv=None) -> dict:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--checkpoint", default=None, help="a planner directory (default: a fresh default planner)")
-    ap.add_argument("--batch", type=int, default=8)
-    ap.add_argument("--tokens", type=int, default=560)
-    ap.add_argument("--reply", type=int, default=130)
-    ap.add_argument("--steps", type=int, default=3, help="timed steps per path, after one untimed each")
-    ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--name", default="planner_checkpointing")
-    args = ap.parse_args(argv)
-    for flag in ("batch", "tokens", "reply", "steps", "threads"):
-        if getattr(args, flag) < 1:
-            raise SystemExit(f"--{flag} must be >= 1, got {getattr(args, flag)}")
-    if args.reply >= args.tokens - 40:
-        raise SystemExit(f"--reply must leave room for the prompt: {args.reply} of --tokens {args.tokens}")
-    import torch
-
-    from lcb_ros.planner.configuration_planner import PlannerConfig
-    from lcb_ros.planner.modeling_planner import LCBPlanner
-
-    torch.set_num_threads(args.threads)
-    torch.manual_seed(0)
-    planner = LCBPlanner.from_pretrained(args.checkpoint) if args.checkpoint else LCBPlanner.build(PlannerConfig())
-    planner.train()
+    args = parse_step_args(argv, __doc__.splitlines()[0], "planner_checkpointing", steps=3)
+    planner = training_planner(args)
     b = batch(planner, args.batch, args.tokens, args.reply)
     times, losses, kept = {"plain": [], "checkpointed": []}, {}, {}
     for i in range(args.steps + 1):

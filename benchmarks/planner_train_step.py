@@ -59,23 +59,27 @@ def step_seconds(planner, b: dict, labelled: bool) -> tuple[float, float]:
     return time.perf_counter() - t0, float(loss.detach())
 
 
-def main(argv=None) -> dict:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def parse_step_args(argv, description: str, name: str, steps: int):
+    """The options both planner-step benchmarks take (this one and planner_checkpointing.py), checked."""
+    ap = argparse.ArgumentParser(description=description)
     ap.add_argument("--checkpoint", default=None, help="a planner directory (default: a fresh default planner)")
     ap.add_argument("--batch", type=int, default=8)
     ap.add_argument("--tokens", type=int, default=560)
     ap.add_argument("--reply", type=int, default=130)
-    ap.add_argument("--steps", type=int, default=4, help="timed steps per path, after one untimed each")
+    ap.add_argument("--steps", type=int, default=steps, help="timed steps per path, after one untimed each")
     ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--name", default="planner_train_step")
+    ap.add_argument("--name", default=name)
     args = ap.parse_args(argv)
     for flag in ("batch", "tokens", "reply", "steps", "threads"):
         if getattr(args, flag) < 1:
             raise SystemExit(f"--{flag} must be >= 1, got {getattr(args, flag)}")
     if args.reply >= args.tokens - 40:
         raise SystemExit(f"--reply must leave room for the prompt: {args.reply} of --tokens {args.tokens}")
-    import json
+    return args
 
+
+def training_planner(args):
+    """The planner of --checkpoint (or a fresh default one) in training mode, on --threads threads."""
     import torch
 
     from lcb_ros.planner.configuration_planner import PlannerConfig
@@ -87,6 +91,14 @@ def main(argv=None) -> dict:
     planner.train()
     if planner.config.object_tokens and not planner.detector_loaded:
         raise SystemExit(f"{args.checkpoint} has object tokens but no detector weights")
+    return planner
+
+
+def main(argv=None) -> dict:
+    args = parse_step_args(argv, __doc__.splitlines()[0], "planner_train_step", steps=4)
+    import json
+
+    planner = training_planner(args)
     b = batch(planner, args.batch, args.tokens, args.reply)
     times = {"labelled": [], "full": []}
     losses = {}
