@@ -180,9 +180,11 @@ def test_sigterm_saves_the_step_in_flight_and_resume_finishes_the_run(workdir, t
     state = json.loads((out / "train_state" / "state.json").read_text())
     assert state["step"] == stopped
     assert not any("head_refit" in json.loads(line) for line in log.read_text().splitlines())
+    assert json.loads((out / "planner" / "training.json").read_text())["finished"] is False
     done = train_lcb(_config(workdir, out, steps=stopped + 1, resume=True))
     assert "stopped_by" not in done and "head_refit_error" in done
     assert json.loads((out / "train_state" / "state.json").read_text())["step"] == stopped + 1
+    assert json.loads((out / "planner" / "training.json").read_text())["finished"] is True
 
 
 def test_joint_phase_unfreezes_the_policy(workdir, tmp_path):

@@ -151,3 +151,14 @@ def test_a_link_stage_never_replaces_what_is_there(tmp_path):
     with pytest.raises(ValueError, match="is already there and is not a link"):
         run_recipe(stages, out, run=lambda a: 0, say=lambda _: None)
     assert (out / "ck" / "planner").is_dir() and not (out / "ck" / "planner").is_symlink()
+
+
+def test_a_run_counts_as_done_by_its_own_finished_mark(tmp_path):
+    out = tmp_path / "out"
+    stages = load_recipe(write_recipe(tmp_path, [train("A", 10), train("B", 10)]), out, checkpoints="/ck")
+    for name, step, finished in (("A", 10, False), ("B", 6, True)):
+        save_steps(out, name, step)
+        (out / name / "planner").mkdir()
+        (out / name / "planner" / "training.json").write_text(json.dumps({"step": step, "finished": finished}))
+    # A saved all its steps but was stopped before its closing refit; B ended at its --max-minutes
+    assert [action for _, action, _ in plan(stages)] == ["resume at step 10 of 10", "done (6 of 10 steps)"]

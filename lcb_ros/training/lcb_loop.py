@@ -308,19 +308,20 @@ def run(cfg: TrainLCBConfig) -> dict:
     bar = tqdm(range(start, total), initial=start, total=total, disable=not cfg.progress or rank != 0,
                desc=f"train {cfg.interface}")
 
-    def save(step: int):
+    def save(step: int, finished: bool = False):
         if rank != 0:
             return
         planner.save_pretrained(out / "planner")
         (out / "planner" / "training.json").write_text(json.dumps(
-            {"config": asdict(cfg), "step": step, "policy": str(policy_dir), "bf16": bf16, "world_size": world,
+            {"config": asdict(cfg), "step": step, "finished": finished, "policy": str(policy_dir), "bf16": bf16,
+             "world_size": world,
              "lr_act_head": head_lr,
              "metrics": metrics}, indent=1, default=str))
         if cfg.joint_steps and step > cfg.steps:
             policy.save_pretrained(out / "policy")
         save_optimizer(opt, out / "train_state", step, {"seed": cfg.seed, "seconds": seconds})
 
-    step, stop = start, StopRequest(active=world == 1)
+    done, stop = start, StopRequest(active=world == 1)   # done: steps taken, this session's and before
     with stop:
         for step in bar:
             if step == cfg.steps and cfg.joint_steps and policy_model is policy and not policy.training:
@@ -354,6 +355,7 @@ def run(cfg: TrainLCBConfig) -> dict:
             group_norms = _group_grad_norms(opt) if logging else {}
             grad_norm = torch.nn.utils.clip_grad_norm_([p for g in opt.param_groups for p in g["params"]], cfg.grad_clip)
             opt.step()
+            done = step + 1
             if logging:
                 top1 = retrieval_top1(z.detach(), pb["latent"], batch["target_ids"].to(device)[acts]) if len(z) else float("nan")
                 metrics = {"step": step + 1, "loss": float(loss.detach()), "lm": float(lm.detach()), "clip": float(clip.detach()),
@@ -377,22 +379,22 @@ def run(cfg: TrainLCBConfig) -> dict:
                 bar.write(f"stopping at step {step + 1}: max_minutes={cfg.max_minutes} reached")
                 break
             if stop.signal:
-                if (step + 1) % cfg.save_every:
-                    save(step + 1)
-                bar.write(f"stopped by {stop.signal} after step {step + 1}, saved: --resume goes on from there")
+                if done % cfg.save_every:
+                    save(done)
+                bar.write(f"stopped by {stop.signal} after step {done}, saved: --resume goes on from there")
                 break
     if stop.signal:   # not finished: no closing refit, and the caller is told
-        return {**metrics, "stopped_by": stop.signal, "stopped_at_step": step + 1}
+        return {**metrics, "stopped_by": stop.signal, "stopped_at_step": done}
     if cfg.interface == "act" and cfg.head_refit:
         if rank == 0:
             refit = fit_head()
             with log_path.open("a") as f:
-                f.write(json.dumps({"step": step + 1, "head_refit": True, **refit}) + "\n")
+                f.write(json.dumps({"step": done, "head_refit": True, **refit}) + "\n")
             metrics["head_refit_error"] = refit["error_after"]
         if world > 1:   # the other ranks take rank 0's head
             for p in planner.act_head.parameters():
                 torch.distributed.broadcast(p.data, 0)
-    save(step + 1)
+    save(done, finished=True)   # the mark `lcb train recipe` reads: steps, closing refit and all
     with torch.no_grad():   # equal on every rank iff DDP kept the replicas in sync
         metrics["trainable_checksum"] = float(sum(p.double().sum() for p in planner.trainable_parameters()))
     return metrics

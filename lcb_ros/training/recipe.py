@@ -14,7 +14,7 @@ In a command, `{out}` is the recipe's output directory and `{checkpoints}` the p
 checkpoints. A stage {"name": ..., "link": {"dir": D, "parts": {"planner": P, ...}}} makes D a
 checkpoint directory of symlinks (what `lcb eval --checkpoint` reads: policy/, planner/, ...).
 Run the same command again after a stop (Ctrl-C, SIGTERM, a closed session):
-- a `train lcb` / `train language-planner` stage whose `train_state` has reached its `--steps` is
+- a `train lcb` / `train language-planner` stage that finished (its last save marks it) is
   skipped, and one stopped part way goes on with `--resume`;
 - an `eval` stage whose `--json` is written is skipped, and one whose episode journal is there goes
   on with `--resume` (which `lcb eval` refuses if the commit changed since: the results would mix two);
@@ -136,10 +136,16 @@ def make_links(command: list[str]) -> None:
         link.symlink_to(target, target_is_directory=True)
 
 
-def steps_done(stage: Stage) -> int:
-    """Optimiser steps a training stage has saved (0 when it has not saved yet)."""
-    state = Path(stage.option("--out")) / "train_state" / "state.json"
-    return int(json.loads(state.read_text())["step"]) if state.is_file() else 0
+def training_progress(stage: Stage) -> tuple[int, bool]:
+    """(optimiser steps saved, finished?) of a training stage. Finished is the run's own mark, set by
+    its last save after the closing refit (also when --max-minutes ended it early); runs saved
+    before that mark existed count as finished once they saved their --steps."""
+    out = Path(stage.option("--out"))
+    state = out / "train_state" / "state.json"
+    steps = int(json.loads(state.read_text())["step"]) if state.is_file() else 0
+    info = out / "planner" / "training.json"
+    mark = json.loads(info.read_text()).get("finished") if info.is_file() else None
+    return steps, bool(mark) if mark is not None else steps >= int(stage.option("--steps"))
 
 
 def plan(stages: list[Stage]) -> list[tuple[Stage, str, list[str]]]:
@@ -161,8 +167,8 @@ def plan(stages: list[Stage]) -> list[tuple[Stage, str, list[str]]]:
             else:
                 out.append((stage, "run", stage.command))
             continue
-        done, total = steps_done(stage), int(stage.option("--steps"))
-        if done >= total:
+        (done, finished), total = training_progress(stage), int(stage.option("--steps"))
+        if finished:
             out.append((stage, f"done ({done} of {total} steps)", []))
         elif done:
             out.append((stage, f"resume at step {done} of {total}", [*stage.command, "--resume"]))
