@@ -45,6 +45,10 @@ PLACEHOLDER = re.compile(r"\{([a-z_]+)\}")
 RECIPES = Path(__file__).resolve().parent.parent / "recipes"   # the shipped ones, by name
 
 
+def shipped_recipes() -> list[str]:
+    return sorted(f.stem for f in RECIPES.glob("*.json"))
+
+
 @dataclass
 class Stage:
     """One `lcb` command of a recipe, resolved."""
@@ -79,8 +83,7 @@ def load_recipe(path: str | Path, out: str | Path, checkpoints: str | Path | Non
     if not Path(path).suffix and (RECIPES / f"{path}.json").is_file():
         path = RECIPES / f"{path}.json"
     if not Path(path).is_file():
-        shipped = sorted(f.stem for f in RECIPES.glob("*.json"))
-        raise ValueError(f"recipe {str(path)!r} is neither a file nor a shipped recipe's name {shipped}")
+        raise ValueError(f"recipe {str(path)!r} is neither a file nor a shipped recipe's name {shipped_recipes()}")
     try:
         recipe = json.loads(Path(path).read_text())
     except (OSError, json.JSONDecodeError) as exc:
@@ -251,7 +254,7 @@ def register_commands(train) -> None:
     p = train.add_parser("recipe", help="run a JSON chain of lcb commands (data, training runs), resumable "
                                         "across sessions: rerun the same command to go on",
                          description=__doc__.split("\n\n")[0])
-    shipped = ", ".join(sorted(f.stem for f in RECIPES.glob("*.json")))
+    shipped = ", ".join(shipped_recipes())
     p.add_argument("recipe", help=f"a recipe JSON file, or the name of a shipped one ({shipped})")
     p.add_argument("--out", required=True, help="directory for every stage's outputs ({out} in the recipe)")
     p.add_argument("--dry-run", action="store_true", help="print each stage's state and command; run nothing")
