@@ -1,4 +1,4 @@
-"""`lcb run | launch | demo`, `lcb topic list | echo | hz`, `lcb bag record | info`, `lcb data from-bags`.
+"""`lcb run | launch | demo`, `lcb topic list | echo | hz`, `lcb bag record | info | play`, `lcb data from-bags`.
 
 The ROS 2 runtime for people without ros2cli / ros2 launch / rosbag2 (none install from PyPI).
 Registration imports nothing heavy; each handler imports rclpy (and torch) lazily.
@@ -83,6 +83,14 @@ def register(top, groups) -> None:
     p = b.add_parser("info", help="episode metadata and topic counts of bags")
     p.add_argument("path", help="a bag directory, or a directory of bags")
     p.set_defaults(func=cmd_bag_info)
+    p = b.add_parser("play", help="publish bags back onto the ROS graph, paced as recorded (with their /clock)")
+    p.add_argument("path", help="a bag directory, or a directory of bags (played in episode order)")
+    p.add_argument("--rate", type=float, default=1.0, help="playback speed; 2 = twice as fast (default 1)")
+    p.add_argument("--topics", nargs="+", help="play only these topics (names as `lcb bag info` lists them)")
+    p.add_argument("--exclude", nargs="+", help="play all topics but these, e.g. /clock beside a live sim")
+    p.add_argument("--delay", type=float, default=1.0, metavar="S",
+                   help="wall seconds to wait before the first message, for subscribers to be discovered")
+    p.set_defaults(func=cmd_bag_play)
 
     p = groups["data"].add_parser("from-bags", help="convert recorded episode bags into the training "
                                                     "dataset format (same as `lcb data generate`)")
@@ -194,6 +202,17 @@ def cmd_bag_info(args) -> int:
             carried = "  (+1 carried over)" if name in info.carried_over else ""
             print(f"  {name:<{width}}  {t['count']:>6}  {t['type']}{carried}")
     return 0
+
+
+def cmd_bag_play(args) -> int:
+    from lcb_ros.runtime import bag_player
+
+    try:
+        return bag_player.play(args.path, rate=args.rate, topics=args.topics, exclude=args.exclude,
+                               delay_s=args.delay)
+    except ValueError as exc:
+        print(f"lcb bag play: {exc}", file=sys.stderr)
+        return 2
 
 
 def cmd_from_bags(args) -> int:

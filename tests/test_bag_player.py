@@ -1,0 +1,116 @@
+"""`lcb bag play`: the schedule (ROS-free) and a playback heard by subscribers with the contract's QoS."""
+import argparse
+import json
+
+import pytest
+
+import nodes_support as ns
+from lcb_msgs_py import topics
+from lcb_ros import bags
+from lcb_ros.cli_runtime import cmd_bag_play
+from lcb_ros.runtime.bag_player import make_player, plan_playback
+
+STORE = bags.typestore()
+T = STORE.types
+MS = 10**6
+
+
+def cdr(msgtype, msg):
+    return STORE.serialize_cdr(msg, msgtype)
+
+
+def clock_cdr(t_ns):
+    stamp = T["builtin_interfaces/msg/Time"](sec=t_ns // 10**9, nanosec=t_ns % 10**9)
+    return cdr("rosgraph_msgs/msg/Clock", T["rosgraph_msgs/msg/Clock"](clock=stamp))
+
+
+def string_cdr(text):
+    return cdr("std_msgs/msg/String", T["std_msgs/msg/String"](data=text))
+
+
+def write_bag(path, episode, messages, carried=()):
+    writer = bags.EpisodeBagWriter(path)
+    for topic, msgtype, t_ns, data in messages:
+        writer.write(topic, msgtype, t_ns, data)
+    info = bags.EpisodeInfo(episode_id=episode, family="block_to_block", instruction=f"push {episode}", seed=episode)
+    writer.close(info, {bags.CUSTOM_PREFIX + "carried_over": json.dumps(sorted(carried))})
+
+
+@pytest.fixture
+def two_bags(tmp_path):
+    """Episode 0: an instruction carried over from 9 s before it began, then /clock and replies
+    over 200 ms. Episode 1: /clock over 100 ms."""
+    clock, string = "rosgraph_msgs/msg/Clock", "std_msgs/msg/String"
+    write_bag(tmp_path / "ep_0000", 0, [
+        ("instruction", string, 1_000 * MS, string_cdr("push the red moon")),
+        ("/clock", clock, 10_000 * MS, clock_cdr(10_000 * MS)),
+        ("planner/reply", string, 10_050 * MS, string_cdr("Sure, I will push it <ACT>.")),
+        ("/clock", clock, 10_100 * MS, clock_cdr(10_100 * MS)),
+        ("/clock", clock, 10_200 * MS, clock_cdr(10_200 * MS)),
+    ], carried=("instruction",))
+    write_bag(tmp_path / "ep_0001", 1, [
+        ("/clock", clock, 10_300 * MS, clock_cdr(10_300 * MS)),
+        ("/clock", clock, 10_400 * MS, clock_cdr(10_400 * MS)),
+    ])
+    return tmp_path
+
+
+def test_schedule_follows_log_time_at_the_rate_bag_after_bag(two_bags):
+    items = list(plan_playback(two_bags, rate=2.0).items())
+    got = [(i.offset_ns // MS, i.topic) for i in items]
+    # the carried instruction goes out at the start, not 9 s (4.5 s at rate 2) before the clock
+    # episode 1 follows 100 ms after episode 0's last message, as recorded (50 ms at rate 2)
+    assert got == [(0, "instruction"), (0, "/clock"), (25, "planner/reply"), (50, "/clock"), (100, "/clock"),
+                   (150, "/clock"), (200, "/clock")]
+    assert items[2].cdr == string_cdr("Sure, I will push it <ACT>.")  # the recorded bytes, unchanged
+
+
+def test_a_bag_from_another_run_starts_where_the_last_ended(two_bags):
+    write_bag(two_bags / "ep_0002", 0, [("/clock", "rosgraph_msgs/msg/Clock", t * MS, clock_cdr(t * MS)) for t in (500, 600)])
+    offsets = [i.offset_ns // MS for i in plan_playback(two_bags).items()]
+    assert offsets[-3:] == [400, 400, 500]  # its clock went back: no gap, then its own 100 ms
+
+
+def test_topics_and_exclude_choose_what_is_played(two_bags):
+    assert plan_playback(two_bags, topics=["planner/reply"]).topics == {"planner/reply": "std_msgs/msg/String"}
+    assert set(plan_playback(two_bags, exclude=["/clock"]).topics) == {"instruction", "planner/reply"}
+
+
+@pytest.mark.parametrize("kwargs, named", [
+    ({"topics": ["camera/image_raw"]}, "camera/image_raw"),
+    ({"exclude": ["/clok"]}, "/clok"),
+    ({"rate": 0.0}, "0.0"),
+    ({"rate": float("nan")}, "nan"),
+])
+def test_bad_requests_name_the_value(two_bags, kwargs, named):
+    with pytest.raises(ValueError, match=named.replace(".", r"\.")):
+        plan_playback(two_bags, **kwargs)
+
+
+def test_cli_reports_a_bad_request_without_starting_ros(two_bags, capsys):
+    args = argparse.Namespace(path=str(two_bags), rate=1.0, topics=["action"], exclude=None, delay=0.0)
+    assert cmd_bag_play(args) == 2
+    assert "'action'" in capsys.readouterr().err
+    args = argparse.Namespace(path=str(two_bags / "nope"), rate=1.0, topics=None, exclude=None, delay=0.0)
+    assert cmd_bag_play(args) == 2
+
+
+def test_subscribers_with_the_contract_qos_hear_every_message_in_order(two_bags):
+    graph = ns.Graph()
+    try:
+        player = graph.add(make_player, plan_playback(two_bags, rate=1.0))  # /clock keeps 1: 100 ms apart
+        probe = graph.probe()
+        heard = []
+        for name in ("instruction", "planner/reply", "/clock"):
+            topic = topics.BY_NAME[name]
+            probe.create_subscription(topic.msg_class(), name, lambda m, n=name: heard.append((n, m)),
+                                      topics.qos_for(topic))
+        assert graph.spin_until(lambda: all(p.get_subscription_count() for p in player.publishers_by_topic.values()))
+        assert player.play(graph.executor.spin_once) == 7
+        assert graph.spin_until(lambda: len(heard) == 7)
+        assert [m.data for n, m in heard if n != "/clock"] == ["push the red moon", "Sure, I will push it <ACT>."]
+        assert [(m.clock.sec, m.clock.nanosec // MS) for n, m in heard if n == "/clock"] == \
+            [(10, 0), (10, 100), (10, 200), (10, 300), (10, 400)]
+        assert player.counts == {"instruction": 1, "planner/reply": 1, "/clock": 5}
+    finally:
+        graph.close()
