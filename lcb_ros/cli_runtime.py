@@ -1,4 +1,4 @@
-"""`lcb run | launch | demo`, `lcb topic list | echo | hz`, `lcb bag record | info | play`, `lcb data from-bags`.
+"""`lcb run | launch | demo`, `lcb topic list | echo | hz | pub`, `lcb bag record | info | play`, `lcb data from-bags`.
 
 The ROS 2 runtime for people without ros2cli / ros2 launch / rosbag2 (none install from PyPI).
 Registration imports nothing heavy; each handler imports rclpy (and torch) lazily.
@@ -72,6 +72,14 @@ def register(top, groups) -> None:
     p.add_argument("--duration", type=float, default=0.0, help="stop after S seconds (0 = never)")
     p.add_argument("--use-sim-time", action="store_true", help="measure in ROS (sim) time from /clock")
     p.set_defaults(func=cmd_topic_hz)
+    p = t.add_parser("pub", help="publish a message given as YAML, e.g. task/start \"{data: separate 3}\"")
+    p.add_argument("topic")
+    p.add_argument("values", nargs="?", default="{}", help="the message's fields as YAML (default: all defaults)")
+    p.add_argument("--type", help="pkg/msg/Type, for a topic outside the runtime's contract")
+    p.add_argument("--times", type=int, default=1, help="publish N times (default 1)")
+    p.add_argument("--rate", type=float, default=1.0, help="repeats per second with --times (default 1)")
+    p.add_argument("--wait", type=float, default=5.0, help="seconds to wait for a subscriber (default 5)")
+    p.set_defaults(func=cmd_topic_pub)
 
     b = groups["bag"]
     p = b.add_parser("record", help="run recorder_node: one MCAP bag per episode of every runtime topic")
@@ -165,6 +173,17 @@ def cmd_topic_hz(args) -> int:
 
     return topic_tools.topic_hz(args.topic, window=args.window, duration_s=args.duration,
                                 use_sim_time=args.use_sim_time)
+
+
+def cmd_topic_pub(args) -> int:
+    from lcb_ros.runtime import topic_pub
+
+    try:
+        return topic_pub.topic_pub(args.topic, args.values, type_name=args.type, times=args.times,
+                                   rate_hz=args.rate, wait_s=args.wait)
+    except ValueError as exc:
+        print(f"lcb topic pub: {exc}", file=sys.stderr)
+        return 2
 
 
 def cmd_bag_record(args) -> int:

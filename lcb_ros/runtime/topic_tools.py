@@ -99,7 +99,7 @@ def adapted_qos(publisher_qos: list):
                       durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
 
 
-class _Graph:
+class ToolGraph:
     """A short-lived node for tools; SIGINT ends the tool cleanly."""
 
     def __init__(self, name: str, use_sim_time: bool = False):
@@ -135,7 +135,7 @@ class _Graph:
             self.rclpy.shutdown()
 
 
-def _run(fn) -> int:
+def run_tool(fn) -> int:
     from rclpy.executors import ExternalShutdownException
 
     try:
@@ -149,7 +149,7 @@ def _run(fn) -> int:
 
 def topic_list(wait_s: float = 3.0) -> int:
     def body():
-        g = _Graph("lcb_topic_list")
+        g = ToolGraph("lcb_topic_list")
         try:
             g.spin_for(wait_s)
             for name, types in sorted(g.node.get_topic_names_and_types()):
@@ -157,12 +157,12 @@ def topic_list(wait_s: float = 3.0) -> int:
         finally:
             g.close()
         return 0
-    return _run(body)
+    return run_tool(body)
 
 
 def topic_echo(topic: str, count: int = 0, timeout_s: float = 0.0, full: bool = False) -> int:
     def body():
-        g = _Graph("lcb_topic_echo")
+        g = ToolGraph("lcb_topic_echo")
         try:
             full_name, type_name, qos = g.resolve(topic)
             seen = [0]
@@ -178,7 +178,7 @@ def topic_echo(topic: str, count: int = 0, timeout_s: float = 0.0, full: bool = 
         finally:
             g.close()
         return 0
-    return _run(body)
+    return run_tool(body)
 
 
 def rate_stats(stamps_ns: list[int]) -> dict | None:
@@ -197,7 +197,7 @@ def topic_hz(topic: str, window: int = 100, duration_s: float = 0.0, use_sim_tim
         return 2
 
     def body():
-        g = _Graph("lcb_topic_hz", use_sim_time=use_sim_time)
+        g = ToolGraph("lcb_topic_hz", use_sim_time=use_sim_time)
         try:
             full_name, type_name, qos = g.resolve(topic)
             arrivals: deque[int] = deque(maxlen=window)
@@ -217,4 +217,4 @@ def topic_hz(topic: str, window: int = 100, duration_s: float = 0.0, use_sim_tim
         finally:
             g.close()
         return 0
-    return _run(body)
+    return run_tool(body)
