@@ -1,4 +1,4 @@
-"""`lcb run | launch | demo`, `lcb topic list | echo | hz | pub`, `lcb bag record | info | play`, `lcb data from-bags`.
+"""`lcb run | launch | demo`, `lcb topic list | echo | hz | pub | info`, `lcb bag record | info | play`, `lcb data from-bags`.
 
 The ROS 2 runtime for people without ros2cli / ros2 launch / rosbag2 (none install from PyPI).
 Registration imports nothing heavy; each handler imports rclpy (and torch) lazily.
@@ -72,6 +72,11 @@ def register(top, groups) -> None:
     p.add_argument("--duration", type=float, default=0.0, help="stop after S seconds (0 = never)")
     p.add_argument("--use-sim-time", action="store_true", help="measure in ROS (sim) time from /clock")
     p.set_defaults(func=cmd_topic_hz)
+    p = t.add_parser("info", help="publishers and subscriptions of a topic with their QoS, and the pairs "
+                                  "whose QoS cannot connect")
+    p.add_argument("topic")
+    p.add_argument("--wait", type=float, default=3.0, help="seconds to let discovery run")
+    p.set_defaults(func=cmd_topic_info)
     p = t.add_parser("pub", help="publish a message given as YAML, e.g. task/start \"{data: separate 3}\"")
     p.add_argument("topic")
     p.add_argument("values", nargs="?", default="{}", help="the message's fields as YAML (default: all defaults)")
@@ -173,6 +178,12 @@ def cmd_topic_hz(args) -> int:
 
     return topic_tools.topic_hz(args.topic, window=args.window, duration_s=args.duration,
                                 use_sim_time=args.use_sim_time)
+
+
+def cmd_topic_info(args) -> int:
+    from lcb_ros.runtime import topic_info
+
+    return topic_info.topic_info(args.topic, wait_s=args.wait)
 
 
 def cmd_topic_pub(args) -> int:
