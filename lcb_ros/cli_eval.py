@@ -119,7 +119,16 @@ def cmd_report(args) -> int:
 
     against = Path(args.against) if args.against else None
     chat = [Path(c) for c in args.chat or ()]
-    for path in write_report(Path(args.results), Path(args.out) if args.out else None, against, chat):
+    if args.against_method and against is None:
+        print("lcb eval report: --against-method needs --against", file=sys.stderr)
+        return 2
+    try:
+        paths = write_report(Path(args.results), Path(args.out) if args.out else None, against, chat,
+                             against_method=args.against_method)
+    except ValueError as exc:
+        print(f"lcb eval report: {exc}", file=sys.stderr)
+        return 2
+    for path in paths:
         print(f"wrote {path}")
     return 0
 
@@ -171,6 +180,9 @@ def register(top, groups) -> None:
     r.add_argument("--out", help="output directory (default: next to the results)")
     r.add_argument("--against", help="another results JSON (e.g. templated vs paraphrase, in-process vs "
                    "--ros, two panda checkpoints on the same chains): adds a comparison table")
+    r.add_argument("--against-method", metavar="METHOD",
+                   help="compare every method of RESULTS with this one method of --against (e.g. lcb "
+                   "against an oracle-language run on the same seeds); default: the same method in both")
     r.add_argument("--chat", nargs="+", metavar="ACT_RELIABILITY_JSON",
                    help="results of benchmarks/act_reliability.py: adds the <ACT>-reliability and "
                    "chat-retention table (e.g. the shipped planner, and with and without replay)")

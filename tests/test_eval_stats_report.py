@@ -86,6 +86,23 @@ def test_report_against_another_run_shows_each_difference_and_episode_agreement(
         write_report(tmp_path / "para.json", against=tmp_path / "other.json")
 
 
+def test_report_against_another_method_of_a_separate_run_pairs_the_same_episodes(tmp_path):
+    fam = lambda k, n: FamilyResult(n, k, 50.0).to_json()  # noqa: E731
+    eps = lambda wins: [{"family": "sort", "seed": s, "success": w} for s, w in enumerate(wins)]  # noqa: E731
+    (tmp_path / "lcb.json").write_text(json.dumps({"lcb": {"sort": fam(1, 4)}, "episodes": {"lcb": eps([0, 1, 0, 0])}}))
+    (tmp_path / "oracle.json").write_text(json.dumps({"oracle-language": {"sort": fam(2, 4)},
+                                                      "episodes": {"oracle-language": eps([1, 1, 0, 0])}}))
+    md = write_report(tmp_path / "lcb.json", against=tmp_path / "oracle.json",
+                      against_method="oracle-language")[0].read_text()
+    table = md[md.index("## Against `oracle.json`"):]
+    assert "| LCB (z_ACT) vs language-conditioned policy alone (oracle instruction) | sort | 0.25 [" in table
+    assert "| -25 |" in table
+    assert "3 of 4 shared episodes (same family and seed) ended the same way; solved on them: 1 in lcb, 2 in oracle; " \
+           "0 solved only in lcb, 1 only in oracle" in table
+    with pytest.raises(ValueError, match="'frozen-llm' is not in oracle.*oracle-language"):
+        write_report(tmp_path / "lcb.json", against=tmp_path / "oracle.json", against_method="frozen-llm")
+
+
 def test_mcnemar_exact_known_values():
     from lcb_ros.evaluation.stats import mcnemar_exact
 

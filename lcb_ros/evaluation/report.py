@@ -147,35 +147,49 @@ def _episode_outcomes(results: dict, method: str) -> dict:
     return {(e["family"], e["seed"]): bool(e["success"]) for e in results.get("episodes", {}).get(method, [])}
 
 
-def comparison(results: dict, baseline: dict, names: tuple[str, str] = ("this run", "baseline")) -> str:
+def comparison(results: dict, baseline: dict, names: tuple[str, str] = ("this run", "baseline"),
+               baseline_method: str | None = None) -> str:
     """Markdown: per method and family in both, success here, in `baseline`, and the difference in
     points; the config keys that differ; and, where both stored their episodes, how many of the
-    shared (family, seed) episodes ended the same way, with the exact McNemar test of the split."""
+    shared (family, seed) episodes ended the same way, with the exact McNemar test of the split.
+    With `baseline_method`, every method here is set against that one method of the baseline
+    (e.g. LCB here against oracle-language run separately on the same seeds)."""
     from lcb_ros.evaluation.stats import mcnemar_exact
 
-    methods = [m for m in _methods(results) if m in _methods(baseline)]
-    if not methods:
-        raise ValueError(f"no method in both results (here: {_methods(results)}, baseline: {_methods(baseline)})")
+    if baseline_method is not None:
+        if baseline_method not in _methods(baseline):
+            raise ValueError(f"--against-method {baseline_method!r} is not in {names[1]} "
+                             f"(it has {_methods(baseline)})")
+        pairs = [(m, baseline_method) for m in _methods(results)]
+    else:
+        pairs = [(m, m) for m in _methods(results) if m in _methods(baseline)]
+    if not pairs:
+        raise ValueError(f"no method in both results (here: {_methods(results)}, baseline: {_methods(baseline)}); "
+                         f"--against-method names the baseline's method to compare with")
+
+    def label(m, b):
+        return METHOD_LABELS.get(m, m) if m == b else f"{METHOD_LABELS.get(m, m)} vs {METHOD_LABELS.get(b, b)}"
+
     lines = [f"| model | family | {names[0]} | {names[1]} | difference (points) |", "|---|---|---|---|---|"]
-    for m in methods:
+    for m, b in pairs:
         for f, h in TABLE1_COLUMNS + OTHER_COLUMNS:
-            a, b = results[m].get(f), baseline[m].get(f)
-            if a is None or b is None:
+            here, there = results[m].get(f), baseline[b].get(f)
+            if here is None or there is None:
                 continue
-            diff = 100 * (a["success_rate"] - b["success_rate"])
-            lines.append(f"| {METHOD_LABELS.get(m, m)} | {h} | {_cell(a)} | {_cell(b)} | {diff:+.0f} |")
-        a, b = results[m].get("mean_lt5"), baseline[m].get("mean_lt5")
-        if a is not None and b is not None:
-            lines.append(f"| {METHOD_LABELS.get(m, m)} | **mean LT5** | {a:.2f} | {b:.2f} | {100 * (a - b):+.0f} |")
+            diff = 100 * (here["success_rate"] - there["success_rate"])
+            lines.append(f"| {label(m, b)} | {h} | {_cell(here)} | {_cell(there)} | {diff:+.0f} |")
+        here, there = results[m].get("mean_lt5"), baseline[b].get("mean_lt5")
+        if here is not None and there is not None:
+            lines.append(f"| {label(m, b)} | **mean LT5** | {here:.2f} | {there:.2f} | {100 * (here - there):+.0f} |")
     lines += ["", config_differences(results, baseline, names)]
-    for m in methods:
-        here, there = _episode_outcomes(results, m), _episode_outcomes(baseline, m)
+    for m, b in pairs:
+        here, there = _episode_outcomes(results, m), _episode_outcomes(baseline, b)
         shared = sorted(set(here) & set(there))
         if shared:
             same = sum(here[k] == there[k] for k in shared)
             only_here = sum(here[k] and not there[k] for k in shared)
             only_there = sum(there[k] and not here[k] for k in shared)
-            lines.append(f"- {METHOD_LABELS.get(m, m)}: {same} of {len(shared)} shared episodes "
+            lines.append(f"- {label(m, b)}: {same} of {len(shared)} shared episodes "
                          f"(same family and seed) ended the same way; solved on them: "
                          f"{sum(here[k] for k in shared)} in {names[0]}, {sum(there[k] for k in shared)} in {names[1]}; "
                          f"{only_here} solved only in {names[0]}, {only_there} only in {names[1]}, exact McNemar "
@@ -229,8 +243,9 @@ def bar_plot(results: dict, path: Path) -> None:
 
 
 def write_report(results_path: Path, out_dir: Path | None = None, against: Path | None = None,
-                 chat=()) -> list[Path]:
-    """RESULTS.md (table, and with `against` a comparison with that results file; with `chat`, the
+                 chat=(), against_method: str | None = None) -> list[Path]:
+    """RESULTS.md (table, and with `against` a comparison with that results file, method by method
+    or each method against the baseline's `against_method`; with `chat`, the
     `<ACT>`-reliability / retention table of those act_reliability files) + RESULTS.png.
     Panda chain results (`"protocol": "chains"`) get the CALVIN-style table instead (chains_report)."""
     results = json.loads(Path(results_path).read_text())
@@ -238,6 +253,8 @@ def write_report(results_path: Path, out_dir: Path | None = None, against: Path 
     if chains_report.is_chain_results(results):
         title, table, compare, plot = ("Panda chains", chains_report.chains_markdown,
                                        chains_report.chains_comparison, chains_report.chains_plot)
+        if against_method:
+            raise ValueError("--against-method compares the pushing families' results, not Panda chains")
     else:
         if not _methods(results):
             raise ValueError(f"{results_path} holds no per-method success results (keys: {sorted(results)})")
@@ -249,7 +266,9 @@ def write_report(results_path: Path, out_dir: Path | None = None, against: Path 
     text = f"# {title}: {stem}\n\n" + table(results)
     if against is not None:
         baseline = json.loads(Path(against).read_text())
-        text += f"\n## Against `{Path(against).name}`\n\n" + compare(results, baseline, (stem, Path(against).stem))
+        names = (stem, Path(against).stem)
+        extra = {"baseline_method": against_method} if against_method else {}
+        text += f"\n## Against `{Path(against).name}`\n\n" + compare(results, baseline, names, **extra)
     if chat:
         from lcb_ros.evaluation.chat_report import chat_markdown
         text += "\n## Chat: `<ACT>` reliability and retention\n\n" + chat_markdown(chat)
