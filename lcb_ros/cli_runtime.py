@@ -19,7 +19,8 @@ NODE_MODULES = {
 def register(top, groups) -> None:
     p = top.add_parser("run", help="run one node in this process (like `ros2 run lcb_ros NODE`)")
     p.add_argument("node", choices=sorted(NODE_MODULES))
-    p.add_argument("ros_args", nargs=argparse.REMAINDER, help="--ros-args -p name:=value -r from:=to ...")
+    p.add_argument("ros_args", nargs=argparse.REMAINDER, help="--ros-args -p name:=value -r from:=to ...; "
+                   "`lcb run NODE --help` lists the node's parameters and topics")
     p.set_defaults(func=cmd_run)
 
     p = top.add_parser("launch", help="start sim bridge, policy and planner (and a recorder) as separate "
@@ -125,6 +126,11 @@ def cmd_run(args) -> int:
     ros_args = list(args.ros_args)
     if ros_args and ros_args[0] == "--":
         ros_args = ros_args[1:]
+    if ros_args[:1] in (["-h"], ["--help"]):  # rclpy would ignore it and start the node
+        from lcb_ros.nodes.node_help import node_help
+
+        print(node_help(args.node))
+        return 0
     module = importlib.import_module(NODE_MODULES[args.node])
     # rclpy.init() reads sys.argv; nodes see the argv `ros2 run` would give them
     sys.argv = [args.node, *ros_args]

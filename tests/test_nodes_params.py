@@ -92,3 +92,24 @@ def test_the_node_traces_the_policy_by_default_with_the_eager_actions(tmp_path):
                "effector_xy": rng.uniform(0.2, 0.4, 2).astype(np.float32),
                "effector_target_xy": rng.uniform(0.2, 0.4, 2).astype(np.float32)}
         np.testing.assert_allclose(traced.act(obs, z, 0.0).action, eager.act(obs, z, 0.0).action, atol=1e-5)
+
+
+def test_run_help_lists_every_parameter_with_its_doc_and_the_contract_topics(capsys):
+    import argparse
+    import dataclasses
+    import importlib
+
+    from lcb_ros.cli_runtime import cmd_run
+    from lcb_ros.nodes.node_help import NODE_CONFIGS
+
+    for executable, (module, class_name, _) in NODE_CONFIGS.items():
+        assert cmd_run(argparse.Namespace(node=executable, ros_args=["--help"])) == 0  # not started
+        text = capsys.readouterr().out
+        for f in dataclasses.fields(getattr(importlib.import_module(module), class_name)):
+            assert f.metadata.get("doc"), f"{class_name}.{f.name} has no doc"
+            assert f"  {f.name} " in text and f.metadata["doc"] in text
+    cmd_run(argparse.Namespace(node="policy_node", ros_args=["-h"]))
+    text = capsys.readouterr().out
+    published, subscribed = text.split("subscribes:")
+    assert "action (geometry_msgs/msg/Vector3Stamped)\n" in published and "planner/act_latent" in subscribed
+    assert "arm_action (std_msgs/msg/Float32MultiArray)  [robot:=panda]" in published

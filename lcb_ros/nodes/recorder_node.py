@@ -28,16 +28,16 @@ STAMPED_TYPES = {"sensor_msgs/msg/Image", "sensor_msgs/msg/CameraInfo", "geometr
 class RecorderConfig:
     """Parameters of recorder_node."""
 
-    # directory that receives one bag directory per episode (created if missing)
-    out_dir: str = "bags"
-    # topics to record (relative names resolve in the node's namespace); empty = all of RECORDED
-    topics: list[str] = field(default_factory=list)
-    # period of the /diagnostics report, wall seconds (steady clock)
-    diagnostics_period_s: float = 1.0
-    # wall seconds a message waits before it is routed to an episode (cross-topic reordering)
-    reorder_window_s: float = 1.0
-    # reader history depth per topic (keep-last); deep so bursts are never overwritten unread
-    queue_depth: int = 500
+    out_dir: str = field(default="bags", metadata={
+        "doc": "directory that receives one bag directory per episode (created if missing)"})
+    topics: list[str] = field(default_factory=list, metadata={
+        "doc": "topics to record (relative names resolve in the node's namespace); empty = all of RECORDED"})
+    diagnostics_period_s: float = field(default=1.0, metadata={
+        "doc": "period of the /diagnostics report, wall seconds (steady clock)"})
+    reorder_window_s: float = field(default=1.0, metadata={
+        "doc": "wall seconds a message waits before it is routed to an episode (cross-topic reordering)"})
+    queue_depth: int = field(default=500, metadata={
+        "doc": "reader history depth per topic (keep-last); deep so bursts are never overwritten unread"})
 
     def __post_init__(self):
         from lcb_msgs_py.topics import BY_NAME, RECORDED
