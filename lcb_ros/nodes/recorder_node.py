@@ -11,7 +11,7 @@ go into the bag metadata. Bag timestamps are the node clock at receipt (sim time
 from __future__ import annotations
 
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 from lcb_ros.bags import EpisodeInfo, header_stamp_ns, msgdef
@@ -72,6 +72,7 @@ def rosbags_qos(profile):
 
 
 def make_node(node_name: str = "recorder"):
+    from rcl_interfaces.msg import ParameterDescriptor
     from rclpy.clock import Clock, ClockType
     from rclpy.node import Node
     from rclpy.qos import HistoryPolicy, QoSProfile
@@ -85,11 +86,13 @@ def make_node(node_name: str = "recorder"):
     class RecorderNode(Node):
         def __init__(self):
             super().__init__(node_name)
-            self.declare_parameter("out_dir", RecorderConfig.out_dir)
-            self.declare_parameter("topics", [""])
-            self.declare_parameter("diagnostics_period_s", RecorderConfig.diagnostics_period_s)
-            self.declare_parameter("reorder_window_s", RecorderConfig.reorder_window_s)
-            self.declare_parameter("queue_depth", RecorderConfig.queue_depth)
+            docs = {f.name: ParameterDescriptor(description=f.metadata["doc"]) for f in fields(RecorderConfig)}
+            # topics is a string array: [""] declares its type (an empty list would not)
+            for name, default in (("out_dir", RecorderConfig.out_dir), ("topics", [""]),
+                                  ("diagnostics_period_s", RecorderConfig.diagnostics_period_s),
+                                  ("reorder_window_s", RecorderConfig.reorder_window_s),
+                                  ("queue_depth", RecorderConfig.queue_depth)):
+                self.declare_parameter(name, default, docs[name])
             topics = [t for t in self.get_parameter("topics").value if t]
             self.config = RecorderConfig(out_dir=self.get_parameter("out_dir").value, topics=topics,
                                          diagnostics_period_s=self.get_parameter("diagnostics_period_s").value,
