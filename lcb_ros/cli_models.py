@@ -206,6 +206,7 @@ def register(top, groups) -> None:
     e.add_argument("--json", default=None, help="write the full result here")
     e.set_defaults(func=cmd_eval_policy)
 
+    importlib.import_module("lcb_ros.training.curves").register_commands(train)     # `lcb train curves`
     # The planner engineer's commands (`lcb train lcb`, `lcb train language-planner`).
     try:
         planner_cli = importlib.import_module("lcb_ros.training.train_lcb")
