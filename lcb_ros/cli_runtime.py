@@ -1,4 +1,4 @@
-"""`lcb run | launch | demo`, `lcb topic list | echo | hz | pub | info`, `lcb bag record | info | play`, `lcb data from-bags`.
+"""`lcb run | launch | demo`, `lcb topic list | echo | hz | pub | info`, `lcb bag record | info | render | play`, `lcb data from-bags`.
 
 The ROS 2 runtime for people without ros2cli / ros2 launch / rosbag2 (none install from PyPI).
 Registration imports nothing heavy; each handler imports rclpy (and torch) lazily.
@@ -97,6 +97,12 @@ def register(top, groups) -> None:
     p = b.add_parser("info", help="episode metadata and topic counts of bags")
     p.add_argument("path", help="a bag directory, or a directory of bags")
     p.set_defaults(func=cmd_bag_info)
+    p = b.add_parser("render", help="a bag's episode as a GIF or PNG strip, each frame with the request, "
+                                    "the planner's reply and the step (HOLD / SUCCESS marked)")
+    p.add_argument("path", help="a bag directory")
+    p.add_argument("--out", required=True, help="ep.gif (every frame, real time) or ep.png (a strip of 8)")
+    p.add_argument("--every", type=int, default=1, help="keep every N-th frame (default 1)")
+    p.set_defaults(func=cmd_bag_render)
     p = b.add_parser("play", help="publish bags back onto the ROS graph, paced as recorded (with their /clock)")
     p.add_argument("path", help="a bag directory, or a directory of bags (played in episode order)")
     p.add_argument("--rate", type=float, default=1.0, help="playback speed; 2 = twice as fast (default 1)")
@@ -237,6 +243,18 @@ def cmd_bag_info(args) -> int:
         for name, t in sorted(info.topics.items()):
             carried = "  (+1 carried over)" if name in info.carried_over else ""
             print(f"  {name:<{width}}  {t['count']:>6}  {t['type']}{carried}")
+    return 0
+
+
+def cmd_bag_render(args) -> int:
+    from lcb_ros.runtime.bag_render import render_bag
+
+    try:
+        out = render_bag(args.path, args.out, every=args.every)
+    except ValueError as exc:
+        print(f"lcb bag render: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {out}")
     return 0
 
 

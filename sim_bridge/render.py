@@ -45,12 +45,21 @@ def episode_images(record) -> list[Image.Image]:
 
 def save_episode(record, out, strip_frames: int = 8, fps: int = 10) -> Path:
     """GIF (.gif, every step, real time at 10 Hz) or a PNG strip (.png, strip_frames frames)."""
+    return save_images(episode_images(record), out, strip_frames, fps)
+
+
+def save_images(images: list[Image.Image], out, strip_frames: int = 8, fps: int = 10) -> Path:
+    """Annotated frames as a GIF (.gif, every frame at `fps`) or a PNG strip (.png, strip_frames
+    frames spread over the episode)."""
     out = Path(out)
-    images = episode_images(record)
+    if out.suffix.lower() not in (".gif", ".png"):
+        raise ValueError(f"output must end in .gif or .png, got {str(out)!r}")
+    if not images:
+        raise ValueError("no frames to save")
     out.parent.mkdir(parents=True, exist_ok=True)
     if out.suffix.lower() == ".gif":
         images[0].save(out, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
-    elif out.suffix.lower() == ".png":
+    else:
         idx = np.linspace(0, len(images) - 1, min(strip_frames, len(images))).round().astype(int)
         picked = [images[i] for i in idx]
         width = sum(im.width for im in picked)
@@ -60,6 +69,4 @@ def save_episode(record, out, strip_frames: int = 8, fps: int = 10) -> Path:
             strip.paste(im, (x, 0))
             x += im.width
         strip.save(out)
-    else:
-        raise ValueError(f"output must end in .gif or .png, got {str(out)!r}")
     return out

@@ -257,12 +257,14 @@ def test_demo_runs_episodes_through_ros_and_writes_json_bags_gif(tmp_path, tiny_
         assert e["latents"] >= 1 and e["latent_age_s_mean"] is not None
     assert set(summary["rates_hz"]) == {"sim_bridge", "policy", "planner"}
     assert summary["rates_hz"]["sim_bridge"] == pytest.approx(1 / STEP_S, rel=0.1)
-    # the GIF shows every other camera frame of the first successful episode (else the first);
+    # the GIF shows every other camera frame of the first successful episode (else the first),
+    # annotated (`lcb bag render`);
     # how many depends on how fast that episode ended, so the bound comes from its bag
     gif = Image.open(summary["gif"])
     source = next((e for e in summary["episodes"] if e["success"]), summary["episodes"][0])
     camera_frames = sum(1 for _ in bags.iter_messages(source["bag"], ["camera/image_raw"]))
-    assert source["family"] in Path(summary["gif"]).name and gif.size == (64, 36)
+    # the 64x36 camera frame under a banner with the request, the planner's reply and the step
+    assert source["family"] in Path(summary["gif"]).name and gif.size[0] == 64 and gif.size[1] > 36
     assert 1 <= gif.n_frames <= -(-camera_frames // 2)   # identical neighbours may merge
 
 

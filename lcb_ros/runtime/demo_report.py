@@ -85,20 +85,12 @@ def episode_report(bag_dir, episodes: list[dict]) -> dict:
             "real_time_factor_achieved": sim / wall if wall else 0.0}
 
 
-def write_gif(bag, path, every: int = 2, max_frames: int = 120) -> Path:
-    """GIF of an episode's camera frames (every `every`-th, at the sim's real-time pace)."""
-    from PIL import Image
+def write_gif(bag, path, every: int = 2) -> Path:
+    """GIF of an episode's camera frames (every `every`-th, at the sim's real-time pace), each with
+    the request, the planner's reply and the step drawn on it (`lcb bag render`)."""
+    from lcb_ros.runtime.bag_render import render_bag
 
-    from lcb_msgs_py.codecs import image_from_msg
-
-    frames = [image_from_msg(m) for _, _, _, m in bags.iter_messages(bag, ["camera/image_raw"])]
-    if not frames:
-        raise ValueError(f"bag {str(bag)!r} holds no camera frames")
-    picked = frames[::every][:max_frames]
-    images = [Image.fromarray(np.ascontiguousarray(f)) for f in picked]
-    path = Path(path)
-    images[0].save(path, save_all=True, append_images=images[1:], duration=100 * every, loop=0)
-    return path
+    return render_bag(bag, path, every=every)
 
 
 def _fmt(v, digits=2):
