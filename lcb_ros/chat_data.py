@@ -213,7 +213,9 @@ def step_from_reply(reply: str | None) -> str | None:
 def request_message(family: str | None, instruction: str, previous_reply: str | None = None,
                     template: str = "Can you {i}?", previous_step: str | None = None,
                     sort_previous_step: bool = True) -> str:
-    """The user turn the planner gets at inference, built the way the training data builds it.
+    """The user turn the planner gets at inference, built the way the training data builds it: a
+    bare instruction phrase in the question `template`, a request already worded as a sentence
+    (a user's question, a paraphrase) as it is.
 
     planner_node and in-process evaluation both call this, so the two see identical prompts.
     Long-horizon requests carry the previous step, read from the planner's own last reply, or given
@@ -224,7 +226,18 @@ def request_message(family: str | None, instruction: str, previous_reply: str | 
         return long_horizon_user_message(instruction, None)
     if family in LONG_HORIZON_FAMILIES or family in REASONING_FAMILIES:
         return long_horizon_user_message(instruction, previous_step or step_from_reply(previous_reply))
+    if is_sentence(instruction):
+        _check_text("instruction", instruction)
+        return instruction.strip()
     return question(instruction, template)
+
+
+def is_sentence(text: str) -> bool:
+    """Is `text` worded as a whole request ("Could you nudge the red moon left?", "Move the blue
+    cube clear of the others.")? Such a request goes to the planner as written; the simulator's
+    instructions are bare phrases ("push the red moon to the blue cube"), which the question
+    template wraps. Wrapping a whole sentence would garble it ("Can you Could you ...??")."""
+    return text.rstrip()[-1:] in (".", "?", "!")
 
 
 def actionable_sample(request: str, low_level: str, rng: random.Random, config: ChatDataConfig,

@@ -201,6 +201,15 @@ def test_inference_request_matches_the_training_forms():
     assert later.endswith("The previous step was: push the blue cube to the top right corner.")
 
 
+@pytest.mark.parametrize("request_text", ["Could you nudge the red moon over until it touches the blue cube?",
+                                          "Bring the red moon together with the blue cube, please.",
+                                          "What is left of the red moon?"])
+def test_a_request_worded_as_a_sentence_is_asked_as_written(request_text):
+    # a paraphrase or a user's question; wrapping it gave "Can you Could you ...??"
+    assert cd.request_message("block_to_block", request_text) == request_text
+    assert cd.request_message(None, "  " + request_text + " ") == request_text
+
+
 def test_scene_questions_name_the_block_closest_to_the_corner_and_skip_ties():
     import random
 

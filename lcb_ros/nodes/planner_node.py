@@ -31,7 +31,8 @@ class PlannerNodeConfig:
     instruction: str = field(default="", metadata={
         "doc": "instruction to use until one arrives on the instruction topic ('' = wait for the topic)"})
     prompt_template: str = field(default="Can you {instruction}?", metadata={
-        "doc": "user turn sent to the planner; {instruction} is replaced"})
+        "doc": "user turn sent to the planner for a bare instruction phrase; {instruction} is replaced. "
+               "A request ending in '.', '?' or '!' (a question, a worded request) is sent as written"})
     mode: str = field(default="short", metadata={"doc": "planner reply mode: short | full"})
     replan_every: int = field(default=40, metadata={"doc": "re-plan every N environment steps"})
     replan_on_goal: bool = field(default=False, metadata={
