@@ -162,3 +162,15 @@ def test_a_run_counts_as_done_by_its_own_finished_mark(tmp_path):
         (out / name / "planner" / "training.json").write_text(json.dumps({"step": step, "finished": finished}))
     # A saved all its steps but was stopped before its closing refit; B ended at its --max-minutes
     assert [action for _, action, _ in plan(stages)] == ["resume at step 10 of 10", "done (6 of 10 steps)"]
+
+
+def test_a_second_run_into_the_same_directory_is_refused_while_the_first_runs(tmp_path):
+    import os
+
+    from lcb_ros.training.recipe import hold_directory
+
+    first = hold_directory(tmp_path)
+    with pytest.raises(ValueError, match=rf"another `lcb train recipe` \(pid {os.getpid()}\) is running"):
+        hold_directory(tmp_path)
+    first.close()   # the first run ended (the kernel drops the lock however a process ends)
+    hold_directory(tmp_path).close()

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import difflib
 import json
+import os
 import re
 import shlex
 import signal
@@ -212,10 +213,40 @@ def run_child(args: list[str], program: tuple[str, ...] = (sys.executable, "-m",
     return 128 - code if code < 0 else code   # killed by signal N: the shell's 128 + N
 
 
+def hold_directory(out: Path):
+    """An exclusive lock on OUT/recipe.lock for this process's life (the kernel drops it when the
+    process ends, however it ends). Two runs of a recipe into one directory would train the same
+    stage into the same checkpoint: the second is refused, naming the first's pid."""
+    import fcntl
+
+    handle = open(out / "recipe.lock", "a+")
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        handle.seek(0)
+        holder = handle.read().strip() or "?"
+        handle.close()
+        raise ValueError(f"another `lcb train recipe` (pid {holder}) is running in {str(out)!r}; "
+                         f"wait for it, or stop it and run again") from None
+    handle.seek(0)
+    handle.truncate()
+    handle.write(f"{os.getpid()}\n")
+    handle.flush()
+    return handle
+
+
 def run_recipe(stages: list[Stage], out: str | Path, run=run_child, say=print) -> int:
     """Run what is left of the recipe; 0 when every stage is done, else the failed stage's code."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    lock = hold_directory(out)
+    try:
+        return _run_stages(stages, out, run, say)
+    finally:
+        lock.close()
+
+
+def _run_stages(stages: list[Stage], out: Path, run, say) -> int:
     state_path = out / "recipe_state.json"
     kept = check_state(stages, state_path)
     for stage, action, args in plan(stages):
