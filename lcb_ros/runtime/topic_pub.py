@@ -136,6 +136,9 @@ def topic_pub(topic: str, values_yaml: str, type_name: str | None = None, times:
             if pub.get_subscription_count() == 0:
                 raise ValueError(f"no subscriber on {g.node.resolve_topic_name(name)!r} after {wait_s:g} s "
                                  f"(is ROS_DOMAIN_ID the same as the nodes'?)")
+            # discovery is two-sided: the subscriber may match this writer a moment after this side
+            # matched it, and a volatile message sent in between would reach nobody
+            g.spin_for(0.3)
             for i in range(times):
                 pub.publish(msg)
                 print(f"publishing #{i + 1}: {topic_tools.to_plain(msg)}", flush=True)
