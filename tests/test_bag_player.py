@@ -106,6 +106,7 @@ def test_subscribers_with_the_contract_qos_hear_every_message_in_order(two_bags)
             probe.create_subscription(topic.msg_class(), name, lambda m, n=name: heard.append((n, m)),
                                       topics.qos_for(topic))
         assert graph.spin_until(lambda: all(p.get_subscription_count() for p in player.publishers_by_topic.values()))
+        graph.spin_for(0.3)   # discovery is two-sided: let the subscriptions match the writers too
         assert player.play(graph.executor.spin_once) == 7
         assert graph.spin_until(lambda: len(heard) == 7)
         assert [m.data for n, m in heard if n != "/clock"] == ["push the red moon", "Sure, I will push it <ACT>."]
