@@ -1,4 +1,4 @@
-"""`lcb run | launch | demo`, `lcb topic list | echo | hz | pub | info`, `lcb bag record | info | render | play`, `lcb data from-bags`.
+"""`lcb run | launch | demo`, `lcb topic list | echo | hz | pub | info`, `lcb bag record | info | echo | render | play`, `lcb data from-bags`.
 
 The ROS 2 runtime for people without ros2cli / ros2 launch / rosbag2 (none install from PyPI).
 Registration imports nothing heavy; each handler imports rclpy (and torch) lazily.
@@ -97,6 +97,12 @@ def register(top, groups) -> None:
     p = b.add_parser("info", help="episode metadata and topic counts of bags")
     p.add_argument("path", help="a bag directory, or a directory of bags")
     p.set_defaults(func=cmd_bag_info)
+    p = b.add_parser("echo", help="a recorded topic's messages as YAML with their log times (like lcb topic echo)")
+    p.add_argument("path", help="a bag directory")
+    p.add_argument("topic", help="a topic as `lcb bag info` lists it, e.g. planner/reply")
+    p.add_argument("--count", "-n", type=int, default=0, help="stop after N messages (0 = all)")
+    p.add_argument("--full", action="store_true", help="print long arrays in full")
+    p.set_defaults(func=cmd_bag_echo)
     p = b.add_parser("render", help="a bag's episode as a GIF or PNG strip, each frame with the request, "
                                     "the planner's reply and the step (HOLD / SUCCESS marked)")
     p.add_argument("path", help="a bag directory")
@@ -244,6 +250,16 @@ def cmd_bag_info(args) -> int:
             carried = "  (+1 carried over)" if name in info.carried_over else ""
             print(f"  {name:<{width}}  {t['count']:>6}  {t['type']}{carried}")
     return 0
+
+
+def cmd_bag_echo(args) -> int:
+    from lcb_ros.runtime.bag_echo import bag_echo
+
+    try:
+        return bag_echo(args.path, args.topic, count=args.count, full=args.full)
+    except ValueError as exc:
+        print(f"lcb bag echo: {exc}", file=sys.stderr)
+        return 2
 
 
 def cmd_bag_render(args) -> int:

@@ -1,5 +1,6 @@
 """`lcb bag render`: each frame of a bag gets the request, the reply it was taken under, its step
-(matched by stamp), HOLD for a zero action and SUCCESS; a bag with no frames is named."""
+(matched by stamp), HOLD for a zero action and SUCCESS; a bag with no frames is named.
+`lcb bag echo`: a recorded topic printed as `lcb topic echo` prints it live."""
 import json
 
 import numpy as np
@@ -9,6 +10,7 @@ from rclpy.serialization import serialize_message
 
 from lcb_msgs_py import codecs, status, topics
 from lcb_ros import bags
+from lcb_ros.runtime.bag_echo import bag_echo
 from lcb_ros.runtime.bag_render import episode_frames, render_bag
 
 MS = 10**6
@@ -72,3 +74,13 @@ def test_a_bag_without_frames_is_named(tmp_path):
     writer.close()
     with pytest.raises(ValueError, match="'.*empty' holds no camera frames"):
         episode_frames(path)
+
+
+def test_bag_echo_prints_each_message_under_its_log_time(bag, capsys):
+    assert bag_echo(bag, "planner/reply") == 0
+    assert capsys.readouterr().out == ("# log time 0.500 s\ndata: Sure, I will push the blue cube <ACT>.\n---\n"
+                                       "# log time 1.100 s\ndata: Sure, I will push the red moon <ACT>.\n---\n")
+    bag_echo(bag, "action", count=1)
+    assert capsys.readouterr().out.count("---") == 1
+    with pytest.raises(ValueError, match="has no topic 'planner/replies'.*'planner/reply'"):
+        bag_echo(bag, "planner/replies")
