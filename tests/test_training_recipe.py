@@ -174,3 +174,32 @@ def test_a_second_run_into_the_same_directory_is_refused_while_the_first_runs(tm
         hold_directory(tmp_path)
     first.close()   # the first run ended (the kernel drops the lock however a process ends)
     hold_directory(tmp_path).close()
+
+
+def test_a_stage_keeps_the_directory_locked_while_it_runs(tmp_path):
+    import sys
+    import threading
+    import time
+
+    from lcb_ros.training.recipe import hold_directory, run_child
+
+    lock = hold_directory(tmp_path)
+    release, seen = tmp_path / "release", []
+    stage = f"import pathlib, time\nwhile not pathlib.Path({str(release)!r}).exists(): time.sleep(0.05)"
+
+    def meanwhile():   # the recipe process is gone (its handle closed); its stage is not
+        time.sleep(0.5)
+        lock.close()
+        try:
+            hold_directory(tmp_path).close()
+            seen.append("taken")
+        except ValueError as exc:
+            seen.append(str(exc))
+        release.touch()
+
+    thread = threading.Thread(target=meanwhile)
+    thread.start()
+    assert run_child(["-c", stage], program=(sys.executable,), pass_fds=(lock.fileno(),)) == 0
+    thread.join()
+    assert seen and seen[0].startswith("another `lcb train recipe`")
+    hold_directory(tmp_path).close()   # the stage ended: the directory is free

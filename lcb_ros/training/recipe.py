@@ -27,6 +27,7 @@ returned before the next.
 from __future__ import annotations
 
 import difflib
+import functools
 import json
 import os
 import re
@@ -199,10 +200,11 @@ def check_state(stages: list[Stage], state_path: Path) -> dict:
     return kept
 
 
-def run_child(args: list[str], program: tuple[str, ...] = (sys.executable, "-m", "lcb_ros.cli")) -> int:
+def run_child(args: list[str], program: tuple[str, ...] = (sys.executable, "-m", "lcb_ros.cli"),
+              pass_fds: tuple[int, ...] = ()) -> int:
     """`lcb ARGS` (PROGRAM ARGS) in the foreground; SIGTERM here is passed on, so a stopped recipe
-    does not leave its training running."""
-    child = subprocess.Popen([*program, *args])
+    does not leave its training running. `pass_fds` stay open in the child (the recipe's lock)."""
+    child = subprocess.Popen([*program, *args], pass_fds=pass_fds)
     previous = signal.signal(signal.SIGTERM, lambda *_: child.terminate())
     try:
         code = child.wait()
@@ -240,6 +242,8 @@ def run_recipe(stages: list[Stage], out: str | Path, run=run_child, say=print) -
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     lock = hold_directory(out)
+    if run is run_child:   # the stage inherits the lock: a stage left running by a killed recipe still holds it
+        run = functools.partial(run_child, pass_fds=(lock.fileno(),))
     try:
         return _run_stages(stages, out, run, say)
     finally:
