@@ -1,4 +1,5 @@
-"""`lcb run | launch | demo`, `lcb topic list | echo | hz | pub | info`, `lcb bag record | info | echo | render | play`, `lcb data from-bags`.
+"""`lcb run | launch | demo`, `lcb topic list | echo | hz | pub | info`,
+`lcb bag record | info | echo | render | play`, `lcb data from-bags`.
 
 The ROS 2 runtime for people without ros2cli / ros2 launch / rosbag2 (none install from PyPI).
 Registration imports nothing heavy; each handler imports rclpy (and torch) lazily.
