@@ -49,7 +49,7 @@ def replay(bag_paths: list[Path], rate: float, checkpoint: str | None, domain: i
     from rclpy.executors import SingleThreadedExecutor
 
     from lcb_msgs_py import topics
-    from lcb_ros.runtime.bag_player import PlaybackPlan, make_player
+    from lcb_ros.runtime.bag_player import PlaybackPlan, held_topics, make_player
 
     env = {**os.environ, "ROS_DOMAIN_ID": str(domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     params = ["-p", "use_sim_time:=true"] + (["-p", f"checkpoint:={checkpoint}"] if checkpoint else [])
@@ -58,14 +58,8 @@ def replay(bag_paths: list[Path], rate: float, checkpoint: str | None, domain: i
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
     rclpy.init()
     try:
-        from lcb_ros import bags as bag_io
-
-        held = {}
-        for p in bag_paths:
-            for name, t in bag_io.read_bag_info(p).topics.items():
-                if name not in POLICY_OUTPUTS:
-                    held.setdefault(name, t["type"])
-        player = make_player(PlaybackPlan(bags=bag_paths, topics=held, rate=rate))
+        inputs = {n: t for n, t in held_topics(bag_paths).items() if n not in POLICY_OUTPUTS}
+        player = make_player(PlaybackPlan(bags=bag_paths, topics=inputs, rate=rate))
         acted = {}
         player.create_subscription(topics.ACTION.msg_class(), topics.ACTION.name,
                                    lambda m: acted.__setitem__(stamp_ns(m), (m.vector.x, m.vector.y)),

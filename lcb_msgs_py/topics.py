@@ -80,6 +80,12 @@ PANDA_RECORDED = tuple(x for x in ALL if x not in (DIAGNOSTICS, ACTION)) + PANDA
 BY_NAME = {t.name: t for t in ALL + PANDA}
 
 
+def lookup(name: str) -> Topic | None:
+    """The contract's entry for a topic name given as the table spells it or with a leading '/'
+    ('/task/start'), or None for a topic outside the contract."""
+    return BY_NAME.get(name) or BY_NAME.get(name.lstrip("/"))
+
+
 def qos_for(topic: Topic, latent_deadline_s: float | None = None):
     """The QoSProfile of `topic` (imports rclpy)."""
     from lcb_msgs_py import qos

@@ -92,6 +92,17 @@ class PlaybackPlan:
         return int(round(log_ns / self.rate))
 
 
+def held_topics(paths: list[Path]) -> dict[str, str]:
+    """topic -> message type, over every one of these bags."""
+    from lcb_ros import bags as bag_io
+
+    held: dict[str, str] = {}
+    for p in paths:
+        for name, t in bag_io.read_bag_info(p).topics.items():
+            held.setdefault(name, t["type"])
+    return held
+
+
 def plan_playback(path: str | Path, rate: float = 1.0, topics: list[str] | None = None,
                   exclude: list[str] | None = None) -> PlaybackPlan:
     """A PlaybackPlan for a bag directory or a directory of bags (episode order). `topics` keeps
@@ -101,10 +112,7 @@ def plan_playback(path: str | Path, rate: float = 1.0, topics: list[str] | None 
     paths = bag_io.find_bags(path)
     if not paths:
         raise ValueError(f"no bags (metadata.yaml) under {str(path)!r}")
-    held: dict[str, str] = {}
-    for p in paths:
-        for name, t in bag_io.read_bag_info(p).topics.items():
-            held.setdefault(name, t["type"])
+    held = held_topics(paths)
     for option, names in (("--topics", topics), ("--exclude", exclude)):
         unknown = sorted(set(names or ()) - set(held))
         if unknown:
@@ -120,7 +128,7 @@ def qos_for_topic(name: str):
     """The contract's QoS for a runtime topic, STATE for any other."""
     from lcb_msgs_py import qos
 
-    topic = contract.BY_NAME.get(name)
+    topic = contract.lookup(name)
     return contract.qos_for(topic) if topic is not None else qos.STATE
 
 

@@ -91,7 +91,8 @@ def new_run_dir(root: Path) -> Path:
 
 
 def run_demo(config: DemoConfig) -> int:
-    from lcb_ros.runtime.demo_report import episode_report, print_summary, write_gif
+    from lcb_ros.runtime.bag_render import render_bag
+    from lcb_ros.runtime.demo_report import episode_report, print_summary
     from lcb_ros.runtime.launch import system_specs
     from lcb_ros.runtime.probe import GraphProbe
     from lcb_ros.runtime.processes import ForwardSignals, ProcessGroup
@@ -173,7 +174,8 @@ def run_demo(config: DemoConfig) -> int:
     summary["node_diagnostics"] = node_diag
     if config.gif:
         gif_source = next((e for e in summary["episodes"] if e["success"]), summary["episodes"][0])
-        summary["gif"] = str(write_gif(gif_source["bag"], run / f"demo_{gif_source['family']}.gif"))
+        # every other frame, at the sim's real-time pace
+        summary["gif"] = str(render_bag(gif_source["bag"], run / f"demo_{gif_source['family']}.gif", every=2))
     print_summary(summary)
     text = json.dumps(summary, indent=1)
     (run / "summary.json").write_text(text)

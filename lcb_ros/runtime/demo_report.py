@@ -85,14 +85,6 @@ def episode_report(bag_dir, episodes: list[dict]) -> dict:
             "real_time_factor_achieved": sim / wall if wall else 0.0}
 
 
-def write_gif(bag, path, every: int = 2) -> Path:
-    """GIF of an episode's camera frames (every `every`-th, at the sim's real-time pace), each with
-    the request, the planner's reply and the step drawn on it (`lcb bag render`)."""
-    from lcb_ros.runtime.bag_render import render_bag
-
-    return render_bag(bag, path, every=every)
-
-
 def _fmt(v, digits=2):
     return "-" if v is None else f"{v:.{digits}f}"
 

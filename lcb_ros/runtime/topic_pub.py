@@ -96,7 +96,7 @@ def resolve_type(topic: str, type_name: str | None):
     from lcb_msgs_py import qos
     from lcb_msgs_py import topics as contract
 
-    entry = contract.BY_NAME.get(topic) or contract.BY_NAME.get(topic.lstrip("/"))
+    entry = contract.lookup(topic)
     if entry is not None:
         if type_name and type_name != entry.type_name:
             raise ValueError(f"topic {entry.name!r} carries {entry.type_name} by the contract, not {type_name!r}")

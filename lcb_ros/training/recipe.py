@@ -237,13 +237,14 @@ def hold_directory(out: Path):
     return handle
 
 
-def run_recipe(stages: list[Stage], out: str | Path, run=run_child, say=print) -> int:
-    """Run what is left of the recipe; 0 when every stage is done, else the failed stage's code."""
+def run_recipe(stages: list[Stage], out: str | Path, run=None, say=print) -> int:
+    """Run what is left of the recipe; 0 when every stage is done, else the failed stage's code.
+    `run(args) -> exit code` runs one stage (default: run_child, the stage inheriting the lock)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     lock = hold_directory(out)
-    if run is run_child:   # the stage inherits the lock: a stage left running by a killed recipe still holds it
-        run = functools.partial(run_child, pass_fds=(lock.fileno(),))
+    # the stage inherits the lock: a stage left running by a killed recipe still holds it
+    run = run or functools.partial(run_child, pass_fds=(lock.fileno(),))
     try:
         return _run_stages(stages, out, run, say)
     finally:
