@@ -216,13 +216,15 @@ class SimBridgeNode(Node):
             low_level_instruction=obs.low_level_instruction, stage=obs.stage, step=int(obs.step),
             success=bool(success), done=bool(done), clip_count=int(clip_count))
         self.obs_stamp_ns = t
+        # The status first: a node that reads it before the frame knows the frame's episode
+        # (policy_node resets its effector history at a new one) before it answers the frame.
+        self.pub_status.publish(status.status_to_msg(self.status, t))
         if self.panda:
             self.panda.publish(obs, t)
         else:
             self.pub_pose.publish(codecs.pose_to_msg(obs.effector_xy, t, z=C.EFFECTOR_BOTTOM_Z))
             self.pub_target.publish(codecs.pose_to_msg(obs.effector_target_xy, t, z=C.EFFECTOR_BOTTOM_Z))
             self.pub_image.publish(codecs.image_to_msg(obs.rgb, t))
-        self.pub_status.publish(status.status_to_msg(self.status, t))
         self.publish_clock()
 
     def publish_clock(self) -> None:

@@ -1,6 +1,12 @@
-"""The policy node's timer and the camera tick at the same instants of sim time, and the executor
-may run the timer before that frame's callbacks. A tick that finds nothing new must then act on
-the frame as soon as it is complete (once), instead of losing that frame's action."""
+"""The order in which the policy node reads what arrives together.
+
+The node's timer and the camera tick at the same instants of sim time, and the executor may run
+the timer before that frame's callbacks: a tick that finds nothing new must then act on the frame
+as soon as it is complete (once), instead of losing that frame's action. And a new episode's
+instruction and status, sent just before its first frame, must be read before that frame is
+answered."""
+import time
+
 import numpy as np
 import pytest
 
@@ -70,3 +76,51 @@ def test_latent_age_counts_from_the_frame_when_the_clock_lags_it(graph):
     assert graph.spin_until(lambda: node.obs.latest[0] == 3_000_000_000, timeout=5)
     node.try_act()
     assert node.last_reason == "stale_latent" and node.latent_age_s == pytest.approx(2.0)
+
+
+def test_a_new_episodes_first_frame_is_not_answered_under_the_last_episodes_latent(graph):
+    # The bridge sends a new episode's instruction and status, then its first frame. When they are
+    # all waiting at once, the node must read the instruction and the status first: it holds (the
+    # latent is the last episode's) with its effector history reset, instead of pushing once
+    # toward the old goal (what --ros bags showed in about one episode in five).
+    from lcb_msgs_py import latent, status
+
+    node = graph.add(PolicyNode, ns.tiny_runner(), overrides=ns.params(
+        rate_hz=0.01, use_sim_time=True, **ns.SMALL_CAMERA))   # no /clock: ages count from the frame
+    episode_at_act = []
+    act = node.runner.act
+    node.runner.act = lambda *a, **k: (episode_at_act.append(node.episode), act(*a, **k))[1]
+    probe = graph.probe()
+    actions = {}
+    probe.create_subscription(topics.ACTION.msg_class(), topics.ACTION.name,
+                              lambda m: actions.__setitem__(codecs.stamp_to_ns(m.header.stamp),
+                                                            codecs.action_from_msg(m)), topics.qos_for(topics.ACTION))
+    frame = [probe.create_publisher(t.msg_class(), t.name, topics.qos_for(t))
+             for t in (topics.IMAGE, topics.EE_POSE, topics.EE_TARGET)]
+    control = {t.name: probe.create_publisher(t.msg_class(), t.name, topics.qos_for(t))
+               for t in (topics.LATENT, topics.INSTRUCTION, topics.TASK_STATUS)}
+    assert graph.spin_until(lambda: all(p.get_subscription_count() for p in frame + list(control.values())), timeout=5)
+
+    def start(episode, text, stamp_ns):
+        control["instruction"].publish(topics.INSTRUCTION.msg_class()(data=text))
+        st = status.TaskStatus(episode=episode, family="block_to_block", seed=episode, instruction=text,
+                               low_level_instruction=text, stage="start", step=0, success=False,
+                               done=False, clip_count=0)
+        control["task/status"].publish(status.status_to_msg(st, stamp_ns))
+        publish_frame(frame, stamp_ns)
+
+    first = "push the red star to the blue cube"
+    control["planner/act_latent"].publish(latent.latent_to_msg(
+        np.ones(node.runner.latent_dim, np.float32), 500_000_000, latent.instruction_id(first), 0, 0))
+    start(0, first, 1_000_000_000)
+    node.try_act()   # the tick is due before anything has arrived
+    assert graph.spin_until(lambda: 1_000_000_000 in actions, timeout=5)
+    assert node.last_reason == "ok" and np.any(actions[1_000_000_000] != 0)
+
+    node.try_act()   # nothing new: the tick stays due for the next complete frame
+    start(1, "slide the green moon to the top left corner", 2_000_000_000)
+    time.sleep(0.3)  # everything waits at once, as when the node is busy acting
+    assert graph.spin_until(lambda: 2_000_000_000 in actions, timeout=5)
+    assert node.last_reason == "other_instruction"
+    assert np.all(actions[2_000_000_000] == 0)
+    assert episode_at_act == [0, 1]

@@ -113,12 +113,9 @@ class PolicyNode(Node):
                                                 topics.qos_for(action_topic))
         self.pub_goal_reached = self.create_publisher(topics.GOAL_REACHED.msg_class(), topics.GOAL_REACHED.name,
                                                       topics.qos_for(topics.GOAL_REACHED))
-        on_obs = self.try_act if c.sync_every else self.on_observation
-        if self.panda:
-            panda_observation.subscribe(self, self.obs, self.drops, on_complete=on_obs)
-        else:
-            common.subscribe_observation(self, self.obs, self.drops, on_complete=on_obs,
-                                         expected_hw=(c.image_height, c.image_width))
+        # Created before the observation's: rclpy runs the callbacks of one wait in creation order,
+        # so a new episode's instruction and status that arrive with its first frame are read
+        # before that frame is answered (not under the last episode's latent and history).
         events = SubscriptionEventCallbacks(deadline=self.on_deadline_missed)
         self.create_subscription(topics.LATENT.msg_class(), topics.LATENT.name, self.on_latent,
                                  topics.qos_for(topics.LATENT, c.latent_deadline), event_callbacks=events)
@@ -126,6 +123,12 @@ class PolicyNode(Node):
                                  self.on_instruction, topics.qos_for(topics.INSTRUCTION))
         self.create_subscription(topics.TASK_STATUS.msg_class(), topics.TASK_STATUS.name,
                                  self.on_status, topics.qos_for(topics.TASK_STATUS))
+        on_obs = self.try_act if c.sync_every else self.on_observation
+        if self.panda:
+            panda_observation.subscribe(self, self.obs, self.drops, on_complete=on_obs)
+        else:
+            common.subscribe_observation(self, self.obs, self.drops, on_complete=on_obs,
+                                         expected_hw=(c.image_height, c.image_width))
         self.timer = None if c.sync_every else self.create_timer(1.0 / c.rate_hz, self.try_act)
         self.diagnostics = common.DiagnosticsReporter(self, self.report, c.diagnostics_period)
 
