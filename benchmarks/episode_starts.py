@@ -59,7 +59,7 @@ def main() -> int:
             print(f"no episode bags with an instruction and an action under {run!r}")
             return 2
         counts = {k: sum(r["kind"] == k for r in rows) for k in KINDS}
-        results[run] = {"episodes": len(rows), **counts, "rows": rows}
+        results[run] = {"episodes": len(rows), **counts, "moved": [r for r in rows if r["kind"] != "held"]}
         print(f"{run}: {counts['moved_other']} of {len(rows)} first actions moved under another "
               f"instruction's latent, {counts['held']} held, {counts['moved_own']} moved under their own")
     sha = git_commit(["lcb_ros/nodes", "sim_bridge/node.py", "benchmarks/episode_starts.py"], ROOT)
@@ -67,8 +67,8 @@ def main() -> int:
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / f"{args.name}.json").write_text(json.dumps(
         {"benchmark": args.name, "commit": sha, "command": command, "runs": results}, indent=1))
-    lines = [f"# {args.name}", "", f"`{command}` at commit `{sha}` (the run's own commit is in its "
-             "results JSON).", "", "| bags | episodes | moved under another instruction's latent | held | "
+    lines = [f"# {args.name}", "", f"`{command}` at commit `{sha}`. The bags do not record the commit that made "
+             "them; `lcb eval --ros --json` does.", "", "| bags | episodes | moved under another instruction's latent | held | "
              "moved under its own |", "|---|---|---|---|---|"]
     lines += [f"| {run} | {r['episodes']} | {r['moved_other']} | {r['held']} | {r['moved_own']} |"
               for run, r in results.items()]
