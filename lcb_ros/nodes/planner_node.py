@@ -88,12 +88,15 @@ class PlannerNode(Node):
                                                 topics.qos_for(topics.LATENT, c.latent_deadline))
         self.pub_reply = self.create_publisher(topics.REPLY.msg_class(), topics.REPLY.name,
                                                topics.qos_for(topics.REPLY))
-        self.create_subscription(topics.IMAGE.msg_class(), topics.IMAGE.name, self.on_image,
-                                 topics.qos_for(topics.IMAGE))
+        # The image last: rclpy runs one wait's callbacks in creation order, so a new episode's
+        # instruction and status that arrive with its first frame are read before that frame
+        # wakes the worker (policy_node does the same).
         self.create_subscription(topics.INSTRUCTION.msg_class(), topics.INSTRUCTION.name,
                                  self.on_instruction, topics.qos_for(topics.INSTRUCTION))
         self.create_subscription(topics.TASK_STATUS.msg_class(), topics.TASK_STATUS.name,
                                  self.on_status, topics.qos_for(topics.TASK_STATUS))
+        self.create_subscription(topics.IMAGE.msg_class(), topics.IMAGE.name, self.on_image,
+                                 topics.qos_for(topics.IMAGE))
         if c.replan_on_goal:
             self.create_subscription(topics.GOAL_REACHED.msg_class(), topics.GOAL_REACHED.name,
                                      self.on_goal_reached, topics.qos_for(topics.GOAL_REACHED))
