@@ -7,9 +7,10 @@ ones, stamp by stamp. Identical actions say the runtime is reproducible from a b
 output is a function of its recorded inputs (same checkpoint, same float kernels). Each rate runs
 in the same process one after another: at a higher rate the policy's 10 Hz timer in sim time is
 squeezed into less wall time, and a lost best-effort frame changes the history it acts on.
+With --keep-order each rate is also replayed in the recorded order (`play_in_recorded_order`).
 
     python benchmarks/bag_replay.py --bags runs/eval_ros/run_003/bags --episodes 10 --rates 1 2 \\
-        [--checkpoint DIR] [--name bag_replay]
+        [--keep-order] [--checkpoint DIR] [--name bag_replay]
 """
 from __future__ import annotations
 
@@ -43,8 +44,35 @@ def latent_times(bag: Path) -> list[float]:
     return [t / 1e9 for _, _, t, _ in bags.iter_messages(bag, ["planner/act_latent"])]
 
 
-def replay(bag_paths: list[Path], rate: float, checkpoint: str | None, domain: int) -> list[dict]:
-    """Play the bags in order into one policy_node subprocess; per bag, how its actions compare."""
+def play_in_recorded_order(player, plan, acted: dict, spin_once, wait_s: float = 0.5) -> None:
+    """Play `plan` (the inputs plus the recorded `action` topic) with the player's publishers, but
+    where the bag logged an action, publish nothing: wait (up to wait_s, the schedule paused) until
+    the node has answered that frame. What the bag logged after the recorder heard the action then
+    reaches the node after it acted, as it did live (the log time alone, in whole sim steps, cannot
+    say so)."""
+    from rclpy.serialization import deserialize_message
+
+    from lcb_msgs_py import topics
+
+    pause_ns = 0
+    t0 = time.monotonic_ns() + 500_000_000
+    for item in plan.items():
+        while (wait := t0 + pause_ns + item.offset_ns - time.monotonic_ns()) > 0:
+            spin_once(timeout_sec=min(wait * 1e-9, 0.05))
+        if item.topic != "action":
+            player.publishers_by_topic[item.topic].publish(item.cdr)
+            continue
+        stamp = stamp_ns(deserialize_message(item.cdr, topics.ACTION.msg_class()))
+        started = time.monotonic_ns()
+        while stamp not in acted and time.monotonic_ns() - started < wait_s * 1e9:
+            spin_once(timeout_sec=0.002)
+        pause_ns += time.monotonic_ns() - started
+
+
+def replay(bag_paths: list[Path], rate: float, checkpoint: str | None, domain: int,
+           keep_order: bool = False) -> list[dict]:
+    """Play the bags in order into one policy_node subprocess; per bag, how its actions compare.
+    keep_order: play_in_recorded_order instead of the plain schedule."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
@@ -71,7 +99,12 @@ def replay(bag_paths: list[Path], rate: float, checkpoint: str | None, domain: i
                       if n in ("camera/image_raw", "planner/act_latent")) and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.1)
         t0 = time.monotonic()
-        player.play(executor.spin_once, delay_s=0.5)
+        if keep_order:
+            action_type = held_topics(bag_paths)["action"]
+            play_in_recorded_order(player, PlaybackPlan(bags=bag_paths, topics={**inputs, "action": action_type},
+                                                        rate=rate), acted, executor.spin_once)
+        else:
+            player.play(executor.spin_once, delay_s=0.5)
         wall = time.monotonic() - t0
         end = time.monotonic() + 2.0
         while time.monotonic() < end:
@@ -105,6 +138,8 @@ def main() -> int:
     ap.add_argument("--episodes", type=int, default=10, help="the first N bags in episode order")
     ap.add_argument("--rates", type=float, nargs="+", default=[1.0, 2.0])
     ap.add_argument("--checkpoint", help="policy checkpoint dir; default the shipped one")
+    ap.add_argument("--keep-order", action="store_true",
+                    help="also replay each rate waiting for the node's action wherever the bag logged one")
     ap.add_argument("--name", default="bag_replay")
     args = ap.parse_args()
     paths = bag_io.find_bags(args.bags)[:args.episodes]
@@ -112,12 +147,14 @@ def main() -> int:
         print(f"no bags under {args.bags!r}")
         return 2
     results = {}
-    for i, rate in enumerate(args.rates):
-        rows = replay(paths, rate, args.checkpoint, domain=150 + os.getpid() % 50 + i)
+    runs = [(rate, keep) for rate in args.rates for keep in ((False, True) if args.keep_order else (False,))]
+    for i, (rate, keep) in enumerate(runs):
+        rows = replay(paths, rate, args.checkpoint, domain=150 + os.getpid() % 50 + i, keep_order=keep)
         totals = {k: sum(r[k] for r in rows) for k in ("recorded", "replayed", "identical")}
-        results[f"{rate:g}"] = {"episodes": rows, **totals, "max_abs_diff_m": max(r["max_abs_diff_m"] for r in rows),
-                                "wall_s": rows[-1]["wall_s_all_bags"]}
-        print(f"rate {rate:g}: {totals['identical']} of {totals['recorded']} recorded actions identical "
+        label = f"{rate:g}" + (", recorded order" if keep else "")
+        results[label] = {"episodes": rows, **totals, "max_abs_diff_m": max(r["max_abs_diff_m"] for r in rows),
+                          "wall_s": rows[-1]["wall_s_all_bags"]}
+        print(f"rate {label}: {totals['identical']} of {totals['recorded']} recorded actions identical "
               f"({totals['replayed']} answered)")
     sha = git_commit(["lcb_ros", "benchmarks/bag_replay.py"], ROOT)
     command = "python benchmarks/bag_replay.py " + " ".join(sys.argv[1:])
@@ -126,12 +163,12 @@ def main() -> int:
                "checkpoint": args.checkpoint or "lcb_ros/checkpoints/default/policy", "rates": results}
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / f"{args.name}.json").write_text(json.dumps(payload, indent=1))
-    base = results[f"{args.rates[0]:g}"]
+    base = next(iter(results.values()))
     lines = [f"# {args.name}", "", f"`{command}` at commit `{sha}`; {payload['machine']['cpu']} "
              f"({os.cpu_count()} cores, load {payload['machine']['load_avg_1min']:.2f}); policy "
              f"{payload['checkpoint']}; {len(paths)} bags.", "",
              "| rate | recorded actions | answered (same stamp) | identical | max abs diff (m) | wall s | "
-             f"identical / rate {args.rates[0]:g}'s |", "|---|---|---|---|---|---|---|"]
+             f"identical / rate {next(iter(results))}'s |", "|---|---|---|---|---|---|---|"]
     for rate, r in results.items():
         ratio = r["identical"] / base["identical"] if base["identical"] else float("nan")
         lines.append(f"| {rate} | {r['recorded']} | {r['replayed']} | {r['identical']} | {r['max_abs_diff_m']:.4g} | "
