@@ -44,7 +44,8 @@ def latent_times(bag: Path) -> list[float]:
     return [t / 1e9 for _, _, t, _ in bags.iter_messages(bag, ["planner/act_latent"])]
 
 
-def play_in_recorded_order(player, plan, acted: dict, spin_once, wait_s: float = 0.5) -> None:
+def play_in_recorded_order(player, plan, acted: dict, spin_once, delay_s: float = 0.5,
+                           wait_s: float = 0.5) -> None:
     """Play `plan` (the inputs plus the recorded `action` topic) with the player's publishers, but
     where the bag logged an action, publish nothing: wait (up to wait_s, the schedule paused) until
     the node has answered that frame. What the bag logged after the recorder heard the action then
@@ -55,7 +56,7 @@ def play_in_recorded_order(player, plan, acted: dict, spin_once, wait_s: float =
     from lcb_msgs_py import topics
 
     pause_ns = 0
-    t0 = time.monotonic_ns() + 500_000_000
+    t0 = time.monotonic_ns() + int(delay_s * 1e9)
     for item in plan.items():
         while (wait := t0 + pause_ns + item.offset_ns - time.monotonic_ns()) > 0:
             spin_once(timeout_sec=min(wait * 1e-9, 0.05))
@@ -86,7 +87,8 @@ def replay(bag_paths: list[Path], rate: float, checkpoint: str | None, domain: i
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
     rclpy.init()
     try:
-        inputs = {n: t for n, t in held_topics(bag_paths).items() if n not in POLICY_OUTPUTS}
+        held = held_topics(bag_paths)
+        inputs = {n: t for n, t in held.items() if n not in POLICY_OUTPUTS}
         player = make_player(PlaybackPlan(bags=bag_paths, topics=inputs, rate=rate))
         acted = {}
         player.create_subscription(topics.ACTION.msg_class(), topics.ACTION.name,
@@ -100,9 +102,8 @@ def replay(bag_paths: list[Path], rate: float, checkpoint: str | None, domain: i
             executor.spin_once(timeout_sec=0.1)
         t0 = time.monotonic()
         if keep_order:
-            action_type = held_topics(bag_paths)["action"]
-            play_in_recorded_order(player, PlaybackPlan(bags=bag_paths, topics={**inputs, "action": action_type},
-                                                        rate=rate), acted, executor.spin_once)
+            play_in_recorded_order(player, PlaybackPlan(bags=bag_paths, topics={**inputs, "action": held["action"]},
+                                                        rate=rate), acted, executor.spin_once, delay_s=0.5)
         else:
             player.play(executor.spin_once, delay_s=0.5)
         wall = time.monotonic() - t0

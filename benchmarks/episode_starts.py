@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from pathlib import Path
 
@@ -73,7 +72,7 @@ def main() -> int:
     lines += [f"| {run} | {r['episodes']} | {r['moved_other']} | {r['held']} | {r['moved_own']} |"
               for run, r in results.items()]
     (RESULTS / f"{args.name}.md").write_text("\n".join(lines) + "\n")
-    print(f"wrote {RESULTS / args.name}.{{json,md}} ({os.path.getsize(RESULTS / f'{args.name}.json')} bytes)")
+    print(f"wrote {RESULTS / args.name}.{{json,md}}")
     return 0
 
 

@@ -87,9 +87,14 @@ def test_a_new_episodes_first_frame_is_not_answered_under_the_last_episodes_late
 
     node = graph.add(PolicyNode, ns.tiny_runner(), overrides=ns.params(
         rate_hz=0.01, use_sim_time=True, **ns.SMALL_CAMERA))   # no /clock: ages count from the frame
-    episode_at_act = []
+    episode_at_act = []   # the episode the node believed in at each action
     act = node.runner.act
-    node.runner.act = lambda *a, **k: (episode_at_act.append(node.episode), act(*a, **k))[1]
+
+    def act_noting_episode(*args, **kwargs):
+        episode_at_act.append(node.episode)
+        return act(*args, **kwargs)
+
+    node.runner.act = act_noting_episode
     probe = graph.probe()
     actions = {}
     probe.create_subscription(topics.ACTION.msg_class(), topics.ACTION.name,
