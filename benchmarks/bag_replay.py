@@ -7,7 +7,8 @@ ones, stamp by stamp. Identical actions say the runtime is reproducible from a b
 output is a function of its recorded inputs (same checkpoint, same float kernels). Each rate runs
 in the same process one after another: at a higher rate the policy's 10 Hz timer in sim time is
 squeezed into less wall time, and a lost best-effort frame changes the history it acts on.
-With --keep-order each rate is also replayed in the recorded order (`play_in_recorded_order`).
+With --keep-order each rate is also replayed in the recorded order: the player waits for the
+node's action wherever the bag logged one (`lcb bag play --wait-for action`).
 
     python benchmarks/bag_replay.py --bags runs/eval_ros/run_003/bags --episodes 10 --rates 1 2 \\
         [--keep-order] [--checkpoint DIR] [--name bag_replay]
@@ -22,13 +23,11 @@ import sys
 import time
 from pathlib import Path
 
+from lcb_ros.runtime.bag_player import stamp_ns
+
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "benchmarks" / "results"
 POLICY_OUTPUTS = ("action", "policy/goal_reached")
-
-
-def stamp_ns(msg) -> int:
-    return msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
 
 
 def recorded_actions(bag: Path) -> dict[int, tuple[float, float]]:
@@ -44,36 +43,10 @@ def latent_times(bag: Path) -> list[float]:
     return [t / 1e9 for _, _, t, _ in bags.iter_messages(bag, ["planner/act_latent"])]
 
 
-def play_in_recorded_order(player, plan, acted: dict, spin_once, delay_s: float = 0.5,
-                           wait_s: float = 0.5) -> None:
-    """Play `plan` (the inputs plus the recorded `action` topic) with the player's publishers, but
-    where the bag logged an action, publish nothing: wait (up to wait_s, the schedule paused) until
-    the node has answered that frame. What the bag logged after the recorder heard the action then
-    reaches the node after it acted, as it did live (the log time alone, in whole sim steps, cannot
-    say so)."""
-    from rclpy.serialization import deserialize_message
-
-    from lcb_msgs_py import topics
-
-    pause_ns = 0
-    t0 = time.monotonic_ns() + int(delay_s * 1e9)
-    for item in plan.items():
-        while (wait := t0 + pause_ns + item.offset_ns - time.monotonic_ns()) > 0:
-            spin_once(timeout_sec=min(wait * 1e-9, 0.05))
-        if item.topic != "action":
-            player.publishers_by_topic[item.topic].publish(item.cdr)
-            continue
-        stamp = stamp_ns(deserialize_message(item.cdr, topics.ACTION.msg_class()))
-        started = time.monotonic_ns()
-        while stamp not in acted and time.monotonic_ns() - started < wait_s * 1e9:
-            spin_once(timeout_sec=0.002)
-        pause_ns += time.monotonic_ns() - started
-
-
 def replay(bag_paths: list[Path], rate: float, checkpoint: str | None, domain: int,
            keep_order: bool = False) -> list[dict]:
     """Play the bags in order into one policy_node subprocess; per bag, how its actions compare.
-    keep_order: play_in_recorded_order instead of the plain schedule."""
+    keep_order: wait for the node's action wherever the bag logged one (the plan's wait_for)."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
@@ -89,7 +62,9 @@ def replay(bag_paths: list[Path], rate: float, checkpoint: str | None, domain: i
     try:
         held = held_topics(bag_paths)
         inputs = {n: t for n, t in held.items() if n not in POLICY_OUTPUTS}
-        player = make_player(PlaybackPlan(bags=bag_paths, topics=inputs, rate=rate))
+        played = {**inputs, "action": held["action"]} if keep_order else inputs
+        player = make_player(PlaybackPlan(bags=bag_paths, topics=played, rate=rate,
+                                          wait_for="action" if keep_order else None))
         acted = {}
         player.create_subscription(topics.ACTION.msg_class(), topics.ACTION.name,
                                    lambda m: acted.__setitem__(stamp_ns(m), (m.vector.x, m.vector.y)),
@@ -101,11 +76,7 @@ def replay(bag_paths: list[Path], rate: float, checkpoint: str | None, domain: i
                       if n in ("camera/image_raw", "planner/act_latent")) and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.1)
         t0 = time.monotonic()
-        if keep_order:
-            play_in_recorded_order(player, PlaybackPlan(bags=bag_paths, topics={**inputs, "action": held["action"]},
-                                                        rate=rate), acted, executor.spin_once, delay_s=0.5)
-        else:
-            player.play(executor.spin_once, delay_s=0.5)
+        player.play(executor.spin_once, delay_s=0.5)
         wall = time.monotonic() - t0
         end = time.monotonic() + 2.0
         while time.monotonic() < end:

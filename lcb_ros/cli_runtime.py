@@ -117,6 +117,11 @@ def register(top, groups) -> None:
     p.add_argument("--exclude", nargs="+", help="play all topics but these, e.g. /clock beside a live sim")
     p.add_argument("--delay", type=float, default=1.0, metavar="S",
                    help="wall seconds to wait before the first message, for subscribers to be discovered")
+    p.add_argument("--wait-for", metavar="TOPIC",
+                   help="a recorded output of the node under test (e.g. action): not played; where the bag "
+                        "logged one, wait for the live node's with the same stamp before going on")
+    p.add_argument("--wait-timeout", type=float, default=0.5, metavar="S",
+                   help="with --wait-for: wall seconds to wait for each answer (default 0.5)")
     p.set_defaults(func=cmd_bag_play)
 
     p = groups["data"].add_parser("from-bags", help="convert recorded episode bags into the training "
@@ -280,7 +285,8 @@ def cmd_bag_play(args) -> int:
 
     try:
         return bag_player.play(args.path, rate=args.rate, topics=args.topics, exclude=args.exclude,
-                               delay_s=args.delay)
+                               delay_s=args.delay, wait_for=args.wait_for,
+                               wait_timeout_s=args.wait_timeout)
     except ValueError as exc:
         print(f"lcb bag play: {exc}", file=sys.stderr)
         return 2

@@ -88,10 +88,12 @@ def test_bad_requests_name_the_value(two_bags, kwargs, named):
 
 
 def test_cli_reports_a_bad_request_without_starting_ros(two_bags, capsys):
-    args = argparse.Namespace(path=str(two_bags), rate=1.0, topics=["action"], exclude=None, delay=0.0)
+    args = argparse.Namespace(path=str(two_bags), rate=1.0, topics=["action"], exclude=None, delay=0.0,
+                              wait_for=None, wait_timeout=0.5)
     assert cmd_bag_play(args) == 2
     assert "'action'" in capsys.readouterr().err
-    args = argparse.Namespace(path=str(two_bags / "nope"), rate=1.0, topics=None, exclude=None, delay=0.0)
+    args = argparse.Namespace(path=str(two_bags / "nope"), rate=1.0, topics=None, exclude=None, delay=0.0,
+                              wait_for=None, wait_timeout=0.5)
     assert cmd_bag_play(args) == 2
 
 
@@ -115,3 +117,97 @@ def test_subscribers_with_the_contract_qos_hear_every_message_in_order(two_bags)
         assert player.counts == {"instruction": 1, "planner/reply": 1, "/clock": 5}
     finally:
         graph.close()
+
+
+def action_cdr(t_ns, x):
+    stamp = T["builtin_interfaces/msg/Time"](sec=t_ns // 10**9, nanosec=t_ns % 10**9)
+    msg = T["geometry_msgs/msg/Vector3Stamped"](header=T["std_msgs/msg/Header"](stamp=stamp, frame_id="board"),
+                                                vector=T["geometry_msgs/msg/Vector3"](x=x, y=0.0, z=0.0))
+    return cdr("geometry_msgs/msg/Vector3Stamped", msg)
+
+
+@pytest.fixture
+def answered_bag(tmp_path):
+    """A frame's step (/clock 10.1 s), the node's action for it, and a reply the recorder logged
+    1 ms after the action."""
+    clock, string, vec = "rosgraph_msgs/msg/Clock", "std_msgs/msg/String", "geometry_msgs/msg/Vector3Stamped"
+    write_bag(tmp_path / "ep_0000", 0, [
+        ("/clock", clock, 10_000 * MS, clock_cdr(10_000 * MS)),
+        ("/clock", clock, 10_100 * MS, clock_cdr(10_100 * MS)),
+        ("action", vec, 10_100 * MS, action_cdr(10_100 * MS, 9.0)),
+        ("planner/reply", string, 10_101 * MS, string_cdr("Sure <ACT>.")),
+    ])
+    return tmp_path
+
+
+def test_a_waited_for_topic_is_planned_but_not_published(answered_bag):
+    plan = plan_playback(answered_bag, topics=["planner/reply"], wait_for="action")
+    assert set(plan.topics) == {"planner/reply", "action"} and set(plan.published) == {"planner/reply"}
+    assert [i.topic for i in plan.items()] == ["action", "planner/reply"]
+    with pytest.raises(ValueError, match="'actoin'"):
+        plan_playback(answered_bag, wait_for="actoin")
+    with pytest.raises(ValueError, match="also in --exclude"):
+        plan_playback(answered_bag, exclude=["action"], wait_for="action")
+    with pytest.raises(ValueError, match="std_msgs/msg/String has no header"):
+        make_player(plan_playback(answered_bag, wait_for="planner/reply"))
+
+
+def _replay_answering_late(bag, wait_for, answer_after_s=0.3, wait_timeout_s=2.0):
+    """Play `bag` into a graph whose stand-in node answers each /clock tick with an action of that
+    stamp `answer_after_s` late; what a probe hears on action and planner/reply, in order."""
+    import time
+
+    graph = ns.Graph()
+    try:
+        plan = plan_playback(bag, exclude=None if wait_for else ["action"], wait_for=wait_for)
+        player = graph.add(make_player, plan, wait_timeout_s=wait_timeout_s)
+        node, probe = graph.probe("stand_in_policy"), graph.probe()
+        out = node.create_publisher(topics.ACTION.msg_class(), "action", topics.qos_for(topics.ACTION))
+        due = []
+        node.create_subscription(topics.CLOCK.msg_class(), "/clock",
+                                 lambda m: due.append((time.monotonic() + answer_after_s, m.clock)),
+                                 topics.qos_for(topics.CLOCK))
+        heard = []
+        probe.create_subscription(topics.ACTION.msg_class(), "action",
+                                  lambda m: heard.append(("action", m.header.stamp.nanosec // MS, m.vector.x)),
+                                  topics.qos_for(topics.ACTION))
+        probe.create_subscription(topics.REPLY.msg_class(), "planner/reply", lambda m: heard.append(("reply",)),
+                                  topics.qos_for(topics.REPLY))
+
+        def spin_once(timeout_sec):
+            graph.executor.spin_once(timeout_sec=timeout_sec)
+            while due and due[0][0] <= time.monotonic():
+                msg = topics.ACTION.msg_class()()
+                msg.header.stamp, msg.vector.x = due.pop(0)[1], 1.0
+                out.publish(msg)
+
+        assert graph.spin_until(lambda: all(p.get_subscription_count() for p in player.publishers_by_topic.values())
+                                and out.get_subscription_count() == (2 if wait_for else 1))
+        graph.spin_for(0.3)
+        player.play(spin_once)
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end:
+            spin_once(0.01)
+        return heard, player
+    finally:
+        graph.close()
+
+
+def test_wait_for_holds_what_was_logged_after_the_answer_until_the_live_answer(answered_bag):
+    heard, player = _replay_answering_late(answered_bag, wait_for="action")
+    # the live node's answer (x = 1) to the 10.1 s frame comes before the reply, as recorded; the
+    # bag's own action (x = 9) is never published
+    assert [h for h in heard if h[0] == "reply" or h[1] == 100] == [("action", 100, 1.0), ("reply",)]
+    assert player.waits == {"answered": 1, "timed_out": 0}
+    assert player.counts == {"/clock": 2, "planner/reply": 1}
+
+
+def test_without_wait_for_the_reply_overtakes_a_late_answer(answered_bag):
+    heard, _ = _replay_answering_late(answered_bag, wait_for=None)
+    assert [h for h in heard if h[0] == "reply" or h[1] == 100] == [("reply",), ("action", 100, 1.0)]
+
+
+def test_an_answer_that_never_comes_times_out_and_playback_goes_on(answered_bag):
+    heard, player = _replay_answering_late(answered_bag, wait_for="action", answer_after_s=30.0, wait_timeout_s=0.2)
+    assert player.waits == {"answered": 0, "timed_out": 1}
+    assert ("reply",) in heard and not [h for h in heard if h[0] == "action"]

@@ -86,7 +86,7 @@ def _setup(w):
 
 
 def test_each_loss_term_decreases_on_a_fixed_batch(workdir):
-    from lcb_ros.training.lcb_loop import POLICY_KEYS
+    from lcb_ros.training.lcb_batches import POLICY_KEYS
     from lcb_ros.training.losses import alignment_loss, clip_loss, policy_loss
 
     policy, planner, sampler = _setup(workdir)

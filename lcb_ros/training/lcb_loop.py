@@ -12,7 +12,7 @@ from pathlib import Path
 
 import torch
 
-from lcb_ros.training.lcb_batches import POLICY_KEYS, layout_for  # noqa: F401 (POLICY_KEYS: the pushing layout)
+from lcb_ros.training.lcb_batches import layout_for
 from lcb_ros.training.losses import alignment_loss, clip_loss, policy_loss, retrieval_top1
 from lcb_ros.training.train_lcb import TrainLCBConfig, _lr_factor
 
