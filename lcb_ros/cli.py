@@ -20,8 +20,8 @@ GROUPS = {
     "sim": "simulator: scripted-expert (oracle) runs and renders",
     "data": "demonstration datasets: generate from the simulator, convert recorded bags",
     "train": "train the policy, the LCB planner, or the language-planner baseline",
-    "bag": "rosbag2 episode bags: record and inspect",
-    "topic": "inspect live topics without ros2cli: list, echo, hz",
+    "bag": "rosbag2 episode bags: record, inspect, render, play back",
+    "topic": "live topics without ros2cli: list, echo, hz, info, pub",
 }
 # Modules with a `register(top, groups)` function. Missing optional modules are skipped so the
 # CLI keeps working while an area is being built.

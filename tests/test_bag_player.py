@@ -95,6 +95,10 @@ def test_cli_reports_a_bad_request_without_starting_ros(two_bags, capsys):
     args = argparse.Namespace(path=str(two_bags / "nope"), rate=1.0, topics=None, exclude=None, delay=0.0,
                               wait_for=None, wait_timeout=0.5)
     assert cmd_bag_play(args) == 2
+    args = argparse.Namespace(path=str(two_bags), rate=1.0, topics=None, exclude=None, delay=0.0,
+                              wait_for="action", wait_timeout=0.5)
+    assert cmd_bag_play(args) == 2
+    assert "--wait-for: no bag" in capsys.readouterr().err
 
 
 def test_subscribers_with_the_contract_qos_hear_every_message_in_order(two_bags):
