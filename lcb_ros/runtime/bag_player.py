@@ -217,7 +217,12 @@ def make_player(plan: PlaybackPlan, node_name: str = "bag_player", wait_timeout_
             deadline = started + int(wait_timeout_s * 1e9)
             while stamp not in self.answered and self.steady.now().nanoseconds < deadline:
                 spin_once(timeout_sec=0.002)
-            self.waits["answered" if stamp in self.answered else "timed_out"] += 1
+            outcome = "answered" if stamp in self.answered else "timed_out"
+            self.waits[outcome] += 1
+            if outcome == "timed_out" and self.waits["timed_out"] == 1:
+                self.get_logger().warning(
+                    f"no live {self.plan.wait_for} of stamp {stamp / 1e9:.3f} s within {wait_timeout_s:g} s: is the "
+                    f"node under test running, on this ROS_DOMAIN_ID, with use_sim_time? (said once; counted on)")
             return self.steady.now().nanoseconds - started
 
     return BagPlayer()
