@@ -15,6 +15,10 @@ Measures, in the same run:
   `model_no_inference_mode_ms`: the same forward under torch.no_grad (what inference mode buys).
 - with `--baseline DIR`: `baseline_runner_ms`, that checkpoint's traced PolicyRunner.act in the
   same alternating loop, and `runner_over_baseline_p50`.
+- with `--alternatives`: the forms of running the network that the trace was chosen over, in the
+  same loop: `compiled_runner_ms` (torch.compile, inductor, compiled at its first step) and
+  `bf16_runner_ms` (the trace under bfloat16 autocast), each with its p50 over the runner's and
+  the largest action difference from the runner's.
 Target (issue 3): p99 <= 2 ms. Saves JSON + a markdown table under benchmarks/results/.
 """
 from __future__ import annotations
@@ -69,7 +73,7 @@ def main(argv=None) -> int:
     import torch
 
     from lcb_ros.policy import DEFAULT_CHECKPOINT, PolicyConfig, PolicyModel, PolicyRunner, PolicyRunnerConfig
-    from lcb_ros.policy.runner import trace_policy
+    from lcb_ros.policy.runner import _PositionalPolicy, trace_policy
 
     class RecomputedLatentRunner(PolicyRunner):
         """The baseline: every step's trace takes z itself instead of the cached latent code."""
@@ -86,6 +90,39 @@ def main(argv=None) -> int:
             with torch.inference_mode():
                 return self._traced[key](*(batch[n] for n in key[0]))
 
+    class CompiledRunner(PolicyRunner):
+        """Alternative: the network through torch.compile (inductor) instead of a frozen trace."""
+
+        def _network(self, batch, code, return_goal):
+            key = (tuple(sorted(batch)), return_goal)
+            if key not in self._traced:
+                self._traced[key] = torch.compile(_PositionalPolicy(self.model, key[0], tuple(sorted(code)), return_goal))
+            with torch.inference_mode():
+                return self._traced[key](*(batch[n] for n in key[0]), *(code[n] for n in sorted(code)))
+
+    class Bf16Autocast(torch.nn.Module):
+        def __init__(self, inner):
+            super().__init__()
+            self.inner = inner
+
+        def forward(self, *tensors):
+            with torch.autocast("cpu", dtype=torch.bfloat16):
+                out = self.inner(*tensors)
+            return tuple(o.float() for o in out) if isinstance(out, tuple) else out.float()
+
+    class Bf16Runner(PolicyRunner):
+        """Alternative: the frozen trace of the network under bfloat16 autocast."""
+
+        def _network(self, batch, code, return_goal):
+            key = (tuple(sorted(batch)), return_goal)
+            args = tuple(batch[n] for n in key[0]) + tuple(code[n] for n in sorted(code))
+            if key not in self._traced:
+                with torch.inference_mode():
+                    module = Bf16Autocast(_PositionalPolicy(self.model, key[0], tuple(sorted(code)), return_goal)).eval()
+                    self._traced[key] = torch.jit.freeze(torch.jit.trace(module, args, check_trace=False))
+            with torch.inference_mode():
+                return self._traced[key](*args)
+
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--checkpoint", default=None, help="policy dir (default: shipped; falls back to an untrained default config)")
     ap.add_argument("--iters", type=int, default=2000)
@@ -93,6 +130,8 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--baseline", default=None,
                     help="another policy dir, timed in the same loop (alternating steps) as a baseline")
+    ap.add_argument("--alternatives", action="store_true",
+                    help="also time torch.compile and a bfloat16-autocast trace of the network in the same loop")
     ap.add_argument("--json", default=str(ROOT / "benchmarks" / "results" / "policy_latency.json"))
     args = ap.parse_args(argv)
 
@@ -129,6 +168,12 @@ def main(argv=None) -> int:
         raise SystemExit("the recomputed-latent baseline does not act as the runner: not a like-for-like baseline")
     if args.baseline:
         runners["baseline"] = PolicyRunner.from_pretrained(args.baseline, num_threads=args.threads, trace=True)
+    alternative_diff = {}
+    if args.alternatives:
+        for name, cls in (("compiled", CompiledRunner), ("bf16", Bf16Runner)):
+            runners[name] = cls(model, PolicyRunnerConfig(num_threads=args.threads, trace=True))
+            alternative_diff[name] = float(np.abs(runners[name].act(obs, latent, 0.0).action
+                                                  - runner.act(obs, latent, 0.0).action).max())
     # Round robin over the runners, step by step, so load bursts hit them alike.
     stamps: dict = {name: [] for name in runners}
     jiffies_before = cpu_jiffies()
@@ -165,6 +210,12 @@ def main(argv=None) -> int:
         res["baseline"] = args.baseline
         res["baseline_runner_ms"] = percentiles(base_t)
         res["runner_over_baseline_p50"] = res["runner_ms"]["p50"] / res["baseline_runner_ms"]["p50"]
+    alternative_names = {"compiled": "alternative: torch.compile (inductor)",
+                         "bf16": "alternative: traced under bfloat16 autocast"}
+    for name in alternative_diff:
+        res[f"{name}_runner_ms"] = percentiles(stamps[name])
+        res[f"{name}_over_runner_p50"] = res[f"{name}_runner_ms"]["p50"] / res["runner_ms"]["p50"]
+        res[f"{name}_max_action_diff"] = alternative_diff[name]
     res["p99_ms"] = res["runner_ms"]["p99"]
     res["target_p99_ms"] = 2.0
     res["meets_target"] = res["p99_ms"] <= 2.0
@@ -175,6 +226,7 @@ def main(argv=None) -> int:
             ("baseline: no_grad predict", res["model_no_inference_mode_ms"])]
     if base_t:
         rows.insert(2, (f"baseline checkpoint {args.baseline}: PolicyRunner.act, traced", res["baseline_runner_ms"]))
+    rows += [(f"{alternative_names[n]}, PolicyRunner.act", res[f"{n}_runner_ms"]) for n in alternative_diff]
     table = ["| path | p50 ms | p95 ms | p99 ms |", "|---|---|---|---|"]
     table += [f"| {name} | {r['p50']:.3f} | {r['p95']:.3f} | {r['p99']:.3f} |" for name, r in rows]
     steal = "" if steal_share is None else f", {100 * steal_share:.1f} % of CPU time stolen by the host in the timed loop"
@@ -186,7 +238,9 @@ def main(argv=None) -> int:
           f"Traced runner p50 / eager runner p50 (alternating steps) = {res['traced_over_eager_p50']:.2f}; "
           f"/ recomputed-latent runner p50 = {res['cached_over_recomputed_p50']:.2f}."
           + (f" Runner p50 / baseline checkpoint's runner p50 (alternating steps) = "
-             f"{res['runner_over_baseline_p50']:.2f}." if base_t else "") + "\n")
+             f"{res['runner_over_baseline_p50']:.2f}." if base_t else "")
+          + "".join(f" {alternative_names[n]}: p50 {res[f'{n}_over_runner_p50']:.2f}x the runner's, actions within "
+                    f"{res[f'{n}_max_action_diff']:.1e} of its." for n in alternative_diff) + "\n")
     print(md)
     out = Path(args.json)
     out.parent.mkdir(parents=True, exist_ok=True)
