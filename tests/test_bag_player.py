@@ -130,17 +130,21 @@ def action_cdr(t_ns, x):
     return cdr("geometry_msgs/msg/Vector3Stamped", msg)
 
 
-@pytest.fixture
-def answered_bag(tmp_path):
+def write_answered_bag(path, episode=0):
     """A frame's step (/clock 10.1 s), the node's action for it, and a reply the recorder logged
     1 ms after the action."""
     clock, string, vec = "rosgraph_msgs/msg/Clock", "std_msgs/msg/String", "geometry_msgs/msg/Vector3Stamped"
-    write_bag(tmp_path / "ep_0000", 0, [
+    write_bag(path, episode, [
         ("/clock", clock, 10_000 * MS, clock_cdr(10_000 * MS)),
         ("/clock", clock, 10_100 * MS, clock_cdr(10_100 * MS)),
         ("action", vec, 10_100 * MS, action_cdr(10_100 * MS, 9.0)),
         ("planner/reply", string, 10_101 * MS, string_cdr("Sure <ACT>.")),
     ])
+
+
+@pytest.fixture
+def answered_bag(tmp_path):
+    write_answered_bag(tmp_path / "ep_0000")
     return tmp_path
 
 
@@ -156,9 +160,10 @@ def test_a_waited_for_topic_is_planned_but_not_published(answered_bag):
         make_player(plan_playback(answered_bag, wait_for="planner/reply"))
 
 
-def _replay_answering_late(bag, wait_for, answer_after_s=0.3, wait_timeout_s=2.0):
+def _replay_answering_late(bag, wait_for, answer_after_s=0.3, wait_timeout_s=2.0, answer_once=False):
     """Play `bag` into a graph whose stand-in node answers each /clock tick with an action of that
-    stamp `answer_after_s` late; what a probe hears on action and planner/reply, in order."""
+    stamp `answer_after_s` late (with answer_once, each stamp only the first time); what a probe
+    hears on action and planner/reply, in order."""
     import time
 
     graph = ns.Graph()
@@ -167,10 +172,15 @@ def _replay_answering_late(bag, wait_for, answer_after_s=0.3, wait_timeout_s=2.0
         player = graph.add(make_player, plan, wait_timeout_s=wait_timeout_s)
         node, probe = graph.probe("stand_in_policy"), graph.probe()
         out = node.create_publisher(topics.ACTION.msg_class(), "action", topics.qos_for(topics.ACTION))
-        due = []
-        node.create_subscription(topics.CLOCK.msg_class(), "/clock",
-                                 lambda m: due.append((time.monotonic() + answer_after_s, m.clock)),
-                                 topics.qos_for(topics.CLOCK))
+        due, seen = [], set()
+
+        def on_clock(m):
+            stamp = (m.clock.sec, m.clock.nanosec)
+            if not (answer_once and stamp in seen):
+                due.append((time.monotonic() + answer_after_s, m.clock))
+            seen.add(stamp)
+
+        node.create_subscription(topics.CLOCK.msg_class(), "/clock", on_clock, topics.qos_for(topics.CLOCK))
         heard = []
         probe.create_subscription(topics.ACTION.msg_class(), "action",
                                   lambda m: heard.append(("action", m.header.stamp.nanosec // MS, m.vector.x)),
@@ -215,3 +225,12 @@ def test_an_answer_that_never_comes_times_out_and_playback_goes_on(answered_bag)
     heard, player = _replay_answering_late(answered_bag, wait_for="action", answer_after_s=30.0, wait_timeout_s=0.2)
     assert player.waits == {"answered": 0, "timed_out": 1}
     assert ("reply",) in heard and not [h for h in heard if h[0] == "action"]
+
+
+def test_an_answer_counts_only_for_its_own_bag(tmp_path):
+    """Bags of two runs share sim stamps: the second run's action is waited for afresh, not taken
+    as answered by the first run's answer of the same stamp."""
+    write_answered_bag(tmp_path / "ep_0000", 0)
+    write_answered_bag(tmp_path / "ep_0001", 1)
+    _, player = _replay_answering_late(tmp_path, wait_for="action", wait_timeout_s=0.5, answer_once=True)
+    assert player.waits == {"answered": 1, "timed_out": 1}

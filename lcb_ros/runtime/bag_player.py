@@ -23,7 +23,8 @@ its messages, the schedule pauses until the graph publishes one with the same he
 `wait_timeout_s` passes), then goes on. Log times come in whole sim steps and cannot say whether a
 message reached the recorder before or after the node's answer to the frame of that step; waiting
 puts everything the bag logged after the answer after it again, as it was live
-(benchmarks/bag_replay.py measures what that changes).
+(benchmarks/bag_replay.py measures what that changes). An answer counts for the bag being played
+only: bags of different runs can carry the same sim stamps.
 """
 from __future__ import annotations
 
@@ -45,6 +46,8 @@ class PlayItem:
     topic: str
     msgtype: str
     cdr: bytes
+    # index of its bag in PlaybackPlan.bags
+    bag: int = 0
 
 
 @dataclass
@@ -81,7 +84,7 @@ class PlaybackPlan:
 
         end_ns = 0            # playback time of the latest message so far
         last_log_ns = None    # log time of the bag before's last message
-        for path in self.bags:
+        for index, path in enumerate(self.bags):
             # A carried-over message (its topic's first in the bag) is older than the episode, by
             # as long as the value stood before it began: it goes out when the bag starts, not
             # after that gap. The bag's own messages then keep their recorded spacing, and their
@@ -102,7 +105,7 @@ class PlaybackPlan:
                         offset = base[1] + self._scaled(max(0, t_ns - base[0]))
                     end_ns = max(end_ns, offset)
                     bag_last_log_ns = t_ns  # messages come in log-time order
-                    yield PlayItem(offset, conn.topic, conn.msgtype, bytes(raw))
+                    yield PlayItem(offset, conn.topic, conn.msgtype, bytes(raw), index)
             if base is not None:
                 last_log_ns = bag_last_log_ns
 
@@ -197,7 +200,12 @@ def make_player(plan: PlaybackPlan, node_name: str = "bag_player", wait_timeout_
             run while waiting. A wait_for item pauses the schedule until its answer is heard.
             Returns the number of messages published."""
             t0 = self.steady.now().nanoseconds + int(delay_s * 1e9)
+            bag = None
             for item in self.plan.items():
+                if item.bag != bag:
+                    # bags of different runs can share sim stamps: an answer counts for its own bag
+                    bag = item.bag
+                    self.answered.clear()
                 while (wait := t0 + item.offset_ns - self.steady.now().nanoseconds) > 0:
                     spin_once(timeout_sec=min(wait * 1e-9, 0.05))
                 if item.topic == self.plan.wait_for:
