@@ -23,7 +23,7 @@ import sys
 import time
 from pathlib import Path
 
-from lcb_ros.runtime.bag_player import stamp_ns
+from lcb_msgs_py.codecs import stamp_to_ns
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "benchmarks" / "results"
@@ -33,7 +33,8 @@ POLICY_OUTPUTS = ("action", "policy/goal_reached")
 def recorded_actions(bag: Path) -> dict[int, tuple[float, float]]:
     from lcb_ros import bags
 
-    return {stamp_ns(m): (m.vector.x, m.vector.y) for _, _, _, m in bags.iter_messages(bag, ["action"])}
+    return {stamp_to_ns(m.header.stamp): (m.vector.x, m.vector.y)
+            for _, _, _, m in bags.iter_messages(bag, ["action"])}
 
 
 def latent_times(bag: Path) -> list[float]:
@@ -67,7 +68,7 @@ def replay(bag_paths: list[Path], rate: float, checkpoint: str | None, domain: i
                                           wait_for="action" if keep_order else None))
         acted = {}
         player.create_subscription(topics.ACTION.msg_class(), topics.ACTION.name,
-                                   lambda m: acted.__setitem__(stamp_ns(m), (m.vector.x, m.vector.y)),
+                                   lambda m: acted.__setitem__(stamp_to_ns(m.header.stamp), (m.vector.x, m.vector.y)),
                                    topics.qos_for(topics.ACTION))
         executor = SingleThreadedExecutor()
         executor.add_node(player)

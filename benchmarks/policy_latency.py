@@ -90,16 +90,6 @@ def main(argv=None) -> int:
             with torch.inference_mode():
                 return self._traced[key](*(batch[n] for n in key[0]))
 
-    class CompiledRunner(PolicyRunner):
-        """Alternative: the network through torch.compile (inductor) instead of a frozen trace."""
-
-        def _network(self, batch, code, return_goal):
-            key = (tuple(sorted(batch)), return_goal)
-            if key not in self._traced:
-                self._traced[key] = torch.compile(_PositionalPolicy(self.model, key[0], tuple(sorted(code)), return_goal))
-            with torch.inference_mode():
-                return self._traced[key](*(batch[n] for n in key[0]), *(code[n] for n in sorted(code)))
-
     class Bf16Autocast(torch.nn.Module):
         def __init__(self, inner):
             super().__init__()
@@ -110,17 +100,27 @@ def main(argv=None) -> int:
                 out = self.inner(*tensors)
             return tuple(o.float() for o in out) if isinstance(out, tuple) else out.float()
 
-    class Bf16Runner(PolicyRunner):
-        """Alternative: the frozen trace of the network under bfloat16 autocast."""
+    def compiled(module, args):
+        return torch.compile(module)   # compiled at its first call
+
+    def bf16_trace(module, args):
+        return torch.jit.freeze(torch.jit.trace(Bf16Autocast(module).eval(), args, check_trace=False))
+
+    class AlternativeRunner(PolicyRunner):
+        """An alternative to the frozen trace: `build(module, args)` makes the callable that runs
+        the network (the runner's positional module) in its place."""
+
+        def __init__(self, build, *a, **k):
+            super().__init__(*a, **k)
+            self.build = build
 
         def _network(self, batch, code, return_goal):
             key = (tuple(sorted(batch)), return_goal)
             args = tuple(batch[n] for n in key[0]) + tuple(code[n] for n in sorted(code))
-            if key not in self._traced:
-                with torch.inference_mode():
-                    module = Bf16Autocast(_PositionalPolicy(self.model, key[0], tuple(sorted(code)), return_goal)).eval()
-                    self._traced[key] = torch.jit.freeze(torch.jit.trace(module, args, check_trace=False))
             with torch.inference_mode():
+                if key not in self._traced:
+                    module = _PositionalPolicy(self.model, key[0], tuple(sorted(code)), return_goal).eval()
+                    self._traced[key] = self.build(module, args)
                 return self._traced[key](*args)
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -170,8 +170,8 @@ def main(argv=None) -> int:
         runners["baseline"] = PolicyRunner.from_pretrained(args.baseline, num_threads=args.threads, trace=True)
     alternative_diff = {}
     if args.alternatives:
-        for name, cls in (("compiled", CompiledRunner), ("bf16", Bf16Runner)):
-            runners[name] = cls(model, PolicyRunnerConfig(num_threads=args.threads, trace=True))
+        for name, build in (("compiled", compiled), ("bf16", bf16_trace)):
+            runners[name] = AlternativeRunner(build, model, PolicyRunnerConfig(num_threads=args.threads, trace=True))
             alternative_diff[name] = float(np.abs(runners[name].act(obs, latent, 0.0).action
                                                   - runner.act(obs, latent, 0.0).action).max())
     # Round robin over the runners, step by step, so load bursts hit them alike.

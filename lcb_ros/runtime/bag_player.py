@@ -159,17 +159,13 @@ def qos_for_topic(name: str):
     return contract.qos_for(topic) if topic is not None else qos.STATE
 
 
-def stamp_ns(msg) -> int:
-    """A stamped message's header stamp in ns."""
-    return msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
-
-
 def make_player(plan: PlaybackPlan, node_name: str = "bag_player", wait_timeout_s: float = 0.5, **node_kwargs):
     """A node with one publisher per played topic (and, with plan.wait_for, a subscription that
     hears the live answers); `play()` runs the schedule."""
     from rclpy.clock import Clock, ClockType
     from rclpy.node import Node
 
+    from lcb_msgs_py.codecs import stamp_to_ns
     from lcb_ros.runtime.topic_tools import message_class
 
     if not (math.isfinite(wait_timeout_s) and wait_timeout_s > 0):
@@ -190,7 +186,8 @@ def make_player(plan: PlaybackPlan, node_name: str = "bag_player", wait_timeout_
             self.answered: set[int] = set()
             self.waits = {"answered": 0, "timed_out": 0}
             if answer_class is not None:
-                self.create_subscription(answer_class, plan.wait_for, lambda m: self.answered.add(stamp_ns(m)),
+                self.create_subscription(answer_class, plan.wait_for,
+                                         lambda m: self.answered.add(stamp_to_ns(m.header.stamp)),
                                          qos_for_topic(plan.wait_for))
             # the schedule's clock: steady, never the /clock this node may itself be publishing
             self.steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -220,7 +217,7 @@ def make_player(plan: PlaybackPlan, node_name: str = "bag_player", wait_timeout_
             ns it took."""
             from rclpy.serialization import deserialize_message
 
-            stamp = stamp_ns(deserialize_message(cdr, answer_class))
+            stamp = stamp_to_ns(deserialize_message(cdr, answer_class).header.stamp)
             started = self.steady.now().nanoseconds
             deadline = started + int(wait_timeout_s * 1e9)
             while stamp not in self.answered and self.steady.now().nanoseconds < deadline:
