@@ -73,10 +73,13 @@ def test_a_changed_stage_is_refused_naming_it_and_the_change(tmp_path):
     ([{"name": "x", "command": ["eval", "--methods", "lcb"]}], "an eval stage needs --json"),
     ([{"name": "x", "link": {"dir": "{out}/ck", "parts": {}}}], "'link' needs"),
     ([{"name": "x", "command": ["train", "lcb", "--out", "{out}/x"]}], "must give --out and --steps"),
+    ([{"name": "x", "command": ["train", "policy", "--steps", "9"]}], "must give --out and --steps"),
+    ([{"name": "x", "command": ["train", "policy", "--steps", "9", "--max-minutes", "50", "--out", "{out}/x"]}],
+     "gives --max-minutes 50: a time cap anneals the schedule by the machine's speed"),
     ([{"name": "x", "command": ["data", "generate", "--out", "{outdir}"]}], r"unknown placeholders \['outdir'\]"),
     ([DATA, DATA], "unique non-empty 'name', got 'data'"),
     ([], "non-empty list under 'stages'"),
-    (None, r"neither a file nor a shipped recipe's name \['sort_planner_r27'\]"),
+    (None, r"neither a file nor a shipped recipe's name \['default_policy', 'sort_planner_r27'\]"),
 ])
 def test_bad_recipes_are_refused_naming_the_value(tmp_path, stages, message):
     with pytest.raises(ValueError, match=message):
@@ -203,3 +206,57 @@ def test_a_stage_keeps_the_directory_locked_while_it_runs(tmp_path):
     thread.join()
     assert seen and seen[0].startswith("another `lcb train recipe`")
     hold_directory(tmp_path).close()   # the stage ended: the directory is free
+
+
+def test_a_stopped_policy_run_starts_again_and_the_quick_stages_always_run(tmp_path):
+    out = tmp_path / "out"
+    policy = {"name": "P", "command": ["train", "policy", "--data", "{out}/data", "--steps", "9", "--out", "{out}/P"]}
+    refit = {"name": "C", "command": ["train", "controller", "--policy", "{out}/P", "--steps", "5", "--out", "{out}/C"]}
+    box = {"name": "B", "command": ["train", "configure-policy", "--policy", "{out}/C", "--out", "{out}/B",
+                                    "--set", "goal_box=[[0.2,0.55],[-0.25,0.25]]"]}
+    stages = load_recipe(write_recipe(tmp_path, [policy, refit, box]), out, checkpoints="/ck")
+    ran = []
+
+    def stopped_policy_run(args):   # P saves a checkpoint and its optimiser state, then is stopped
+        ran.append(args)
+        save_steps(out, "P", 4)
+        return 130
+
+    assert run_recipe(stages, out, run=stopped_policy_run, say=lambda _: None) == 130
+    # its DAgger episodes were not kept: the rerun starts from step 0, never --resume
+    assert [action for _, action, _ in plan(stages)][0] == "run 9 steps from the start"
+    assert plan(stages)[0][2] == stages[0].command
+    (out / "P" / "summary.json").write_text(json.dumps({"steps": 9}))   # what a finished run writes last
+    ran.clear()
+    assert run_recipe(stages, out, run=lambda a: ran.append(a) or 0, say=lambda _: None) == 0
+    assert [a[:2] for a in ran] == [["train", "controller"], ["train", "configure-policy"]]
+    ran.clear()
+    assert run_recipe(stages, out, run=lambda a: ran.append(a) or 0, say=lambda _: None) == 0
+    assert len(ran) == 2   # seconds each, the same weights from the same input: run again, not trusted
+
+
+def test_the_shipped_policy_recipe_is_the_model_cards_chain(tmp_path):
+    stages = {s.name: s for s in load_recipe("default_policy", tmp_path)}
+    stage1, refit = stages["stage1"], stages["controller"]
+    assert stage1.option("--steps") == "14000" and stage1.option("--seed") == "0"
+    assert stage1.option("--max-minutes") is None
+    data = [f"{tmp_path}/data/clean", f"{tmp_path}/data/dart"]
+    assert [stages["data_clean"].option("--out"), stages["data_dart"].option("--out")] == data
+    assert stages["data_dart"].option("--action-noise") == "0.01"
+    sets = stage1.command[stage1.command.index("--set") + 1:stage1.command.index("--out")]
+    # what the shipped policy's config has that PolicyConfig's defaults do not (goal box and radius aside)
+    import dataclasses
+
+    from lcb_ros.policy import DEFAULT_CHECKPOINT, PolicyConfig
+    shipped = json.loads((DEFAULT_CHECKPOINT / "config.json").read_text())
+    default = json.loads(json.dumps(dataclasses.asdict(PolicyConfig())))
+    differs = {k for k in shipped if k not in ("notes", "goal_box", "goal_reached_radius") and shipped[k] != default[k]}
+    assert {s.split("=")[0] for s in sets} == differs
+    assert refit.option("--policy") == stage1.option("--out")
+    assert stages["goal_box"].option("--policy") == refit.option("--out")
+    assert stages["goal_reached"].option("--policy") == stages["goal_box"].option("--out")
+    for stage, key in ((stages["goal_box"], "goal_box"), (stages["goal_reached"], "goal_reached_radius")):
+        name, value = stage.option("--set").split("=", 1)
+        assert name == key and json.loads(value) == shipped[key]
+    assert f"policy={tmp_path}/policy" in stages["ck"].command
+    assert stages["eval_lt5_50"].option("--checkpoint") == f"{tmp_path}/ck"

@@ -18,7 +18,11 @@ Run the same command again after a stop (Ctrl-C, SIGTERM, a closed session):
   skipped, and one stopped part way goes on with `--resume`;
 - an `eval` stage whose `--json` is written is skipped, and one whose episode journal is there goes
   on with `--resume` (which `lcb eval` refuses if the commit changed since: the results would mix two);
-- `data generate` and link stages run again: they keep what is done.
+- a `train policy` stage is done once its summary.json is written; one stopped part way runs again
+  from its start, since the DAgger episodes it had collected are not kept (resumed, it would train
+  on other data than an unbroken run);
+- `data generate` and link stages run again: they keep what is done, and so do `train controller`
+  and `train configure-policy`, which take seconds and write the same weights from the same input.
 Each stage's command as the recipe writes it is kept in `DIR/recipe_state.json`. A rerun whose
 command for a stage differs is refused, naming the stage, since its outputs came from the other
 command. Stages run as child processes of this interpreter, one at a time, so each one's memory is
@@ -39,10 +43,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 TRAINING = (("train", "lcb"), ("train", "language-planner"))
+POLICY_TRAINING = (("train", "policy"),)
 SELF_RESUMING = (("data", "generate"),)
+QUICK = (("train", "controller"), ("train", "configure-policy"))
 EVAL = ("eval",)
 LINK = ("link",)
-KINDS = "train lcb, train language-planner, data generate, eval (with --json), link"
+KINDS = ("train lcb, train language-planner, train policy, train controller, train configure-policy, "
+         "data generate, eval (with --json), link")
 PLACEHOLDER = re.compile(r"\{([a-z_]+)\}")
 RECIPES = Path(__file__).resolve().parent.parent / "recipes"   # the shipped ones, by name
 
@@ -105,11 +112,16 @@ def load_recipe(path: str | Path, out: str | Path, checkpoints: str | Path | Non
         if unknown:
             raise ValueError(f"stage {name!r} uses unknown placeholders {unknown}; known: {sorted(values)}")
         stage = Stage(name, [PLACEHOLDER.sub(lambda m: values[m.group(1)], a) for a in command], command)
-        if stage.kind not in TRAINING + SELF_RESUMING + (EVAL, LINK):
+        if stage.kind not in TRAINING + POLICY_TRAINING + SELF_RESUMING + QUICK + (EVAL, LINK):
             raise ValueError(f"stage {name!r}: {' '.join(command[:2])!r} cannot be resumed by a recipe; "
                              f"stages are {KINDS}")
-        if stage.kind in TRAINING and (stage.option("--out") is None or stage.option("--steps") is None):
+        if stage.kind in TRAINING + POLICY_TRAINING and (stage.option("--out") is None
+                                                         or stage.option("--steps") is None):
             raise ValueError(f"stage {name!r} must give --out and --steps, so a rerun can tell how far it got")
+        if stage.kind in TRAINING + POLICY_TRAINING and stage.option("--max-minutes") is not None:
+            raise ValueError(f"stage {name!r} gives --max-minutes {stage.option('--max-minutes')}: a time cap "
+                             f"anneals the schedule by the machine's speed, so another machine would train "
+                             f"another model; give the steps alone")
         if stage.kind == EVAL and (stage.option("--json") is None or "--ros" in command):
             raise ValueError(f"stage {name!r}: an eval stage needs --json (and no --ros), so a rerun can tell "
                              f"how far it got")
@@ -159,6 +171,16 @@ def plan(stages: list[Stage]) -> list[tuple[Stage, str, list[str]]]:
     for stage in stages:
         if stage.kind in SELF_RESUMING:
             out.append((stage, "run (resumes its own episodes)", stage.command))
+            continue
+        if stage.kind in QUICK:
+            out.append((stage, "run (seconds; the same weights from the same input)", stage.command))
+            continue
+        if stage.kind in POLICY_TRAINING:
+            summary = Path(stage.option("--out")) / "summary.json"
+            if summary.is_file():
+                out.append((stage, f"done ({summary} written)", []))
+            else:
+                out.append((stage, f"run {stage.option('--steps')} steps from the start", stage.command))
             continue
         if stage.kind == LINK:
             out.append((stage, f"link {len(stage.command) - 2} parts into {stage.command[1]}", stage.command))

@@ -163,7 +163,7 @@ def train_panda_policy(cfg: TrainPandaPolicyConfig) -> dict:
     (out / "train_config.json").write_text(json.dumps(asdict(cfg), indent=2) + "\n")
     print(f"panda policy: {model.num_parameters():,} parameters; {len(data):,} steps from {data.episodes} "
           f"episodes, {len(data.unique_instructions)} instructions", flush=True)
-    log = open(out / "train_log.jsonl", "a")
+    log = open(out / "train_log.jsonl", "a" if start else "w")   # a fresh run does not add to an old log
     t0 = time.perf_counter()
     model.train()
     step, logs = start, {}

@@ -244,7 +244,7 @@ def train_policy(cfg: TrainPolicyConfig) -> dict:
               " ".join(f"{k}={v:.2f}" for k, v in res["per_family"].items()) + f" ({res['seconds']}s)", flush=True)
         return res
 
-    log = open(out / "train_log.jsonl", "a")
+    log = open(out / "train_log.jsonl", "a" if start else "w")   # a fresh run does not add to an old log
     t0 = time.perf_counter()
     best = -1.0
     evals = []
