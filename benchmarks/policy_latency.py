@@ -1,6 +1,7 @@
 """Policy inference latency per control step, batch 1, CPU.
 
-    python benchmarks/policy_latency.py [--checkpoint DIR] [--baseline DIR] [--iters 2000] [--threads 1] [--json PATH]
+    python benchmarks/policy_latency.py [--checkpoint DIR] [--baseline DIR] [--iters 2000] [--threads 1]
+                                        [--processes N] [--json PATH]
 
 Measures, in the same run:
 - `runner_ms`: PolicyRunner.act on a 320x180 camera frame (resize + tensors + forward + clip) as
@@ -19,6 +20,9 @@ Measures, in the same run:
   same loop: `compiled_runner_ms` (torch.compile, inductor, compiled at its first step) and
   `bf16_runner_ms` (the trace under bfloat16 autocast), each with its p50 over the runner's and
   the largest action difference from the runner's.
+- with `--processes N`: the traced runner alone in N fresh processes, one after the other
+  (`p99_ms_by_process`, `p99_ms_median_over_processes`). On a shared VM one process's tail moves by
+  half or more from the next one's with nothing changed, so one p99 is a sample, not the machine's.
 Target (issue 3): p99 <= 2 ms. Saves JSON + a markdown table under benchmarks/results/.
 """
 from __future__ import annotations
@@ -67,6 +71,41 @@ def machine_info() -> dict:
     return {"commit": commit, "python": platform.python_version(), "torch": torch.__version__,
             "cpu": cpu_model(), "cpu_count": os.cpu_count(), "torch_threads": torch.get_num_threads(),
             "load_avg_1min": os.getloadavg()[0]}
+
+
+def fixed_inputs(latent_dim: int) -> tuple[dict, np.ndarray]:
+    """The observation and unit latent every timed step acts on (seeded, the same in every process)."""
+    rng = np.random.default_rng(0)
+    obs = {"rgb": rng.integers(0, 256, (180, 320, 3), dtype=np.uint8),
+           "effector_xy": np.array([0.35, 0.0], np.float32), "effector_target_xy": np.array([0.35, 0.0], np.float32)}
+    latent = rng.standard_normal(latent_dim).astype(np.float32)
+    return obs, latent / np.linalg.norm(latent)
+
+
+def runner_alone(model, iters: int, warmup: int, threads: int) -> dict:
+    """Percentiles of the traced PolicyRunner.act alone in this process (each of --processes)."""
+    from lcb_ros.policy import PolicyRunner, PolicyRunnerConfig
+
+    runner = PolicyRunner(model, PolicyRunnerConfig(num_threads=threads, trace=True))
+    obs, latent = fixed_inputs(model.config.latent_dim)
+    samples = []
+    for i in range(warmup + iters):
+        t = time.perf_counter()
+        runner.act(obs, latent, 0.0)
+        if i >= warmup:
+            samples.append(time.perf_counter() - t)
+    return percentiles(samples)
+
+
+def in_fresh_processes(n: int, checkpoint: str | None, iters: int, warmup: int, threads: int) -> list[dict]:
+    """runner_alone in n new interpreters, one after the other."""
+    argv = [sys.executable, str(Path(__file__).resolve()), "--runner-alone", "--iters", str(iters),
+            "--warmup", str(warmup), "--threads", str(threads)] + (["--checkpoint", checkpoint] if checkpoint else [])
+    runs = []
+    for _ in range(n):
+        done = subprocess.run(argv, capture_output=True, text=True, check=True)
+        runs.append(json.loads(done.stdout.strip().splitlines()[-1]))
+    return runs
 
 
 def main(argv=None) -> int:
@@ -132,8 +171,13 @@ def main(argv=None) -> int:
                     help="another policy dir, timed in the same loop (alternating steps) as a baseline")
     ap.add_argument("--alternatives", action="store_true",
                     help="also time torch.compile and a bfloat16-autocast trace of the network in the same loop")
+    ap.add_argument("--processes", type=int, default=0,
+                    help="also time the traced runner alone in this many fresh processes, one after the other")
+    ap.add_argument("--runner-alone", action="store_true", help=argparse.SUPPRESS)  # one of --processes
     ap.add_argument("--json", default=str(ROOT / "benchmarks" / "results" / "policy_latency.json"))
     args = ap.parse_args(argv)
+    if args.processes < 0:
+        raise SystemExit(f"--processes must be >= 0, got {args.processes}")
 
     ckpt = Path(args.checkpoint) if args.checkpoint else DEFAULT_CHECKPOINT
     if (ckpt / "model.safetensors").exists():
@@ -142,14 +186,13 @@ def main(argv=None) -> int:
         raise SystemExit(f"no policy checkpoint in {args.checkpoint!r}")
     else:
         model, source = PolicyModel(PolicyConfig()).eval(), "untrained default PolicyConfig()"
+    if args.runner_alone:
+        print(json.dumps(runner_alone(model, args.iters, args.warmup, args.threads)))
+        return 0
     runner = PolicyRunner(model, PolicyRunnerConfig(num_threads=args.threads, trace=True))
     eager = PolicyRunner(model, PolicyRunnerConfig(num_threads=args.threads))
     cfg = model.config
-    rng = np.random.default_rng(0)
-    obs = {"rgb": rng.integers(0, 256, (180, 320, 3), dtype=np.uint8),
-           "effector_xy": np.array([0.35, 0.0], np.float32), "effector_target_xy": np.array([0.35, 0.0], np.float32)}
-    latent = rng.standard_normal(cfg.latent_dim).astype(np.float32)
-    latent /= np.linalg.norm(latent)
+    obs, latent = fixed_inputs(cfg.latent_dim)
 
     def timed(fn) -> list[float]:
         for _ in range(args.warmup):
@@ -219,6 +262,12 @@ def main(argv=None) -> int:
     res["p99_ms"] = res["runner_ms"]["p99"]
     res["target_p99_ms"] = 2.0
     res["meets_target"] = res["p99_ms"] <= 2.0
+    by_process = in_fresh_processes(args.processes, args.checkpoint, args.iters, args.warmup, args.threads)
+    if by_process:
+        res["runner_alone_ms_by_process"] = by_process
+        res["p99_ms_by_process"] = [r["p99"] for r in by_process]
+        res["p99_ms_median_over_processes"] = float(np.median(res["p99_ms_by_process"]))
+        res["processes_meeting_target"] = sum(p <= 2.0 for p in res["p99_ms_by_process"])
     rows = [("PolicyRunner.act (320x180 frame), traced as the node runs it", res["runner_ms"]),
             ("baseline: PolicyRunner.act, eager (trace=False)", res["eager_runner_ms"]),
             ("baseline: traced, latent code recomputed every step", res["recomputed_latent_runner_ms"]),
@@ -240,7 +289,12 @@ def main(argv=None) -> int:
           + (f" Runner p50 / baseline checkpoint's runner p50 (alternating steps) = "
              f"{res['runner_over_baseline_p50']:.2f}." if base_t else "")
           + "".join(f" {alternative_names[n]}: p50 {res[f'{n}_over_runner_p50']:.2f}x the runner's, actions within "
-                    f"{res[f'{n}_max_action_diff']:.1e} of its." for n in alternative_diff) + "\n")
+                    f"{res[f'{n}_max_action_diff']:.1e} of its." for n in alternative_diff) + "\n"
+          + (f"\nThe traced runner alone in {len(by_process)} fresh processes, one after the other:\n\n"
+             "| process | p50 ms | p95 ms | p99 ms |\n|---|---|---|---|\n"
+             + "".join(f"| {i + 1} | {r['p50']:.3f} | {r['p95']:.3f} | {r['p99']:.3f} |\n" for i, r in enumerate(by_process))
+             + f"\nMedian p99 over the processes {res['p99_ms_median_over_processes']:.3f} ms; "
+               f"{res['processes_meeting_target']} of {len(by_process)} processes within 2 ms.\n" if by_process else ""))
     print(md)
     out = Path(args.json)
     out.parent.mkdir(parents=True, exist_ok=True)
