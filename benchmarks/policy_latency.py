@@ -73,6 +73,18 @@ def machine_info() -> dict:
             "load_avg_1min": os.getloadavg()[0]}
 
 
+def timed(fn, iters: int, warmup: int) -> list[float]:
+    """Seconds per call of fn over `iters` calls, after `warmup` untimed ones."""
+    for _ in range(warmup):
+        fn()
+    out = []
+    for _ in range(iters):
+        t = time.perf_counter()
+        fn()
+        out.append(time.perf_counter() - t)
+    return out
+
+
 def fixed_inputs(latent_dim: int) -> tuple[dict, np.ndarray]:
     """The observation and unit latent every timed step acts on (seeded, the same in every process)."""
     rng = np.random.default_rng(0)
@@ -88,13 +100,7 @@ def runner_alone(model, iters: int, warmup: int, threads: int) -> dict:
 
     runner = PolicyRunner(model, PolicyRunnerConfig(num_threads=threads, trace=True))
     obs, latent = fixed_inputs(model.config.latent_dim)
-    samples = []
-    for i in range(warmup + iters):
-        t = time.perf_counter()
-        runner.act(obs, latent, 0.0)
-        if i >= warmup:
-            samples.append(time.perf_counter() - t)
-    return percentiles(samples)
+    return percentiles(timed(lambda: runner.act(obs, latent, 0.0), iters, warmup))
 
 
 def in_fresh_processes(n: int, checkpoint: str | None, iters: int, warmup: int, threads: int) -> list[dict]:
@@ -173,7 +179,9 @@ def main(argv=None) -> int:
                     help="also time torch.compile and a bfloat16-autocast trace of the network in the same loop")
     ap.add_argument("--processes", type=int, default=0,
                     help="also time the traced runner alone in this many fresh processes, one after the other")
-    ap.add_argument("--runner-alone", action="store_true", help=argparse.SUPPRESS)  # one of --processes
+    ap.add_argument("--runner-alone", action="store_true",
+                    help="only time the traced runner in this process and print its percentiles as JSON "
+                         "(what each of --processes runs); writes no file")
     ap.add_argument("--json", default=str(ROOT / "benchmarks" / "results" / "policy_latency.json"))
     args = ap.parse_args(argv)
     if args.processes < 0:
@@ -193,16 +201,6 @@ def main(argv=None) -> int:
     eager = PolicyRunner(model, PolicyRunnerConfig(num_threads=args.threads))
     cfg = model.config
     obs, latent = fixed_inputs(cfg.latent_dim)
-
-    def timed(fn) -> list[float]:
-        for _ in range(args.warmup):
-            fn()
-        out = []
-        for _ in range(args.iters):
-            t = time.perf_counter()
-            fn()
-            out.append(time.perf_counter() - t)
-        return out
 
     runners = {"runner": runner, "eager": eager,
                "recomputed": RecomputedLatentRunner(model, PolicyRunnerConfig(num_threads=args.threads, trace=True))}
@@ -233,12 +231,12 @@ def main(argv=None) -> int:
     runner_t, eager_t, base_t = stamps["runner"], stamps["eager"], stamps.get("baseline", [])
     batch = runner._prepare(obs)
     batch["latent"] = torch.from_numpy(latent)[None]
-    model_t = timed(lambda: model.select_action(batch))
+    model_t = timed(lambda: model.select_action(batch), args.iters, args.warmup)
 
     def no_grad_forward():
         with torch.no_grad():
             model.predict(batch)
-    baseline_t = timed(no_grad_forward)
+    baseline_t = timed(no_grad_forward, args.iters, args.warmup)
 
     command = " ".join(["python benchmarks/policy_latency.py", *(sys.argv[1:] if argv is None else argv)])
     res = {"benchmark": "policy_latency", "command": command, "checkpoint": source, "parameters": model.num_parameters(),

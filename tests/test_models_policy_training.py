@@ -89,7 +89,8 @@ def test_train_policy_end_to_end_writes_a_loadable_checkpoint(tmp_path):
     # resume: continues from the saved step, not from scratch
     cfg.steps, cfg.resume, cfg.eval_episodes = 8, True, 0
     assert train_policy(cfg)["steps"] == 8
-    steps_logged = lambda: [json.loads(line)["step"] for line in (out / "train_log.jsonl").read_text().splitlines()]
+    def steps_logged():
+        return [json.loads(line)["step"] for line in (out / "train_log.jsonl").read_text().splitlines()]
     assert steps_logged() == [2, 4, 6, 8]
     # a fresh run into the same directory (a recipe's rerun of a stopped stage) logs only itself
     cfg.steps, cfg.resume = 4, False
