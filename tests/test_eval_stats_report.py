@@ -98,7 +98,8 @@ def test_report_against_another_method_of_a_separate_run_pairs_the_same_episodes
     assert "| LCB (z_ACT) vs language-conditioned policy alone (oracle instruction) | sort | 0.25 [" in table
     assert "| -25 |" in table
     assert "3 of 4 shared episodes (same family and seed) ended the same way; solved on them: 1 in lcb, 2 in oracle; " \
-           "0 solved only in lcb, 1 only in oracle" in table
+           "0 solved only in lcb, 1 only in oracle, exact McNemar p = 1; difference -25.0 points, 95 % interval " \
+           "[-60.9, +27.6]" in table
     with pytest.raises(ValueError, match="'frozen-llm' is not in oracle.*oracle-language"):
         write_report(tmp_path / "lcb.json", against=tmp_path / "oracle.json", against_method="frozen-llm")
 
@@ -114,6 +115,23 @@ def test_mcnemar_exact_known_values():
         mcnemar_exact(-1, 2)
 
 
+def test_paired_difference_interval_known_values_and_symmetry():
+    from lcb_ros.evaluation.stats import paired_difference_interval
+
+    # Agresti-Min by hand: n = 250 + 2, d = (12 - 16) / n, se = sqrt(12 + 16 + 1 - d^2 n) / n
+    lo, hi = paired_difference_interval(12, 16, 250)
+    assert (lo, hi) == (pytest.approx(-0.057711, abs=1e-6), pytest.approx(0.025965, abs=1e-6))
+    assert paired_difference_interval(16, 12, 250) == (pytest.approx(-hi), pytest.approx(-lo))
+    lo, hi = paired_difference_interval(0, 0, 250)   # no discordant episode: still not a point
+    assert lo == pytest.approx(-hi) and 0 < hi < 0.01
+    assert paired_difference_interval(10, 0, 10)[1] == 1.0   # cut at the largest possible difference
+    # more shared episodes with the same split of discordant ones: a narrower interval
+    assert (lambda a, b: a[1] - a[0] > b[1] - b[0])(paired_difference_interval(4, 8, 50),
+                                                     paired_difference_interval(8, 16, 100))
+    with pytest.raises(ValueError, match="only_first=7, only_second=5, episodes=10"):
+        paired_difference_interval(7, 5, 10)
+
+
 def test_report_pairs_each_method_with_the_oracle_instruction_by_episode(tmp_path):
     fam = lambda k, n: FamilyResult(n, k, 50.0).to_json()  # noqa: E731
     eps = lambda wins: [{"family": "separate", "seed": s, "success": w} for s, w in enumerate(wins)]  # noqa: E731
@@ -122,7 +140,8 @@ def test_report_pairs_each_method_with_the_oracle_instruction_by_episode(tmp_pat
     (tmp_path / "run.json").write_text(json.dumps(run))
     md = write_report(tmp_path / "run.json")[0].read_text()
     assert "LCB (z_ACT) against the oracle instruction, paired by episode: 6 shared LT5 episodes, 1 solved " \
-           "by it alone, 3 by the oracle instruction alone; exact McNemar p = 0.62" in md
+           "by it alone, 3 by the oracle instruction alone; exact McNemar p = 0.62; difference -33.3 points, " \
+           "95 % interval [-77.0, +27.0]" in md
 
 
 def test_report_of_a_run_without_lt5_families_has_no_empty_table_i(tmp_path):

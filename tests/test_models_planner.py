@@ -132,6 +132,9 @@ def test_teacher_forced_act_state_equals_inference_state(trained):
     result = runtime.plan(_uint8(images), ACTIONABLE, mode="full")
     assert result.reply_ids and result.reply_ids[-1] == planner.act_id, result.text
     assert result.z_act is not None and result.z_act.shape == (16,)
+    with torch.no_grad():   # z_act is the head's reading of the state it reports
+        z_from_state = planner.z_from_hidden(torch.from_numpy(result.act_hidden)[None])[0].numpy()
+    np.testing.assert_allclose(result.z_act, z_from_state, rtol=1e-5, atol=1e-6)
     cfg = planner.config
     parts = prompt_parts(planner.tokenizer, cfg.full_system_prompt, ACTIONABLE, cfg.num_image_tokens)
     ids = encode(planner.tokenizer, parts.prefix_text) + encode(planner.tokenizer, parts.rest_text) + result.reply_ids
@@ -155,6 +158,7 @@ def test_short_mode_accepted_draft_gives_the_decoded_latent(trained):
     assert fast.timings["draft_accepted"] == fast.timings["draft_len"] > 0
     assert fast.timings["decoded_tokens"] == 0
     np.testing.assert_allclose(fast.z_act, decoded.z_act, rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(fast.act_hidden, decoded.act_hidden, rtol=1e-4, atol=1e-5)
 
 
 def test_plan_repeats_identically_and_accepts_camera_size(trained):

@@ -116,7 +116,8 @@ def throughput_lines(results: dict) -> list[str]:
 def paired_lines(results: dict) -> list[str]:
     """Markdown lines: each method against a reference on the episodes both ran (same family and
     seed; the LT5 families when there are any, as the mean): how many only one of them solved, and
-    the exact McNemar p-value of that split. The reference is oracle-language when the run has it,
+    the exact McNemar p-value of that split, and the difference in success with its 95 % interval
+    (stats.paired_difference_interval). The reference is oracle-language when the run has it,
     else the run's first method."""
     from lcb_ros.evaluation.stats import mcnemar_exact
     from sim_bridge.constants import LT5
@@ -139,8 +140,17 @@ def paired_lines(results: dict) -> list[str]:
         only_ref = sum(reference[k] and not here[k] for k in shared)
         lines.append(f"- {METHOD_LABELS.get(m, m)} against {ref_name}, paired by episode: "
                      f"{len(shared)} shared {scope}, {only_m} solved by it alone, {only_ref} by "
-                     f"{ref_name} alone; exact McNemar p = {mcnemar_exact(only_m, only_ref):.2g}")
+                     f"{ref_name} alone; exact McNemar p = {mcnemar_exact(only_m, only_ref):.2g}; "
+                     f"difference {_points_with_interval(only_m, only_ref, len(shared))}")
     return lines
+
+
+def _points_with_interval(only_first: int, only_second: int, shared: int) -> str:
+    from lcb_ros.evaluation.stats import paired_difference_interval
+
+    lo, hi = paired_difference_interval(only_first, only_second, shared)
+    return (f"{100 * (only_first - only_second) / shared:+.1f} points, 95 % interval "
+            f"[{100 * lo:+.1f}, {100 * hi:+.1f}]")
 
 
 def _episode_outcomes(results: dict, method: str) -> dict:
@@ -193,7 +203,8 @@ def comparison(results: dict, baseline: dict, names: tuple[str, str] = ("this ru
                          f"(same family and seed) ended the same way; solved on them: "
                          f"{sum(here[k] for k in shared)} in {names[0]}, {sum(there[k] for k in shared)} in {names[1]}; "
                          f"{only_here} solved only in {names[0]}, {only_there} only in {names[1]}, exact McNemar "
-                         f"p = {mcnemar_exact(only_here, only_there):.2g}")
+                         f"p = {mcnemar_exact(only_here, only_there):.2g}; difference "
+                         f"{_points_with_interval(only_here, only_there, len(shared))}")
     lines += provenance(baseline, f"{names[1]} ", ("commit", "machine", "command"))
     return "\n".join(lines) + "\n"
 

@@ -1,4 +1,5 @@
-"""Success-rate arithmetic: counts, rates, Wilson score intervals, and the exact McNemar test."""
+"""Success-rate arithmetic: counts, rates, Wilson score intervals, the exact McNemar test, and an
+interval for the difference of two methods run on the same episodes."""
 from __future__ import annotations
 
 import math
@@ -74,3 +75,22 @@ def mcnemar_exact(only_first: int, only_second: int) -> float:
         return 1.0
     tail = sum(math.comb(n, i) for i in range(k + 1)) / 2 ** n
     return min(1.0, 2 * tail)
+
+
+def paired_difference_interval(only_first: int, only_second: int, episodes: int,
+                               z: float = Z95) -> tuple[float, float]:
+    """95 % interval for rate(first) - rate(second) of two methods run on the same `episodes`
+    episodes, of which `only_first` / `only_second` were solved by one method alone.
+
+    The adjusted Wald interval for matched pairs (Agresti & Min 2005, "Wald+2": half an episode
+    added to each cell of the 2x2 table), cut to [-1, 1]. Why: McNemar's p says whether the split
+    is uneven, not how large the difference may be; "LCB not below oracle-language" is a question
+    of the lower limit. The plain Wald interval is too narrow with few discordant episodes.
+    """
+    if only_first < 0 or only_second < 0 or only_first + only_second > episodes:
+        raise ValueError(f"need non-negative counts with only_first + only_second <= episodes, got "
+                         f"only_first={only_first}, only_second={only_second}, episodes={episodes}")
+    n = episodes + 2
+    diff = (only_first - only_second) / n
+    se = math.sqrt((only_first + only_second + 1) - (only_first - only_second) ** 2 / n) / n
+    return (max(-1.0, diff - z * se), min(1.0, diff + z * se))

@@ -39,6 +39,9 @@ class PlanResult:
     z_act: np.ndarray | None         # (latent_dim,) float32, None when the reply is not actionable
     timings: dict = field(default_factory=dict)   # prefill_ms, decode_ms, total_ms, decoded_tokens, ...
     reply_ids: list = field(default_factory=list)  # the reply's token ids (up to and including <ACT>)
+    # (hidden,) float32 last-layer state at <ACT> that z_act was read from (None without <ACT>):
+    # what `lcb train act-head --rows-from episodes` fits the head on
+    act_hidden: np.ndarray | None = None
 
 
 def image_to_tensor(image: np.ndarray, width: int, height: int) -> torch.Tensor:
@@ -139,24 +142,28 @@ class Planner:
             accepted += 1
         timings = {"prompt_tokens": len(prefix_ids) + n_rest, "draft_accepted": accepted, "draft_len": len(draft)}
         if draft and accepted == len(draft):   # the whole short reply verified: its last token is <ACT>
-            z = self.model.z_from_hidden(hidden[n_rest + accepted - 1].unsqueeze(0))[0]
+            state = hidden[n_rest + accepted - 1].unsqueeze(0)
+            z = self.model.z_from_hidden(state)[0]
             timings.update(prefill_ms=1e3 * (t_prefill - t0), decode_ms=0.0, decoded_tokens=0,
                            total_ms=1e3 * (time.perf_counter() - t0))
-            return PlanResult(self.config.short_draft, z.float().numpy().copy(), timings, list(draft))
+            return PlanResult(self.config.short_draft, z.float().numpy().copy(), timings, list(draft),
+                              state[0].float().numpy().copy())
         if len(draft) > accepted:
             cache.crop(-(len(draft) - accepted))
         reply = draft[:accepted]
         next_id = predicted[accepted]
-        z = None
+        z = state = None
         while len(reply) < self.config.max_new_tokens and next_id != self.eos_id:
             reply.append(next_id)
             logits, hidden = self._forward(self._embed_ids([next_id], None), cache)
             if next_id == self.act_id:   # the forward of <ACT> itself: its state is the latent
-                z = self.model.z_from_hidden(hidden[-1:].float())[0]
+                state = hidden[-1:].float()
+                z = self.model.z_from_hidden(state)[0]
                 break
             next_id = int(logits[-1].argmax())
         t_end = time.perf_counter()
         timings.update(prefill_ms=1e3 * (t_prefill - t0), decode_ms=1e3 * (t_end - t_prefill),
                        decoded_tokens=len(reply) - accepted, total_ms=1e3 * (t_end - t0))
         text = self.tokenizer.decode(reply, skip_special_tokens=False).strip()
-        return PlanResult(text, None if z is None else z.float().numpy().copy(), timings, reply)
+        return PlanResult(text, None if z is None else z.float().numpy().copy(), timings, reply,
+                          None if state is None else state[0].numpy().copy())

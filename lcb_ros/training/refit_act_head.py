@@ -9,6 +9,13 @@ the `<ACT>` row, the vision encoder and the projector are copied unchanged.
 
     lcb train act-head --planner lcb_ros/checkpoints/default/planner --data DATA/planner_l DATA/planner_train_n \\
         --out runs/planner_refit --rows 3072 --seed 0
+
+With `--rows-from episodes` the states come instead from the first frames of simulator episodes,
+asked as `lcb eval` asks (training/episode_states.py), and the current head is refined on them
+rather than solved afresh; no dataset is needed:
+
+    lcb train act-head --planner lcb_ros/checkpoints/default/planner --rows-from episodes \\
+        --families lt5 --episodes 240 --episode-seed 7 --out runs/planner_eval_rows
 """
 from __future__ import annotations
 
@@ -37,12 +44,29 @@ class RefitActHeadConfig:
     replan_every: int = 40  # the re-plan period long-horizon samples are asked as (ChatDataConfig)
     seed: int = 0  # sampling and ridge hold-out seed
     threads: int = 2  # torch intra-op threads
+    # Where the <ACT> states come from: "conversations" (training chat samples from `data`, ridge
+    # solve + refinement) or "episodes" (the first frames of simulator episodes asked as `lcb eval`
+    # asks; the current head is refined, `data`, `rows` and `batch_size` are not used).
+    rows_from: str = "conversations"
+    families: tuple[str, ...] = ()  # rows_from="episodes": task families ('' = the five LT5 ones)
+    episodes: int = 240  # rows_from="episodes": episodes per family
+    # rows_from="episodes": lcb eval's base seed for the boards (EvalConfig.seed_for). Keep it apart
+    # from the seeds the planner is evaluated on (the benchmark uses 0, the validation runs 3).
+    episode_seed: int = 7
 
     def __post_init__(self):
-        self.data = tuple(self.data)
+        self.data, self.families = tuple(self.data), tuple(self.families)
+        if self.rows_from not in ("conversations", "episodes"):
+            raise ValueError(f"rows_from must be 'conversations' or 'episodes', got {self.rows_from!r}")
         checks.checkpoint_dir("planner", self.planner)
         checks.checkpoint_dir("policy", self.policy, required=False)
-        checks.dataset_dirs(self.data)
+        if self.rows_from == "conversations":
+            checks.dataset_dirs(self.data)
+        else:
+            from lcb_ros.evaluation.loop import EvalConfig
+
+            self.families = EvalConfig(families=self.families).families   # validates the names
+            checks.positive(self, "episodes")
         checks.output_dir(self.out, self.planner, "planner")
         checks.positive(self, "rows", "batch_size", "threads", "replan_every")
         if not self.slot_weight >= 0:
@@ -68,6 +92,9 @@ def refit_act_head(cfg: RefitActHeadConfig) -> dict:
     layout = layout_for("pushing")
     policy = layout.load_policy(cfg.policy or layout.default_policy()).eval().requires_grad_(False)
     encoder = TextEncoder.load()
+    if cfg.rows_from == "episodes":
+        fit = _refine_on_episodes(cfg, planner, policy, encoder)
+        return _save(cfg, planner, fit, t0)
     steps_ds = layout.step_datasets(cfg.data, policy, encoder)
     layout.check(steps_ds, planner.config)
     sampler = PlannerBatchSampler(steps_ds, planner.tokenizer, planner.config,
@@ -83,6 +110,28 @@ def refit_act_head(cfg: RefitActHeadConfig) -> dict:
     # fp32 states: what Planner.plan computes at run time
     fit = warm_start_act_head(planner, sampler, cfg.rows, cfg.batch_size, torch.device("cpu"), nullcontext,
                               policy.latent_std, cfg.seed, policy=policy, slot_weight=cfg.slot_weight)
+    return _save(cfg, planner, fit, t0)
+
+
+def _refine_on_episodes(cfg: RefitActHeadConfig, planner, policy, encoder) -> dict:
+    from lcb_ros.planner.inference import Planner
+    from lcb_ros.training.episode_states import collect_episode_states, refine_head_on_states
+
+    if getattr(policy, "slots", None) is None:
+        raise ValueError(f"--rows-from episodes refines with the block-choice term: policy "
+                         f"{cfg.policy or 'default'!r} has no block slots")
+    # The states as lcb eval and the planner node compute them (a second copy: Planner merges LoRA in place).
+    runtime = Planner.from_pretrained(cfg.planner)
+    states = collect_episode_states(runtime, encoder, cfg.families, cfg.episodes, cfg.episode_seed)
+    fit = refine_head_on_states(planner, states, policy, cfg.slot_weight, cfg.seed)
+    print(f"act-head: {fit['rows']} episode rows of {fit['instructions']} instructions; standardised error "
+          f"held out {fit['before_error_heldout']:.4f} -> {fit['after_error_heldout']:.4f}, block next to block "
+          f"{fit.get('before_error_next_to', float('nan')):.4f} -> {fit.get('after_error_next_to', float('nan')):.4f}",
+          flush=True)
+    return fit
+
+
+def _save(cfg: RefitActHeadConfig, planner, fit: dict, t0: float) -> dict:
     out = Path(cfg.out)
     planner.save_pretrained(out)
     source = Path(cfg.planner) / "training.json"
@@ -90,6 +139,9 @@ def refit_act_head(cfg: RefitActHeadConfig) -> dict:
         (out / "training.json").write_text(source.read_text())
     summary = {"config": asdict(cfg), "seconds": round(time.perf_counter() - t0, 1), **fit}
     (out / "head_fit.json").write_text(json.dumps(summary, indent=2) + "\n")
+    if cfg.rows_from == "episodes":
+        print(f"act-head: ({summary['seconds']} s) -> {out}", flush=True)
+        return summary
     print(f"act-head: {fit['rows']} rows of {fit['instructions']} instructions, standardised error "
           f"{fit['error_before']:.4f} -> {fit['error_after']:.4f}"
           + (f", block choice agreement {fit['choice_agreement_before']:.3f} -> {fit['choice_agreement_after']:.3f}"
@@ -105,9 +157,17 @@ def register_commands(train_subparsers) -> None:
                                     "(lcb_ros/training/refit_act_head.py)",
                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--planner", required=True, help="trained LCB planner directory")
-    p.add_argument("--data", nargs="+", required=True, help="dataset directories (lcb data generate --out)")
+    p.add_argument("--data", nargs="+", default=[], help="dataset directories (lcb data generate --out); "
+                   "needed with --rows-from conversations")
     p.add_argument("--out", required=True, help="output planner directory")
     p.add_argument("--policy", default="", help="policy checkpoint ('' = the shipped default)")
+    p.add_argument("--rows-from", choices=("conversations", "episodes"), default=d["rows_from"].default,
+                   help="the <ACT> states: training conversations from --data (ridge solve + refinement), or "
+                        "the first frames of simulator episodes asked as lcb eval asks (the head is refined)")
+    p.add_argument("--families", default="lt5", help="--rows-from episodes: comma list of families, or lt5")
+    p.add_argument("--episodes", type=int, default=d["episodes"].default, help="--rows-from episodes: per family")
+    p.add_argument("--episode-seed", type=int, default=d["episode_seed"].default,
+                   help="--rows-from episodes: lcb eval's base seed for the boards; not a seed you evaluate on")
     for arg in ("rows", "batch_size", "seed", "threads", "replan_every"):
         p.add_argument("--" + arg.replace("_", "-"), type=int, default=d[arg].default)
     for arg in ("slot_weight", "explain_first_prob", "short_prob"):
@@ -119,5 +179,14 @@ def _cmd(args) -> int:
     refit_act_head(RefitActHeadConfig(
         planner=args.planner, data=tuple(args.data), out=args.out, policy=args.policy, rows=args.rows,
         slot_weight=args.slot_weight, batch_size=args.batch_size, explain_first_prob=args.explain_first_prob,
-        short_prob=args.short_prob, replan_every=args.replan_every, seed=args.seed, threads=args.threads))
+        short_prob=args.short_prob, replan_every=args.replan_every, seed=args.seed, threads=args.threads,
+        rows_from=args.rows_from, families=_families(args.families), episodes=args.episodes,
+        episode_seed=args.episode_seed))
     return 0
+
+
+def _families(text: str) -> tuple[str, ...]:
+    from sim_bridge.constants import LT5
+
+    names = [f.strip() for f in text.split(",") if f.strip()]
+    return tuple(f for name in names for f in (LT5 if name == "lt5" else (name,)))
