@@ -28,6 +28,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
+from goal_reader import GoalReader  # noqa: E402
 from sim_common import save  # noqa: E402
 
 FAMILIES = ("block_to_block", "block_next_to_block")
@@ -42,11 +43,7 @@ def main(argv=None) -> int:
     import numpy as np
     import torch
 
-    from lcb_ros.chat_data import request_message
     from lcb_ros.evaluation.loop import EvalConfig
-    from lcb_ros.planner import Planner
-    from lcb_ros.policy import PolicyModel, PolicyRunner
-    from lcb_ros.text_encoder import TextEncoder
     from lcb_ros.training.head_fit import slot_choice
     from sim_bridge.constants import BLOCKS_8
     from sim_bridge.pushing_env import PushingEnv, PushingEnvConfig
@@ -64,29 +61,16 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     ckpt = Path(args.checkpoint)
-    planner = Planner.from_pretrained(ckpt / "planner")
-    policy = PolicyModel.from_pretrained(ckpt / "policy").eval()
+    reader = GoalReader(ckpt)
+    policy, encoder = reader.policy, reader.encoder
     if policy.slots is None:
         raise SystemExit(f"policy {ckpt / 'policy'} has no block slots (num_block_slots=0): no choice to read")
-    encoder = TextEncoder.load()
-    batcher = PolicyRunner(policy)  # its _prepare builds the batch exactly as the runner does
     env = PushingEnv(PushingEnvConfig(num_blocks=8, max_steps=200))
     families = tuple(f for f in args.families.split(",") if f)
     unknown = sorted(set(families) - {*FAMILIES, "reasoning"})
     if unknown:
         raise SystemExit(f"--families: {unknown} have no moved/reference block pair")
     cfg = EvalConfig(families=families, episodes=args.episodes, seed=args.seed)
-
-    def z_act(obs, family, request):
-        content = request_message(family, request, None)
-        return planner.plan(obs.rgb, [{"role": "user", "content": content}], mode="short").z_act
-
-    def goal_point(obs, z):
-        """(4,) the goal head's block xy + goal xy (m) on this frame under latent z."""
-        batcher.reset()
-        batch = batcher._prepare(obs)
-        batch["latent"] = torch.as_tensor(np.asarray(z, np.float32))[None]
-        return policy.predict_goal(batch)[0].numpy()
 
     def standardised(v):
         return policy.standardize_latent(torch.as_tensor(np.asarray(v, np.float32))[None])[0]
@@ -103,8 +87,8 @@ def main(argv=None) -> int:
                 moved, other = goal["block"], goal["target_block"]
                 text = encoder.encode_one(obs.low_level_instruction)
                 named = moved in request and other in request   # reasoning requests name neither
-                latents = {"text": text, "z_act": z_act(obs, family, request),
-                           "z_act_swapped": z_act(obs, family, swap_names(request, moved, other)) if named else None}
+                latents = {"text": text, "z_act": reader.z_act(obs, family, request),
+                           "z_act_swapped": reader.z_act(obs, family, swap_names(request, moved, other)) if named else None}
                 wants = {"text": moved, "z_act": moved, "z_act_swapped": other}
                 for key, z in latents.items():
                     if z is not None:
@@ -112,7 +96,7 @@ def main(argv=None) -> int:
                         right[key] += BLOCKS_8[choice] == wants[key]
                 if latents["z_act"] is not None:
                     error.append(float((standardised(latents["z_act"]) - standardised(text)).pow(2).mean()))
-                    g_text, g_act = goal_point(obs, text), goal_point(obs, latents["z_act"])
+                    g_text, g_act = reader.goal(obs, text), reader.goal(obs, latents["z_act"])
                     goal_gap.append(float(np.linalg.norm(g_act[2:] - g_text[2:])))
                 swapped_text = encoder.encode_one(swap_names(obs.low_level_instruction, moved, other))
                 swap.append(float((standardised(swapped_text) - standardised(text)).pow(2).mean()))

@@ -30,6 +30,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
 import numpy as np  # noqa: E402
+from goal_reader import GoalReader  # noqa: E402
 from sim_common import save  # noqa: E402
 
 FAMILY = "block_next_to_block"
@@ -60,11 +61,7 @@ def probe_accuracy(train_x, train_y, test_x, test_y, classes: int) -> float:
 def main(argv=None) -> int:
     import torch
 
-    from lcb_ros.chat_data import request_message
     from lcb_ros.evaluation.loop import EvalConfig
-    from lcb_ros.planner import Planner
-    from lcb_ros.policy import PolicyModel, PolicyRunner
-    from lcb_ros.text_encoder import TextEncoder
     from sim_bridge.pushing_env import PushingEnv, PushingEnvConfig
     from sim_bridge.tasks.basic import NEXT_TO_PHRASES
 
@@ -83,10 +80,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     ckpt = Path(args.checkpoint)
-    planner = Planner.from_pretrained(ckpt / "planner")
-    policy = PolicyModel.from_pretrained(ckpt / "policy").eval()
-    encoder = TextEncoder.load()
-    batcher = PolicyRunner(policy)  # its _prepare builds the batch exactly as the runner does
+    reader = GoalReader(ckpt)
+    policy, encoder = reader.policy, reader.encoder
     outcomes = {}
     if args.results:
         episodes = {}
@@ -102,10 +97,7 @@ def main(argv=None) -> int:
     env = PushingEnv(PushingEnvConfig(num_blocks=8))
 
     def goal_point(obs, z) -> np.ndarray:
-        batcher.reset()
-        batch = batcher._prepare(obs)
-        batch["latent"] = torch.as_tensor(np.asarray(z, np.float32))[None]
-        return policy.predict_goal(batch)[0, 2:].numpy()                  # (2,) goal xy, m
+        return reader.goal(obs, z)[2:]                                     # (2,) goal xy, m
 
     t0 = time.perf_counter()
     rows, latents = [], []
@@ -118,8 +110,7 @@ def main(argv=None) -> int:
             phrase = next(p for p in sorted(NEXT_TO_PHRASES[direction], key=len, reverse=True) if p in instruction)
             reference = {d: goal_point(obs, encoder.encode_one(instruction.replace(phrase, NEXT_TO_PHRASES[d][0])))
                          for d in directions}
-            request = request_message(FAMILY, info.instruction, None)
-            z = planner.plan(obs.rgb, [{"role": "user", "content": request}], mode="short").z_act
+            z = reader.z_act(obs, FAMILY, info.instruction)
             target = env.task.target_xy(env.state())
             row = {"seed": seed, "direction": direction}
             for key, latent in (("text", encoder.encode_one(instruction)), ("z_act", z)):
@@ -132,8 +123,7 @@ def main(argv=None) -> int:
         probe_x, probe_y = [], []
         for i in range(args.episodes, args.episodes + args.probe_episodes):
             obs = env.reset(seed=cfg.seed_for(FAMILY, i), family=FAMILY)
-            request = request_message(FAMILY, env.task_info.instruction, None)
-            z = planner.plan(obs.rgb, [{"role": "user", "content": request}], mode="short").z_act
+            z = reader.z_act(obs, FAMILY, env.task_info.instruction)
             probe_x.append(policy.standardize_latent(torch.as_tensor(z)[None])[0].numpy())
             probe_y.append(directions.index(env.task_info.goal["direction"]))
     finally:
