@@ -48,7 +48,7 @@ class RefitActHeadConfig:
     # solve + refinement) or "episodes" (the first frames of simulator episodes asked as `lcb eval`
     # asks; the current head is refined, `data`, `rows` and `batch_size` are not used).
     rows_from: str = "conversations"
-    families: tuple[str, ...] = ()  # rows_from="episodes": task families ('' = the five LT5 ones)
+    families: tuple[str, ...] = ()  # rows_from="episodes": task families (empty = the five LT5 ones)
     episodes: int = 240  # rows_from="episodes": episodes per family
     # rows_from="episodes": lcb eval's base seed for the boards (EvalConfig.seed_for). Keep it apart
     # from the seeds the planner is evaluated on (the benchmark uses 0, the validation runs 3).
