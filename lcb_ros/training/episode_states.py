@@ -93,6 +93,7 @@ def refine_head_on_states(planner_model, states: dict, policy, slot_weight: floa
     with torch.no_grad():
         head.weight.copy_(refined["weight"].T.to(head.weight))
         head.bias.copy_(refined["bias"].to(head.bias))
-    cosine = float(F.cosine_similarity(planner_model.z_from_hidden(hidden).detach(), targets).mean())
+    with torch.no_grad():
+        cosine = float(F.cosine_similarity(planner_model.z_from_hidden(hidden), targets).mean())
     return {**logs, **errors("after"), "fit_cosine": cosine,
             **{k: v for k, v in refined.items() if k not in ("weight", "bias")}}
