@@ -103,6 +103,9 @@ def test_episode_states_are_lcb_evals_requests_on_each_first_frame():
     assert states["skipped"] == 1 and states["families"] == [f for f, _, _ in kept]
     np.testing.assert_array_equal(states["hidden"][:, 0].numpy(), [1.0, 3.0, 4.0])
     np.testing.assert_allclose(states["targets"].numpy(), np.stack([encoder.encode_one(t) for _, _, t in kept]))
+    full = _RecordingPlanner()
+    collect_episode_states(full, encoder, ("separate",), episodes=3, seed=11, mode="full")
+    assert {m for _, _, m in full.asked} == {"full"}      # the reasoning reply lcb eval --planner-mode full reads
 
 
 def test_episode_states_without_any_act_reply_name_the_count():
@@ -157,4 +160,7 @@ def test_rows_from_episodes_needs_no_data_and_bad_choices_name_the_value(workdir
     with pytest.raises(ValueError, match="'flying'"):
         RefitActHeadConfig(planner=str(saved_planner), out=str(tmp_path / "o"), rows_from="episodes",
                            families=("flying",))
+    with pytest.raises(ValueError, match="'fast'"):
+        RefitActHeadConfig(planner=str(saved_planner), out=str(tmp_path / "o"), rows_from="episodes",
+                           planner_mode="fast")
     assert _families("lt5,sort") == (*LT5, "sort")

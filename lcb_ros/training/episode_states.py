@@ -19,26 +19,33 @@ import torch
 
 
 def collect_episode_states(planner, encoder, families, episodes: int, seed: int,
-                           num_blocks: int = 8) -> dict:
+                           num_blocks: int = 8, mode: str = "short", progress: bool = False) -> dict:
     """Plan on the first frame of `episodes` episodes per family, as `lcb eval --methods lcb` asks.
 
-    planner: an inference Planner (lcb_ros.planner.Planner); encoder: the TextEncoder. Returns
+    planner: an inference Planner (lcb_ros.planner.Planner); encoder: the TextEncoder; mode: the
+    planner mode, as `lcb eval --planner-mode` (a reply that states its reasoning first moves the
+    `<ACT>` state, so fit in the mode you evaluate in); progress: a tqdm bar. Returns
     hidden (N, H) and targets (N, D) float32 (the text embedding of the episode's ground-truth
     low-level instruction), families (N,) and `skipped`: episodes whose reply had no `<ACT>`.
     """
+    from tqdm import tqdm
+
     from lcb_ros.chat_data import request_message
     from lcb_ros.evaluation.loop import EvalConfig
     from sim_bridge.pushing_env import PushingEnv, PushingEnvConfig
 
-    cfg = EvalConfig(families=tuple(families), episodes=episodes, seed=seed, num_blocks=num_blocks)
+    cfg = EvalConfig(families=tuple(families), episodes=episodes, seed=seed, num_blocks=num_blocks,
+                     planner_mode=mode)
     env = PushingEnv(PushingEnvConfig(num_blocks=num_blocks))
     hidden, targets, names, skipped = [], [], [], 0
+    bar = tqdm(total=episodes * len(cfg.families), desc="episode states", mininterval=10, disable=not progress)
     try:
         for family in cfg.families:
             for i in range(episodes):
+                bar.update(1)
                 obs = env.reset(seed=cfg.seed_for(family, i), family=family)
                 request = request_message(family, env.task_info.instruction, None)
-                result = planner.plan(obs.rgb, [{"role": "user", "content": request}], mode="short")
+                result = planner.plan(obs.rgb, [{"role": "user", "content": request}], mode=cfg.planner_mode)
                 if result.act_hidden is None:
                     skipped += 1
                     continue
@@ -46,6 +53,7 @@ def collect_episode_states(planner, encoder, families, episodes: int, seed: int,
                 targets.append(torch.as_tensor(encoder.encode_one(obs.low_level_instruction)))
                 names.append(family)
     finally:
+        bar.close()
         env.close()
     if len(hidden) < 2:
         raise ValueError(f"only {len(hidden)} of {episodes * len(cfg.families)} episodes got a reply with "

@@ -53,6 +53,8 @@ class RefitActHeadConfig:
     # rows_from="episodes": lcb eval's base seed for the boards (EvalConfig.seed_for). Keep it apart
     # from the seeds the planner is evaluated on (the benchmark uses 0, the validation runs 3).
     episode_seed: int = 7
+    planner_mode: str = "short"  # rows_from="episodes": the planner mode, as lcb eval --planner-mode
+    progress: bool = True  # rows_from="episodes": a tqdm bar while the episodes are planned
 
     def __post_init__(self):
         self.data, self.families = tuple(self.data), tuple(self.families)
@@ -65,7 +67,8 @@ class RefitActHeadConfig:
         else:
             from lcb_ros.evaluation.loop import EvalConfig
 
-            self.families = EvalConfig(families=self.families).families   # validates the names
+            # validates the names and the mode
+            self.families = EvalConfig(families=self.families, planner_mode=self.planner_mode).families
             checks.positive(self, "episodes")
         checks.output_dir(self.out, self.planner, "planner")
         checks.positive(self, "rows", "batch_size", "threads", "replan_every")
@@ -122,7 +125,8 @@ def _refine_on_episodes(cfg: RefitActHeadConfig, planner, policy, encoder) -> di
                          f"{cfg.policy or 'default'!r} has no block slots")
     # The states as lcb eval and the planner node compute them (a second copy: Planner merges LoRA in place).
     runtime = Planner.from_pretrained(cfg.planner)
-    states = collect_episode_states(runtime, encoder, cfg.families, cfg.episodes, cfg.episode_seed)
+    states = collect_episode_states(runtime, encoder, cfg.families, cfg.episodes, cfg.episode_seed,
+                                    mode=cfg.planner_mode, progress=cfg.progress)
     fit = refine_head_on_states(planner, states, policy, cfg.slot_weight, cfg.seed)
     print(f"act-head: {fit['rows']} episode rows of {fit['instructions']} instructions; standardised error "
           f"held out {fit['before_error_heldout']:.4f} -> {fit['after_error_heldout']:.4f}, block next to block "
@@ -168,6 +172,9 @@ def register_commands(train_subparsers) -> None:
     p.add_argument("--episodes", type=int, default=d["episodes"].default, help="--rows-from episodes: per family")
     p.add_argument("--episode-seed", type=int, default=d["episode_seed"].default,
                    help="--rows-from episodes: lcb eval's base seed for the boards; not a seed you evaluate on")
+    p.add_argument("--planner-mode", choices=("short", "full"), default=d["planner_mode"].default,
+                   help="--rows-from episodes: the planner mode the states are read in, as lcb eval --planner-mode")
+    p.add_argument("--no-progress", action="store_true", help="--rows-from episodes: no tqdm bar")
     for arg in ("rows", "batch_size", "seed", "threads", "replan_every"):
         p.add_argument("--" + arg.replace("_", "-"), type=int, default=d[arg].default)
     for arg in ("slot_weight", "explain_first_prob", "short_prob"):
@@ -181,7 +188,7 @@ def _cmd(args) -> int:
         slot_weight=args.slot_weight, batch_size=args.batch_size, explain_first_prob=args.explain_first_prob,
         short_prob=args.short_prob, replan_every=args.replan_every, seed=args.seed, threads=args.threads,
         rows_from=args.rows_from, families=_families(args.families), episodes=args.episodes,
-        episode_seed=args.episode_seed))
+        episode_seed=args.episode_seed, planner_mode=args.planner_mode, progress=not args.no_progress))
     return 0
 
 
