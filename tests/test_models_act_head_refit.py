@@ -106,6 +106,39 @@ def test_episode_states_are_lcb_evals_requests_on_each_first_frame():
     full = _RecordingPlanner()
     collect_episode_states(full, encoder, ("separate",), episodes=3, seed=11, mode="full")
     assert {m for _, _, m in full.asked} == {"full"}      # the reasoning reply lcb eval --planner-mode full reads
+    assert states["paraphrased"] == [False] * 3
+
+
+def test_episode_states_with_paraphrase_share_ask_training_paraphrases_as_written():
+    import random
+
+    from lcb_ros.request_phrasings import slots, train_paraphrase_templates
+    from lcb_ros.text_encoder import TextEncoder
+    from lcb_ros.training.episode_states import collect_episode_states
+
+    planner, encoder = _RecordingPlanner(), TextEncoder.load()
+    states = collect_episode_states(planner, encoder, ("separate", "block_to_block"), episodes=3, seed=11,
+                                    paraphrase_share=1.0)
+    assert states["paraphrased"] == [True] * 5                   # the second episode's reply had no <ACT>
+    from lcb_ros.evaluation.loop import EvalConfig
+    from sim_bridge.pushing_env import PushingEnv, PushingEnvConfig
+
+    cfg, env = EvalConfig(families=("separate", "block_to_block"), episodes=3, seed=11), PushingEnv(PushingEnvConfig())
+    rng, expected, targets = random.Random(11), [], []
+    try:
+        for f in cfg.families:
+            for i in range(3):
+                obs = env.reset(seed=cfg.seed_for(f, i), family=f)
+                rng.random()
+                expected.append(rng.choice(train_paraphrase_templates()[f]).format(**slots(env.task_info)))
+                targets.append(obs.low_level_instruction)
+    finally:
+        env.close()
+    assert [c[0]["content"] for _, c, _ in planner.asked] == expected
+    kept = [t for k, t in enumerate(targets) if k != 1]
+    assert torch.allclose(states["targets"], torch.stack([torch.as_tensor(encoder.encode_one(t)) for t in kept]))
+    with pytest.raises(ValueError, match="1.5"):
+        collect_episode_states(planner, encoder, ("separate",), episodes=3, seed=11, paraphrase_share=1.5)
 
 
 def test_episode_states_without_any_act_reply_name_the_count():
@@ -163,4 +196,10 @@ def test_rows_from_episodes_needs_no_data_and_bad_choices_name_the_value(workdir
     with pytest.raises(ValueError, match="'fast'"):
         RefitActHeadConfig(planner=str(saved_planner), out=str(tmp_path / "o"), rows_from="episodes",
                            planner_mode="fast")
+    with pytest.raises(ValueError, match="2.0"):
+        RefitActHeadConfig(planner=str(saved_planner), out=str(tmp_path / "o"), rows_from="episodes",
+                           paraphrase_share=2.0)
+    with pytest.raises(ValueError, match="'reasoning'"):   # no training paraphrases for it
+        RefitActHeadConfig(planner=str(saved_planner), out=str(tmp_path / "o"), rows_from="episodes",
+                           families=("separate", "reasoning"), paraphrase_share=0.5)
     assert _families("lt5,sort") == (*LT5, "sort")

@@ -19,32 +19,44 @@ import torch
 
 
 def collect_episode_states(planner, encoder, families, episodes: int, seed: int,
-                           num_blocks: int = 8, mode: str = "short", progress: bool = False) -> dict:
+                           num_blocks: int = 8, mode: str = "short", progress: bool = False,
+                           paraphrase_share: float = 0.0) -> dict:
     """Plan on the first frame of `episodes` episodes per family, as `lcb eval --methods lcb` asks.
 
     planner: an inference Planner (lcb_ros.planner.Planner); encoder: the TextEncoder; mode: the
     planner mode, as `lcb eval --planner-mode` (a reply that states its reasoning first moves the
-    `<ACT>` state, so fit in the mode you evaluate in); progress: a tqdm bar. Returns
-    hidden (N, H) and targets (N, D) float32 (the text embedding of the episode's ground-truth
-    low-level instruction), families (N,) and `skipped`: episodes whose reply had no `<ACT>`.
+    `<ACT>` state, so fit in the mode you evaluate in); progress: a tqdm bar; paraphrase_share:
+    the share of episodes asked, as written, with a training paraphrase (lcb_ros/request_phrasings.py)
+    instead of the simulator's instruction, drawn from one RNG seeded with `seed`. Returns hidden
+    (N, H) and targets (N, D) float32 (the text embedding of the episode's ground-truth low-level
+    instruction), families (N,), paraphrased (N,) bools and `skipped`: episodes whose reply had no
+    `<ACT>`.
     """
+    import random
+
     from tqdm import tqdm
 
     from lcb_ros.chat_data import request_message
     from lcb_ros.evaluation.loop import EvalConfig
+    from lcb_ros.request_phrasings import train_paraphrase_request
     from sim_bridge.pushing_env import PushingEnv, PushingEnvConfig
 
     cfg = EvalConfig(families=tuple(families), episodes=episodes, seed=seed, num_blocks=num_blocks,
                      planner_mode=mode)
     env = PushingEnv(PushingEnvConfig(num_blocks=num_blocks))
-    hidden, targets, names, skipped = [], [], [], 0
+    if not 0.0 <= paraphrase_share <= 1.0:
+        raise ValueError(f"paraphrase_share must be in [0, 1], got {paraphrase_share!r}")
+    rng = random.Random(seed)
+    hidden, targets, names, paraphrased, skipped = [], [], [], [], 0
     bar = tqdm(total=episodes * len(cfg.families), desc="episode states", mininterval=10, disable=not progress)
     try:
         for family in cfg.families:
             for i in range(episodes):
                 bar.update(1)
                 obs = env.reset(seed=cfg.seed_for(family, i), family=family)
-                request = request_message(family, env.task_info.instruction, None)
+                asked_paraphrase = paraphrase_share > 0 and rng.random() < paraphrase_share
+                request = request_message(family, train_paraphrase_request(env.task_info, rng) if asked_paraphrase
+                                          else env.task_info.instruction, None)
                 result = planner.plan(obs.rgb, [{"role": "user", "content": request}], mode=cfg.planner_mode)
                 if result.act_hidden is None:
                     skipped += 1
@@ -52,6 +64,7 @@ def collect_episode_states(planner, encoder, families, episodes: int, seed: int,
                 hidden.append(torch.from_numpy(result.act_hidden))
                 targets.append(torch.as_tensor(encoder.encode_one(obs.low_level_instruction)))
                 names.append(family)
+                paraphrased.append(asked_paraphrase)
     finally:
         bar.close()
         env.close()
@@ -59,7 +72,7 @@ def collect_episode_states(planner, encoder, families, episodes: int, seed: int,
         raise ValueError(f"only {len(hidden)} of {episodes * len(cfg.families)} episodes got a reply with "
                          f"<ACT> from this planner: no head to fit")
     return {"hidden": torch.stack(hidden).float(), "targets": torch.stack(targets).float(),
-            "families": names, "skipped": skipped}
+            "families": names, "paraphrased": paraphrased, "skipped": skipped}
 
 
 def refine_head_on_states(planner_model, states: dict, policy, slot_weight: float, seed: int,
@@ -81,6 +94,7 @@ def refine_head_on_states(planner_model, states: dict, policy, slot_weight: floa
         raise ValueError(f"holdout_share {holdout_share!r} leaves no instruction to fit on")
     head, scale = planner_model.act_head, policy.latent_std.detach().float()
     is_next_to = torch.tensor([f == "block_next_to_block" for f in states["families"]])
+    is_paraphrase = torch.tensor(states.get("paraphrased", [False] * len(hidden)), dtype=torch.bool)
 
     def errors(tag) -> dict:
         with torch.no_grad():
@@ -90,6 +104,9 @@ def refine_head_on_states(planner_model, states: dict, policy, slot_weight: floa
                 out[f"{tag}_error_heldout"] = float(alignment_loss(z[held], targets[held], scale))
             if is_next_to.any():
                 out[f"{tag}_error_next_to"] = float(alignment_loss(z[is_next_to], targets[is_next_to], scale))
+            if (held & is_paraphrase).any():
+                out[f"{tag}_error_heldout_paraphrased"] = float(
+                    alignment_loss(z[held & is_paraphrase], targets[held & is_paraphrase], scale))
         return out
 
     logs = {"rows": len(hidden), "instructions": n_ids, "heldout_instructions": int(ids[held].unique().numel()),

@@ -55,6 +55,10 @@ class RefitActHeadConfig:
     episode_seed: int = 7
     planner_mode: str = "short"  # rows_from="episodes": the planner mode, as lcb eval --planner-mode
     progress: bool = True  # rows_from="episodes": a tqdm bar while the episodes are planned
+    # rows_from="episodes": share of the episodes asked with a training paraphrase
+    # (lcb_ros/data/paraphrases_train.json, never the evaluation's held-out split) instead of the
+    # simulator's instruction, so the head meets more than the simulator's few verbs.
+    paraphrase_share: float = 0.0
 
     def __post_init__(self):
         self.data, self.families = tuple(self.data), tuple(self.families)
@@ -70,6 +74,15 @@ class RefitActHeadConfig:
             # validates the names and the mode
             self.families = EvalConfig(families=self.families, planner_mode=self.planner_mode).families
             checks.positive(self, "episodes")
+            if not 0.0 <= self.paraphrase_share <= 1.0:
+                raise ValueError(f"paraphrase_share must be in [0, 1], got {self.paraphrase_share!r}")
+            if self.paraphrase_share > 0:
+                from lcb_ros.request_phrasings import TRAIN_PARAPHRASE_FILE, train_paraphrase_templates
+
+                missing = [f for f in self.families if f not in train_paraphrase_templates()]
+                if missing:
+                    raise ValueError(f"paraphrase_share {self.paraphrase_share!r}: {TRAIN_PARAPHRASE_FILE.name} "
+                                     f"has no paraphrases for {missing}")
         checks.output_dir(self.out, self.planner, "planner")
         checks.positive(self, "rows", "batch_size", "threads", "replan_every")
         if not self.slot_weight >= 0:
@@ -126,7 +139,8 @@ def _refine_on_episodes(cfg: RefitActHeadConfig, planner, policy, encoder) -> di
     # The states as lcb eval and the planner node compute them (a second copy: Planner merges LoRA in place).
     runtime = Planner.from_pretrained(cfg.planner)
     states = collect_episode_states(runtime, encoder, cfg.families, cfg.episodes, cfg.episode_seed,
-                                    mode=cfg.planner_mode, progress=cfg.progress)
+                                    mode=cfg.planner_mode, progress=cfg.progress,
+                                    paraphrase_share=cfg.paraphrase_share)
     fit = refine_head_on_states(planner, states, policy, cfg.slot_weight, cfg.seed)
     print(f"act-head: {fit['rows']} episode rows of {fit['instructions']} instructions; standardised error "
           f"held out {fit['before_error_heldout']:.4f} -> {fit['after_error_heldout']:.4f}, block next to block "
@@ -175,6 +189,9 @@ def register_commands(train_subparsers) -> None:
     p.add_argument("--planner-mode", choices=("short", "full"), default=d["planner_mode"].default,
                    help="--rows-from episodes: the planner mode the states are read in, as lcb eval --planner-mode")
     p.add_argument("--no-progress", action="store_true", help="--rows-from episodes: no tqdm bar")
+    p.add_argument("--paraphrase-share", type=float, default=d["paraphrase_share"].default,
+                   help="--rows-from episodes: share of episodes asked with a training paraphrase "
+                        "(lcb_ros/data/paraphrases_train.json) instead of the simulator's instruction")
     for arg in ("rows", "batch_size", "seed", "threads", "replan_every"):
         p.add_argument("--" + arg.replace("_", "-"), type=int, default=d[arg].default)
     for arg in ("slot_weight", "explain_first_prob", "short_prob"):
@@ -188,7 +205,8 @@ def _cmd(args) -> int:
         slot_weight=args.slot_weight, batch_size=args.batch_size, explain_first_prob=args.explain_first_prob,
         short_prob=args.short_prob, replan_every=args.replan_every, seed=args.seed, threads=args.threads,
         rows_from=args.rows_from, families=_families(args.families), episodes=args.episodes,
-        episode_seed=args.episode_seed, planner_mode=args.planner_mode, progress=not args.no_progress))
+        episode_seed=args.episode_seed, planner_mode=args.planner_mode, progress=not args.no_progress,
+        paraphrase_share=args.paraphrase_share))
     return 0
 
 
