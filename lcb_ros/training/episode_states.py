@@ -43,9 +43,9 @@ def collect_episode_states(planner, encoder, families, episodes: int, seed: int,
 
     cfg = EvalConfig(families=tuple(families), episodes=episodes, seed=seed, num_blocks=num_blocks,
                      planner_mode=mode)
-    env = PushingEnv(PushingEnvConfig(num_blocks=num_blocks))
     if not 0.0 <= paraphrase_share <= 1.0:
         raise ValueError(f"paraphrase_share must be in [0, 1], got {paraphrase_share!r}")
+    env = PushingEnv(PushingEnvConfig(num_blocks=num_blocks))
     rng = random.Random(seed)
     hidden, targets, names, paraphrased, skipped = [], [], [], [], 0
     bar = tqdm(total=episodes * len(cfg.families), desc="episode states", mininterval=10, disable=not progress)
