@@ -169,14 +169,16 @@ def test_refining_on_episode_states_changes_only_the_head_and_holds_out_instruct
     base, goal = torch.randn(10, hidden_size, generator=gen), F.normalize(torch.randn(10, 384, generator=gen), dim=-1)
     which = torch.arange(40) % 10
     states = {"hidden": base[which] + 0.05 * torch.randn(40, hidden_size, generator=gen), "targets": goal[which],
-              "families": ["block_next_to_block" if k < 3 else "separate" for k in which.tolist()], "skipped": 0}
+              "families": ["block_next_to_block" if k < 3 else "separate" for k in which.tolist()],
+              "paraphrased": [k >= 20 for k in range(40)], "skipped": 0}   # every instruction asked both ways
     before = {k: v.clone() for k, v in planner.state_dict().items()}
     log = refine_head_on_states(planner, states, policy, slot_weight=1.0, seed=0)
     changed = {k for k, v in planner.state_dict().items() if not torch.equal(v, before[k])}
     assert changed == {"act_head.weight", "act_head.bias"}
     assert log["rows"] == 40 and log["instructions"] == 10 and log["heldout_instructions"] == 2
     assert log["after_error_fitted"] < log["before_error_fitted"]
-    assert {"before_error_heldout", "after_error_next_to", "choice_agreement_after"} <= set(log)
+    assert {"before_error_heldout", "after_error_next_to", "after_error_heldout_paraphrased",
+            "choice_agreement_after"} <= set(log)
 
 
 def test_rows_from_episodes_needs_no_data_and_bad_choices_name_the_value(workdir, saved_planner, tmp_path):

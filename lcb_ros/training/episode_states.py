@@ -79,7 +79,8 @@ def refine_head_on_states(planner_model, states: dict, policy, slot_weight: floa
                           holdout_share: float = 0.2) -> dict:
     """Refine planner_model.act_head in place from its current weights (head_fit.refine_for_policy:
     the standardised error + slot_weight x the block-choice KL) on the states of all but a held-out
-    share of the instructions, which measure it. Returns what to log."""
+    share of the instructions, which measure it. states: as collect_episode_states returns them.
+    Returns what to log."""
     import torch.nn.functional as F
 
     from lcb_ros.training.head_fit import _instruction_ids, refine_for_policy
@@ -94,7 +95,7 @@ def refine_head_on_states(planner_model, states: dict, policy, slot_weight: floa
         raise ValueError(f"holdout_share {holdout_share!r} leaves no instruction to fit on")
     head, scale = planner_model.act_head, policy.latent_std.detach().float()
     is_next_to = torch.tensor([f == "block_next_to_block" for f in states["families"]])
-    is_paraphrase = torch.tensor(states.get("paraphrased", [False] * len(hidden)), dtype=torch.bool)
+    is_paraphrase = torch.tensor(states["paraphrased"], dtype=torch.bool)
 
     def errors(tag) -> dict:
         with torch.no_grad():
